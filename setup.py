@@ -1,0 +1,33 @@
+"""ament_python build of the uwr package; rclpy comes from ROS or requirements.txt."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = 'uwr'
+
+CONSOLE_SCRIPTS = [
+    'uwr_experiment = uwr_sim.experiment:main',
+    'uwr_reproduce_paper = uwr_sim.study:main',
+]
+
+setup(
+    name=PACKAGE,
+    version='0.1.0',
+    packages=find_packages(include=['uwr_control', 'uwr_control.*', 'uwr_sim', 'uwr_sim.*',
+                                    'uwr_msgs_json', 'uwr_msgs_json.*']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
+        ('share/' + PACKAGE, ['package.xml']),
+        ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
+        ('share/' + PACKAGE + '/launch_scripts', glob('launch_scripts/*')),
+    ],
+    install_requires=['setuptools', 'numpy'],
+    zip_safe=True,
+    maintainer='uwr developers',
+    maintainer_email='uwr@example.org',
+    description='UWR simulator and robust nonlinear predictive control on ROS 2 Jazzy',
+    license='Apache-2.0',
+    python_requires='>=3.10',
+    entry_points={'console_scripts': CONSOLE_SCRIPTS},
+)

@@ -1,0 +1,77 @@
+"""uwr_experiment and uwr_reproduce_paper as a user runs them."""
+
+import csv
+import json
+import subprocess
+
+from conftest import console_script
+import pytest
+
+from uwr_control.metrics import METRIC_KEYS
+from uwr_sim.closed_loop import TRACE_COLUMNS
+from uwr_sim.experiment import main
+
+
+def test_json_metrics_on_stdout(capsys):
+    assert main(['--json', '--controller', 'smc', '--duration', '5']) == 0
+    metrics = json.loads(capsys.readouterr().out)
+    assert set(METRIC_KEYS) <= set(metrics)
+    assert metrics['steps'] == 500
+
+
+def test_trace_and_plot(tmp_path, capsys):
+    trace, plot = tmp_path / 'run.csv', tmp_path / 'run.png'
+    assert main(['--duration', '2', '--control-period', '0.005', '--trace', str(trace),
+                 '--plot', str(plot), '--scenario', 'nominal', '--thruster-model',
+                 'torque']) == 0
+    with open(trace) as stream:
+        rows = list(csv.reader(stream))
+    assert tuple(rows[0]) == TRACE_COLUMNS
+    assert len(rows) == 1 + 400
+    assert float(rows[2][0]) == pytest.approx(0.005)
+    assert plot.read_bytes()[:4] == b'\x89PNG'
+    assert 'rms' in capsys.readouterr().out
+
+
+@pytest.mark.parametrize('argv, message', [
+    (['--h', '0'], 'h must be within'),
+    (['--s-lim', '-1'], 's_lim must be within'),
+    (['--mass-min', '200'], 'mass_min must be < mass_max'),
+    (['--duration', '0.015'], 'duration must be a whole number of control periods'),
+    (['--thruster-tau', 'nan'], 'thruster_tau must be finite'),
+])
+def test_bad_values_give_one_line_and_exit_code_2(argv, message, capsys):
+    assert main(argv) == 2
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith('uwr_experiment: error: ')
+    assert message in lines[0]
+    assert captured.out == ''
+
+
+def test_unknown_choice_exits_2(capsys):
+    with pytest.raises(SystemExit) as raised:
+        main(['--controller', 'lqr'])
+    assert raised.value.code == 2
+    with pytest.raises(SystemExit):
+        main(['--scenario', 'ocean'])
+
+
+def test_unwritable_trace_is_refused_before_running(tmp_path, capsys):
+    target = tmp_path / 'missing' / 'run.csv'
+    assert main(['--trace', str(target)]) == 2
+    assert 'does not exist' in capsys.readouterr().err
+    assert not target.parent.exists()
+
+
+def test_installed_console_scripts_run(tmp_path):
+    done = subprocess.run([console_script('uwr_experiment'), '--json', '--duration', '1'],
+                          capture_output=True, text=True, timeout=60, check=True)
+    assert json.loads(done.stdout)['steps'] == 100
+    failed = subprocess.run([console_script('uwr_experiment'), '--h', '-1'],
+                            capture_output=True, text=True, timeout=60)
+    assert failed.returncode == 2 and 'Traceback' not in failed.stderr
+    study = subprocess.run([console_script('uwr_reproduce_paper'), '--out', str(tmp_path),
+                            '--no-plots', '--duration', '10'],
+                           capture_output=True, text=True, timeout=120, check=True)
+    assert '| RNPC paper bound, eq. 29 (Fig. 7) |' in study.stdout

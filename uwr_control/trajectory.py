@@ -1,0 +1,51 @@
+"""Reference paths: the paper's cosine path x_d(t) = A (1 - cos(2 pi t / T))."""
+
+from dataclasses import dataclass
+import math
+from typing import NamedTuple
+
+from uwr_control.errors import ConfigError
+from uwr_sim.parameters import check_ranges, setting
+
+__all__ = ['Reference', 'CosinePath']
+
+
+class Reference(NamedTuple):
+    """Desired position x_d [m], velocity xdot_d [m/s] and acceleration xddot_d [m/s^2]."""
+
+    x_d: float = 0.0
+    xdot_d: float = 0.0
+    xddot_d: float = 0.0
+
+
+@dataclass(frozen=True)
+class CosinePath:
+    """x_d = A (1 - cos(2 pi (t - start) / T)), at rest at 0 before start and after periods."""
+
+    amplitude: float = setting(0.25, 'path amplitude A [m]', -10.0, 10.0)
+    period: float = setting(10.0, 'path period T [s]', 1e-3, 1e6)
+    start_time: float = setting(0.0, 'time the path starts [s]; at rest at 0 before',
+                                -1e9, 1e9)
+    periods: int = setting(0, 'number of periods, then at rest at 0; 0 runs for ever',
+                           0, 1_000_000)
+
+    def __post_init__(self) -> None:
+        """Reject a value outside its range."""
+        check_ranges(self, ConfigError)
+
+    @property
+    def end_time(self) -> float:
+        """Time [s] after which the path holds at rest (inf when periods is 0)."""
+        if self.periods == 0:
+            return math.inf
+        return self.start_time + self.periods * self.period
+
+    def sample(self, t: float) -> Reference:
+        """Return x_d, xdot_d, xddot_d at time t [s]."""
+        if t < self.start_time or t > self.end_time:
+            return Reference()
+        omega = 2.0 * math.pi / self.period
+        phase = omega * (t - self.start_time)
+        a = self.amplitude
+        return Reference(a * (1.0 - math.cos(phase)), a * omega * math.sin(phase),
+                         a * omega * omega * math.cos(phase))

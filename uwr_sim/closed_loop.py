@@ -1,0 +1,167 @@
+"""The offline closed loop: plant, reference path and controller stepped at the control period.
+
+The ROS nodes run the same pieces (`make_plant`, `CosinePath`, `make_controller`) and the same
+timing (`sample_time`), so a lockstep ROS run reproduces this loop step for step.
+"""
+
+from dataclasses import dataclass, field
+import time as _time
+from typing import Dict, List
+
+from uwr_control.controllers import ControllerSettings, make_controller
+from uwr_control.metrics import tracking_metrics
+from uwr_control.model import NominalModel
+from uwr_control.trajectory import CosinePath
+from uwr_sim.errors import ParameterError
+from uwr_sim.parameters import (
+    MOTOR_SPEED_LIMIT,
+    VehicleParameters,
+    check_ranges,
+    require_positive,
+    setting,
+)
+from uwr_sim.plant import (
+    SCENARIOS,
+    THRUSTER_MODELS,
+    PlantState,
+    UWRPlant,
+    make_scenario,
+    make_thruster,
+)
+
+__all__ = ['TRACE_COLUMNS', 'PlantConfig', 'ExperimentConfig', 'ExperimentResult',
+           'make_plant', 'period_nanoseconds', 'sample_time', 'run_experiment']
+
+TRACE_COLUMNS = ('t', 'x', 'xdot', 'omega', 'thrust_force', 'x_d', 'xdot_d', 'xddot_d',
+                 'omega_ref', 'u', 'u_c', 'u_s', 's', 'bound', 'saturated')
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """Everything that defines the simulated plant, flat, in SI units."""
+
+    scenario: str = setting('paper', 'plant parameters: nominal | paper (eq. 29) | constant')
+    thruster_model: str = setting('velocity', 'thruster: velocity (eq. 3) | torque (eq. 2)')
+    thruster_tau: float = setting(0.05, 'T_v of eq. (3a) [s]; 0 is an ideal servo', 0.0, 10.0)
+    thruster_alpha: float = setting(0.1, 'alpha of eq. (2a) [1/rad]', 1e-9, 1e3)
+    substeps: int = setting(10, 'RK4 steps per control period', 1, 10_000)
+    initial_x: float = setting(0.0, 'initial position x [m]', -100.0, 100.0)
+    initial_xdot: float = setting(0.0, 'initial velocity xdot [m/s]', -10.0, 10.0)
+    initial_omega: float = setting(0.0, 'initial motor speed Omega [rad/s]',
+                                   -MOTOR_SPEED_LIMIT, MOTOR_SPEED_LIMIT)
+    mass_kg: float = setting(70.0, 'total mass M [kg] (scenario constant)', 1e-3, 1e6)
+    drag_coefficient: float = setting(14.0, 'drag C_D [N s^2/m^2] (scenario constant)',
+                                      0.0, 1e6)
+    thrust_forward: float = setting(0.00167, 'C_T forward [N/(rad/s)^2] (scenario constant)',
+                                    1e-9, 1.0)
+    thrust_backward: float = setting(0.00293, 'C_T backward [N/(rad/s)^2] '
+                                     '(scenario constant)', 1e-9, 1.0)
+
+    def __post_init__(self) -> None:
+        """Reject unknown names and values outside their ranges."""
+        check_ranges(self)
+        if self.scenario not in SCENARIOS:
+            raise ParameterError(f'scenario must be one of {", ".join(SCENARIOS)}, '
+                                 f'got {self.scenario!r}')
+        if self.thruster_model not in THRUSTER_MODELS:
+            raise ParameterError(f'thruster_model must be one of '
+                                 f'{", ".join(THRUSTER_MODELS)}, got {self.thruster_model!r}')
+
+    @property
+    def vehicle(self) -> VehicleParameters:
+        """The constant vehicle parameters (used by scenario constant)."""
+        return VehicleParameters(self.mass_kg, self.drag_coefficient, self.thrust_forward,
+                                 self.thrust_backward)
+
+    @property
+    def initial_state(self) -> PlantState:
+        """The initial state."""
+        return PlantState(self.initial_x, self.initial_xdot, self.initial_omega)
+
+
+def make_plant(config: PlantConfig, start_time: float = 0.0) -> UWRPlant:
+    """Build the plant a PlantConfig describes."""
+    return UWRPlant(make_scenario(config.scenario, config.vehicle),
+                    make_thruster(config.thruster_model, config.thruster_tau,
+                                  config.thruster_alpha),
+                    config.substeps, config.initial_state, start_time)
+
+
+def period_nanoseconds(control_period: float) -> int:
+    """Return the control period as whole nanoseconds (how ROS stamps carry it)."""
+    period = require_positive('control_period', control_period)
+    nanoseconds = round(period * 1e9)
+    if nanoseconds < 1000:
+        raise ParameterError(f'control_period must be >= 1 us, got {control_period!r}')
+    return nanoseconds
+
+
+def sample_time(step: int, period_ns: int) -> float:
+    """Return the time [s] of control step `step`, exact in integer nanoseconds."""
+    return step * period_ns * 1e-9
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """A complete offline run: plant, path, controller, duration and control period."""
+
+    plant: PlantConfig = PlantConfig()
+    path: CosinePath = CosinePath()
+    controller: ControllerSettings = ControllerSettings()
+    model: NominalModel = NominalModel()
+    duration: float = 20.0  # s
+    control_period: float = 0.01  # s
+
+    @property
+    def steps(self) -> int:
+        """Number of control steps: duration / control_period, which must be whole."""
+        require_positive('duration', self.duration)
+        period_ns = period_nanoseconds(self.control_period)
+        duration_ns = round(self.duration * 1e9)
+        if duration_ns % period_ns:
+            raise ParameterError(f'duration must be a whole number of control periods, got '
+                                 f'{self.duration!r} s for {self.control_period!r} s')
+        return duration_ns // period_ns
+
+
+@dataclass
+class ExperimentResult:
+    """The trace (one row a control step, TRACE_COLUMNS) and the metrics of a run."""
+
+    config: ExperimentConfig
+    trace: Dict[str, List[float]] = field(default_factory=dict)
+    metrics: dict = field(default_factory=dict)
+    wall_time: float = 0.0
+
+    def rows(self):
+        """Yield the trace row by row, in TRACE_COLUMNS order."""
+        return zip(*(self.trace[name] for name in TRACE_COLUMNS))
+
+
+def run_experiment(config: ExperimentConfig) -> ExperimentResult:
+    """Run the closed loop offline and return its trace and metrics."""
+    steps = config.steps
+    period_ns = period_nanoseconds(config.control_period)
+    period = period_ns * 1e-9
+    plant = make_plant(config.plant)
+    controller = make_controller(config.controller, config.model)
+    path = config.path
+    columns = {name: [] for name in TRACE_COLUMNS}
+    append = [columns[name].append for name in TRACE_COLUMNS]
+    errors = []
+    started = _time.perf_counter()
+    for step in range(steps):
+        t = sample_time(step, period_ns)
+        x, xdot, omega = plant.state
+        reference = path.sample(t)
+        output = controller.compute(t, x, xdot, reference)
+        row = (t, x, xdot, omega, plant.thrust_force(), reference[0], reference[1],
+               reference[2], output.omega_ref, output.u, output.u_c, output.u_s, output.s,
+               output.bound, output.saturated)
+        for add, value in zip(append, row):
+            add(value)
+        errors.append(x - reference[0])
+        plant.advance(output.omega_ref, period)
+    wall_time = _time.perf_counter() - started
+    metrics = tracking_metrics(errors, columns['omega_ref'], columns['saturated'])
+    return ExperimentResult(config, columns, metrics, wall_time)
