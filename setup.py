@@ -9,6 +9,9 @@ PACKAGE = 'uwr'
 CONSOLE_SCRIPTS = [
     'uwr_experiment = uwr_sim.experiment:main',
     'uwr_reproduce_paper = uwr_sim.study:main',
+    'uwr_sim_node = uwr_sim.sim_node:main',
+    'uwr_trajectory_node = uwr_control.trajectory_node:main',
+    'uwr_controller_node = uwr_control.controller_node:main',
 ]
 
 setup(

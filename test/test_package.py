@@ -38,7 +38,8 @@ def test_pure_logic_never_imports_rclpy():
     for package in PURE_PACKAGES:
         for folder, _, files in os.walk(os.path.join(REPO, package)):
             for name in files:
-                if name.endswith('.py') and not name.endswith('_node.py'):
+                is_ros_side = name.endswith('_node.py') or name.startswith('ros_')
+                if name.endswith('.py') and not is_ros_side:
                     path = os.path.join(folder, name)
                     modules = set(_imports(path))
                     assert not any(m.split('.')[0] == 'rclpy' for m in modules), path

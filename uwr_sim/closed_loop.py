@@ -28,9 +28,10 @@ from uwr_sim.plant import (
     make_scenario,
     make_thruster,
 )
+from uwr_sim.sensors import SensorNoise
 
 __all__ = ['TRACE_COLUMNS', 'PlantConfig', 'ExperimentConfig', 'ExperimentResult',
-           'make_plant', 'period_nanoseconds', 'sample_time', 'run_experiment']
+           'make_plant', 'make_sensor', 'period_nanoseconds', 'sample_time', 'run_experiment']
 
 TRACE_COLUMNS = ('t', 'x', 'xdot', 'omega', 'thrust_force', 'x_d', 'xdot_d', 'xddot_d',
                  'omega_ref', 'u', 'u_c', 'u_s', 's', 'bound', 'saturated')
@@ -56,6 +57,10 @@ class PlantConfig:
                                     1e-9, 1.0)
     thrust_backward: float = setting(0.00293, 'C_T backward [N/(rad/s)^2] '
                                      '(scenario constant)', 1e-9, 1.0)
+    noise_std_x: float = setting(0.0, 'std of the position measurement noise [m]', 0.0, 1.0)
+    noise_std_xdot: float = setting(0.0, 'std of the velocity measurement noise [m/s]',
+                                    0.0, 1.0)
+    noise_seed: int = setting(0, 'seed of the measurement noise', 0, 2 ** 31 - 1)
 
     def __post_init__(self) -> None:
         """Reject unknown names and values outside their ranges."""
@@ -85,6 +90,11 @@ def make_plant(config: PlantConfig, start_time: float = 0.0) -> UWRPlant:
                     make_thruster(config.thruster_model, config.thruster_tau,
                                   config.thruster_alpha),
                     config.substeps, config.initial_state, start_time)
+
+
+def make_sensor(config: PlantConfig) -> SensorNoise:
+    """Build the measurement model a PlantConfig describes."""
+    return SensorNoise(config.noise_std_x, config.noise_std_xdot, config.noise_seed)
 
 
 def period_nanoseconds(control_period: float) -> int:
@@ -144,6 +154,7 @@ def run_experiment(config: ExperimentConfig) -> ExperimentResult:
     period_ns = period_nanoseconds(config.control_period)
     period = period_ns * 1e-9
     plant = make_plant(config.plant)
+    sensor = make_sensor(config.plant)
     controller = make_controller(config.controller, config.model)
     path = config.path
     columns = {name: [] for name in TRACE_COLUMNS}
@@ -152,15 +163,16 @@ def run_experiment(config: ExperimentConfig) -> ExperimentResult:
     started = _time.perf_counter()
     for step in range(steps):
         t = sample_time(step, period_ns)
-        x, xdot, omega = plant.state
+        true_x, true_xdot, omega = plant.state
+        x, xdot = sensor.measure(true_x, true_xdot)
         reference = path.sample(t)
         output = controller.compute(t, x, xdot, reference)
-        row = (t, x, xdot, omega, plant.thrust_force(), reference[0], reference[1],
+        row = (t, true_x, true_xdot, omega, plant.thrust_force(), reference[0], reference[1],
                reference[2], output.omega_ref, output.u, output.u_c, output.u_s, output.s,
                output.bound, output.saturated)
         for add, value in zip(append, row):
             add(value)
-        errors.append(x - reference[0])
+        errors.append(true_x - reference[0])
         plant.advance(output.omega_ref, period)
     wall_time = _time.perf_counter() - started
     metrics = tracking_metrics(errors, columns['omega_ref'], columns['saturated'])

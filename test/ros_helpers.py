@@ -1,0 +1,113 @@
+"""Helpers for tests over real rclpy and DDS: isolated contexts, spinning, collecting."""
+
+import itertools
+import os
+import threading
+import time
+
+import rclpy
+from rclpy.context import Context
+from rclpy.node import Node
+
+from uwr_msgs_json import contract
+from uwr_msgs_json.codec import decode_command, decode_state
+from uwr_msgs_json.ros_support import qos_profile
+
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+
+# Each test process takes a block of domain ids of its own; each use takes the next one.
+_DOMAINS = itertools.count(20 + (os.getpid() % 8) * 10)
+
+
+def next_domain_id() -> int:
+    """A ROS domain id no other test in this run uses."""
+    return next(_DOMAINS) % 230 + 1
+
+
+class RosContext:
+    """An rclpy Context on a domain of its own, shut down by close()."""
+
+    def __init__(self) -> None:
+        """Initialise rclpy in a new context."""
+        self.domain_id = next_domain_id()
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=self.domain_id)
+
+    def close(self) -> None:
+        """Shut the context down."""
+        rclpy.try_shutdown(context=self.context)
+
+
+class SpinningExecutor:
+    """An executor spinning in a thread of its own until stop()."""
+
+    def __init__(self, executor) -> None:
+        """Start spinning executor."""
+        self.executor = executor
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        try:
+            self.executor.spin()
+        except Exception:  # noqa: BLE001 (the context shut down under it)
+            pass
+
+    def wait_for(self, predicate, timeout: float) -> bool:
+        """Wait until predicate() holds or timeout [s] passes; return whether it holds."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return True
+            time.sleep(0.005)
+        return predicate()
+
+    def stop(self) -> None:
+        """Shut the executor down and join its thread."""
+        self.executor.shutdown(timeout_sec=5.0)
+        self._thread.join(timeout=5.0)
+
+
+def spin_until(executor, predicate, timeout: float) -> bool:
+    """Spin executor in a thread until predicate() holds or timeout [s] passes."""
+    spinner = SpinningExecutor(executor)
+    try:
+        return spinner.wait_for(predicate, timeout)
+    finally:
+        spinner.stop()
+
+
+class LoopProbe(Node):
+    """Collects every /uwr/state and /uwr/thruster/command by stamp."""
+
+    def __init__(self, context: Context) -> None:
+        """Subscribe to state and command with the contract's QoS."""
+        super().__init__('uwr_test_probe', context=context)
+        self.states = {}
+        self.commands = {}
+        self.watchdog_commands = []
+        self.create_subscription(type(_odometry()), contract.STATE.name, self._on_state,
+                                 qos_profile(contract.STATE))
+        self.create_subscription(type(_joint_state()), contract.COMMAND.name,
+                                 self._on_command, qos_profile(contract.COMMAND))
+
+    def _on_state(self, message) -> None:
+        sample = decode_state(message)
+        self.states.setdefault(sample.stamp_ns, sample)
+
+    def _on_command(self, message) -> None:
+        sample = decode_command(message)
+        if message.header.frame_id == contract.WATCHDOG_FRAME_ID:
+            self.watchdog_commands.append((time.monotonic(), sample))
+        else:
+            self.commands.setdefault(sample.stamp_ns, sample)
+
+
+def _odometry():
+    from nav_msgs.msg import Odometry
+    return Odometry()
+
+
+def _joint_state():
+    from sensor_msgs.msg import JointState
+    return JointState()

@@ -1,0 +1,63 @@
+"""The three nodes on one executor over real DDS: lockstep equals the offline loop."""
+
+import pytest
+from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from ros_helpers import LoopProbe, RosContext, spin_until
+
+from uwr_control.controller_node import ControllerNode
+from uwr_control.controllers import ControllerSettings
+from uwr_control.trajectory_node import TrajectoryNode
+from uwr_sim.closed_loop import ExperimentConfig, PlantConfig, run_experiment
+from uwr_sim.sim_node import SimNode
+
+pytestmark = pytest.mark.ros
+
+SIM_TIME = [Parameter('use_sim_time', value=True)]
+
+
+def build_loop(context, duration, controller='rnpc', extra_sim=(), extra_controller=()):
+    """Sim, trajectory, controller and a probe; the sim waits for all of them."""
+    probe = LoopProbe(context)
+    sim = SimNode(context=context, parameter_overrides=[
+        Parameter('duration', value=duration), Parameter('min_state_subscribers', value=2),
+        Parameter('min_clock_subscribers', value=3), *extra_sim])
+    trajectory = TrajectoryNode(context=context, parameter_overrides=SIM_TIME)
+    control = ControllerNode(context=context, parameter_overrides=[
+        *SIM_TIME, Parameter('controller', value=controller), *extra_controller])
+    return probe, sim, trajectory, control
+
+
+@pytest.mark.parametrize('executor_type, controller, duration', [
+    (SingleThreadedExecutor, 'rnpc', 3.0),
+    (SingleThreadedExecutor, 'pi', 3.0),
+    # rclpy's MultiThreadedExecutor costs ~0.1 s a step here (see README): a shorter run.
+    (MultiThreadedExecutor, 'rnpc', 0.5),
+])
+def test_lockstep_equals_offline_step_for_step(executor_type, controller, duration):
+    ros = RosContext()
+    nodes = build_loop(ros.context, duration, controller)
+    probe, sim = nodes[0], nodes[1]
+    offline = run_experiment(ExperimentConfig(
+        plant=PlantConfig(), controller=ControllerSettings(controller=controller),
+        duration=duration)).trace
+    steps = len(offline['t'])
+    executor = executor_type(context=ros.context)
+    try:
+        for node in nodes:
+            executor.add_node(node)
+        assert spin_until(executor, lambda: sim.finished and len(probe.commands) == steps,
+                          timeout=120.0), f'lockstep stopped at step {sim.step}'
+    finally:
+        for node in nodes:
+            node.destroy_node()
+        ros.close()
+    assert sim.step == steps
+    stamps = sorted(probe.commands)
+    assert len(stamps) == steps
+    for k, stamp in enumerate(stamps):
+        assert stamp == k * 10_000_000
+        state = probe.states[stamp]
+        assert abs(state.x - offline['x'][k]) <= 1e-9
+        assert abs(state.xdot - offline['xdot'][k]) <= 1e-9
+        assert abs(probe.commands[stamp].omega_ref - offline['omega_ref'][k]) <= 1e-9

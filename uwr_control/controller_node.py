@@ -1,0 +1,204 @@
+"""uwr_controller_node: RNPC (or NPC, SMC, PI) from /uwr/state and /uwr/reference to commands."""
+
+import collections
+import time
+from typing import Optional
+
+from diagnostic_msgs.msg import DiagnosticArray
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from trajectory_msgs.msg import JointTrajectory
+
+from uwr_control.controllers import ControllerSettings, make_controller
+from uwr_control.model import NominalModel
+from uwr_control.reference_buffer import ReferenceBuffer
+from uwr_msgs_json import contract
+from uwr_msgs_json.codec import StateSample, decode_reference, decode_state, encode_command
+from uwr_msgs_json.errors import ContractError
+from uwr_msgs_json.ros_support import (
+    SerializedNode,
+    SetParametersResult,
+    declare_parameter,
+    declare_settings,
+    diagnostic_array,
+    parameter_values,
+    run_node,
+    serialized,
+    settings_from_node,
+)
+from uwr_msgs_json.status import encode_status
+from uwr_sim.parameters import INPUT_LIMIT, VehicleParameters
+
+__all__ = ['ControllerNode', 'main']
+
+#: Nominal-model parameters: name -> (VehicleParameters field, description, low, high).
+MODEL_PARAMETERS = {
+    'model_mass_kg': ('mass_kg', 'estimated total mass M_hat [kg]', 1e-3, 1e6),
+    'model_drag_coefficient': ('drag_coefficient', 'estimated drag C_D_hat [N s^2/m^2]',
+                               0.0, 1e6),
+    'model_thrust_forward': ('thrust_coefficient_forward',
+                             'estimated forward C_T_hat [N/(rad/s)^2]', 1e-9, 1.0),
+    'model_thrust_backward': ('thrust_coefficient_backward',
+                              'estimated backward C_T_hat [N/(rad/s)^2]', 1e-9, 1.0),
+}
+
+
+class ControllerNode(SerializedNode):
+    """One command per state sample, with the reference for the sample's stamp.
+
+    A state with no reference yet waits for it; a state older than state_timeout, or none
+    for state_timeout of wall time, gives zero commands (frame_id 'watchdog') and ERROR.
+    """
+
+    def __init__(self, **kwargs) -> None:
+        """Declare parameters, build the controller once, wire topics and the watchdog."""
+        super().__init__('uwr_controller_node', **kwargs)
+        declare_settings(self, ControllerSettings)
+        nominal = VehicleParameters()
+        for name, (field, description, low, high) in MODEL_PARAMETERS.items():
+            declare_parameter(self, name, float(getattr(nominal, field)), description, low,
+                              high)
+        declare_parameter(self, 'input_limit', INPUT_LIMIT,
+                          'limit of |Omega|Omega|| [rad^2/s^2]', 1.0, INPUT_LIMIT)
+        declare_parameter(self, 'state_timeout', 0.1,
+                          'a state older than this [s], or none for this long, gives 0',
+                          1e-3, 3600.0)
+        declare_parameter(self, 'watchdog_period', 0.01, 'watchdog check period [s]',
+                          1e-3, 10.0, read_only=True)
+        self.controller = self._build()
+        self._next_controller = None
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        self.references = ReferenceBuffer()
+        self.counts = collections.Counter()
+        self._pending: Optional[StateSample] = None
+        self._last_stamp_ns: Optional[int] = None
+        self._last_command: Optional[JointState] = None
+        self._last_state_wall: Optional[float] = None
+        self.tripped = False
+        self._command_pub = self.publisher(JointState, contract.COMMAND)
+        self._status_pub = self.publisher(String, contract.CONTROLLER_STATUS)
+        self._diagnostics_pub = self.publisher(DiagnosticArray, contract.DIAGNOSTICS)
+        self.subscribe(Odometry, contract.STATE, self._on_state)
+        self.subscribe(JointTrajectory, contract.REFERENCE, self._on_reference)
+        self.every(self.get_parameter('watchdog_period').value, self._watchdog, steady=True)
+        self.every(1.0, self._report, steady=True)
+
+    # configuration -------------------------------------------------------------------
+    def _build(self, changes=()):
+        settings = settings_from_node(self, ControllerSettings, changes=changes)
+        values = parameter_values(self, [*MODEL_PARAMETERS, 'input_limit'], changes)
+        vehicle = VehicleParameters(**{MODEL_PARAMETERS[name][0]: values[name]
+                                       for name in MODEL_PARAMETERS})
+        return make_controller(settings, NominalModel(vehicle, values['input_limit']))
+
+    def _on_set_parameters(self, changes) -> SetParametersResult:
+        try:
+            candidate = self._build(changes)
+        except ValueError as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        self._next_controller = candidate
+        return SetParametersResult(successful=True)
+
+    # inputs --------------------------------------------------------------------------
+    @serialized
+    def _on_state(self, message: Odometry) -> None:
+        try:
+            sample = decode_state(message)
+        except ContractError as error:
+            self._refuse('rejected_states', f'state refused: {error}')
+            return
+        if sample.stamp_ns == self._last_stamp_ns and self._last_command is not None:
+            self.counts['duplicate_states'] += 1  # a lockstep resend: answer it again
+            self._command_pub.publish(self._last_command)
+            return
+        if self._last_stamp_ns is not None and sample.stamp_ns < self._last_stamp_ns:
+            self._refuse('out_of_order_states', 'state older than the last one: dropped')
+            return
+        age = self.get_clock().now().nanoseconds - sample.stamp_ns
+        if age > self.get_parameter('state_timeout').value * 1e9:
+            self._refuse('stale_states', f'state {age * 1e-9:.3f} s old: dropped')
+            return
+        self._last_state_wall = time.monotonic()
+        self._pending = sample
+        self._try_answer()
+
+    @serialized
+    def _on_reference(self, message: JointTrajectory) -> None:
+        try:
+            self.references.add(decode_reference(message))
+        except ContractError as error:
+            self._refuse('rejected_references', f'reference refused: {error}')
+            return
+        self._try_answer()
+
+    def _refuse(self, counter: str, text: str) -> None:
+        self.counts[counter] += 1
+        self.get_logger().warning(text, throttle_duration_sec=1.0)
+
+    # control -------------------------------------------------------------------------
+    def _try_answer(self) -> None:
+        sample = self._pending
+        if sample is None:
+            return
+        reference = self.references.lookup(sample.stamp_ns)
+        if reference is None:
+            self.counts['waits_for_reference'] += 1
+            return
+        self._pending = None
+        if self._next_controller is not None:
+            self.controller, self._next_controller = self._next_controller, None
+        if (self._last_stamp_ns is not None and sample.stamp_ns - self._last_stamp_ns
+                > self.get_parameter('state_timeout').value * 1e9):
+            self.controller.reset()  # a gap in the data: integrators start afresh
+        started = time.perf_counter()
+        output = self.controller.compute(sample.stamp_ns * 1e-9, sample.x, sample.xdot,
+                                         reference)
+        elapsed = time.perf_counter() - started
+        command = encode_command(sample.stamp_ns, output.omega_ref)
+        self._command_pub.publish(command)
+        self._last_command = command
+        self._last_stamp_ns = sample.stamp_ns
+        self.counts['commands'] += 1
+        if self.tripped:
+            self.tripped = False
+            self.get_logger().info('states are back: control resumed')
+        self._status_pub.publish(String(data=encode_status(
+            stamp_ns=sample.stamp_ns, controller=self.controller.name,
+            e=sample.x - reference.x_d, edot=sample.xdot - reference.xdot_d,
+            omega_ref=output.omega_ref, u=output.u, u_c=output.u_c, u_s=output.u_s,
+            s=output.s, bound=output.bound, saturated=output.saturated, x_d=reference.x_d,
+            xdot_d=reference.xdot_d, xddot_d=reference.xddot_d, compute_time_s=elapsed)))
+
+    @serialized
+    def _watchdog(self) -> None:
+        timeout = self.get_parameter('state_timeout').value
+        last = self._last_state_wall
+        if last is not None and time.monotonic() - last <= timeout:
+            return
+        if not self.tripped:
+            self.tripped = True
+            self.get_logger().error('no fresh state: commanding 0')
+        command = encode_command(max(0, self.get_clock().now().nanoseconds), 0.0)
+        command.header.frame_id = contract.WATCHDOG_FRAME_ID
+        self._command_pub.publish(command)
+        self.counts['watchdog_commands'] += 1
+
+    @serialized
+    def _report(self) -> None:
+        rejected = sum(value for key, value in self.counts.items()
+                       if key.startswith(('rejected', 'stale', 'out_of_order')))
+        if self.tripped:
+            level, message = 'ERROR', 'no fresh state: commanding 0'
+        elif rejected:
+            level, message = 'WARN', f'{self.controller.name}: {rejected} inputs refused'
+        else:
+            level, message = 'OK', f'{self.controller.name}: running'
+        self._diagnostics_pub.publish(diagnostic_array(
+            self, 'uwr_controller_node: control', level, message, dict(self.counts)))
+
+
+def main(args=None) -> int:
+    """Run uwr_controller_node."""
+    return run_node(ControllerNode, args)

@@ -1,0 +1,98 @@
+"""uwr_trajectory_node: publishes the cosine reference path on /uwr/reference."""
+
+import collections
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rosgraph_msgs.msg import Clock as ClockMessage
+from trajectory_msgs.msg import JointTrajectory
+
+from uwr_control.trajectory import CosinePath
+from uwr_msgs_json import contract
+from uwr_msgs_json.codec import encode_reference, time_to_ns
+from uwr_msgs_json.ros_support import (
+    SerializedNode,
+    declare_parameter,
+    declare_settings,
+    diagnostic_array,
+    run_node,
+    serialized,
+    settings_from_node,
+)
+from uwr_sim.closed_loop import period_nanoseconds
+
+__all__ = ['TrajectoryNode', 'main']
+
+
+
+class TrajectoryNode(SerializedNode):
+    """One reference per /clock step under sim time, else one per 1/rate_hz of ROS time.
+
+    Each message holds preview_points points spaced preview_step apart, the first at its
+    stamp; the path's own time is the ROS time minus time_origin.
+    """
+
+    def __init__(self, **kwargs) -> None:
+        """Declare parameters, build the path once, publish on clock steps or a timer."""
+        super().__init__('uwr_trajectory_node', **kwargs)
+        declare_settings(self, CosinePath, read_only=True)
+        declare_parameter(self, 'rate_hz', 100.0, 'publishing rate without sim time [Hz]',
+                          0.1, 10_000.0, read_only=True)
+        declare_parameter(self, 'preview_points', 10,
+                          'points per message (the first at the stamp)', 1, 10_000,
+                          read_only=True)
+        declare_parameter(self, 'preview_step', 0.01, 'time between points [s]', 1e-4, 10.0,
+                          read_only=True)
+        declare_parameter(self, 'time_origin', -1.0,
+                          'ROS time [s] where path time is 0; < 0: the node start time',
+                          -1.0, 1e10, read_only=True)
+        self.path = settings_from_node(self, CosinePath)
+        self.step_ns = period_nanoseconds(self.get_parameter('preview_step').value)
+        count = self.get_parameter('preview_points').value
+        self.offsets_ns = [j * self.step_ns for j in range(count)]
+        origin = self.get_parameter('time_origin').value
+        self.origin_ns = (self.get_clock().now().nanoseconds if origin < 0
+                          else round(origin * 1e9))
+        self.counts = collections.Counter()
+        self._last_stamp_ns = None
+        self._publisher = self.publisher(JointTrajectory, contract.REFERENCE)
+        self._diagnostics_pub = self.publisher(DiagnosticArray, contract.DIAGNOSTICS)
+        if self.get_parameter('use_sim_time').value:
+            self.subscribe(ClockMessage, contract.CLOCK, self._on_clock)
+        else:
+            self.every(1.0 / self.get_parameter('rate_hz').value, self._on_timer)
+        self.every(1.0, self._report, steady=True)
+
+    def reference_message(self, stamp_ns: int) -> JointTrajectory:
+        """The reference message for stamp_ns [ns of ROS time]."""
+        points = [self.path.sample((stamp_ns + offset - self.origin_ns) * 1e-9)
+                  for offset in self.offsets_ns]
+        return encode_reference(stamp_ns, self.offsets_ns, points)
+
+    def _publish(self, stamp_ns: int) -> None:
+        if stamp_ns == self._last_stamp_ns:
+            return  # a republished clock step: its reference is out already
+        if self._last_stamp_ns is not None and stamp_ns < self._last_stamp_ns:
+            self.counts['clock_jumps_back'] += 1
+            self.get_logger().warning('time went backwards: restarting the reference stream')
+        self._last_stamp_ns = stamp_ns
+        self._publisher.publish(self.reference_message(stamp_ns))
+        self.counts['references'] += 1
+
+    @serialized
+    def _on_clock(self, message: ClockMessage) -> None:
+        self._publish(time_to_ns(message.clock))
+
+    @serialized
+    def _on_timer(self) -> None:
+        self._publish(self.get_clock().now().nanoseconds)
+
+    @serialized
+    def _report(self) -> None:
+        self._diagnostics_pub.publish(diagnostic_array(
+            self, 'uwr_trajectory_node: reference', 'OK',
+            f'{self.counts["references"]} references', dict(self.counts)))
+
+
+def main(args=None) -> int:
+    """Run uwr_trajectory_node."""
+    return run_node(TrajectoryNode, args)

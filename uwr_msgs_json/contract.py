@@ -1,0 +1,79 @@
+"""The uwr topic contract, once: names, message types, QoS, units, frames and value limits.
+
+Pure data: no rclpy. The nodes turn `QosSpec` into an rclpy QoSProfile (`uwr_msgs_json.ros_qos`).
+"""
+
+from dataclasses import dataclass
+from typing import Dict
+
+__all__ = ['QosSpec', 'TopicSpec', 'TOPICS', 'STATE', 'THRUSTER_STATE', 'REFERENCE', 'COMMAND',
+           'CONTROLLER_STATUS', 'DIAGNOSTICS', 'CLOCK', 'THRUSTER_JOINT', 'REFERENCE_JOINT',
+           'STATE_FRAME_ID', 'BODY_FRAME_ID', 'WATCHDOG_FRAME_ID', 'LIMITS']
+
+
+@dataclass(frozen=True)
+class QosSpec:
+    """A QoS profile as plain data (history is always keep-last)."""
+
+    depth: int = 10
+    reliable: bool = True
+    transient_local: bool = False
+
+
+@dataclass(frozen=True)
+class TopicSpec:
+    """One topic: its name, ROS type, QoS and what its fields mean."""
+
+    name: str
+    type_name: str  # package/msg/Type
+    qos: QosSpec
+    meaning: str
+
+
+STATE = TopicSpec(
+    '/uwr/state', 'nav_msgs/msg/Odometry', QosSpec(depth=100),
+    'pose.pose.position.x = x [m] along the wall path, twist.twist.linear.x = xdot [m/s]; '
+    'header.stamp = sample time; frame_id odom, child_frame_id base_link')
+THRUSTER_STATE = TopicSpec(
+    '/uwr/thruster/state', 'sensor_msgs/msg/JointState', QosSpec(depth=100),
+    'name [main_thruster], velocity = motor speed Omega [rad/s], effort = thrust F_T [N]')
+REFERENCE = TopicSpec(
+    '/uwr/reference', 'trajectory_msgs/msg/JointTrajectory',
+    QosSpec(depth=20, transient_local=True),
+    'joint_names [x]; point j holds x_d [m], xdot_d [m/s], xddot_d [m/s^2] for '
+    'header.stamp + time_from_start; point 0 is at header.stamp, later points preview')
+COMMAND = TopicSpec(
+    '/uwr/thruster/command', 'sensor_msgs/msg/JointState', QosSpec(depth=100),
+    'name [main_thruster], velocity = Omega_ref [rad/s]; header.stamp = stamp of the '
+    "state sample it answers (watchdog zero commands: the node's current time)")
+CONTROLLER_STATUS = TopicSpec(
+    '/uwr/controller/status', 'std_msgs/msg/String', QosSpec(depth=100),
+    'JSON document uwr.controller_status (see uwr_msgs_json.status)')
+DIAGNOSTICS = TopicSpec(
+    '/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', QosSpec(depth=10),
+    'one DiagnosticStatus per node, about once a second')
+CLOCK = TopicSpec(
+    '/clock', 'rosgraph_msgs/msg/Clock', QosSpec(depth=100),
+    'simulated time, from uwr_sim_node in lockstep mode')
+
+TOPICS: Dict[str, TopicSpec] = {spec.name: spec for spec in (
+    STATE, THRUSTER_STATE, REFERENCE, COMMAND, CONTROLLER_STATUS, DIAGNOSTICS, CLOCK)}
+
+THRUSTER_JOINT = 'main_thruster'
+REFERENCE_JOINT = 'x'
+STATE_FRAME_ID = 'odom'
+BODY_FRAME_ID = 'base_link'
+#: header.frame_id of the controller's watchdog zero commands, which answer no state sample.
+WATCHDOG_FRAME_ID = 'watchdog'
+
+#: Largest magnitude accepted on receipt for each field (beyond it a message is refused).
+LIMITS = {
+    'x': 100.0,  # m: far beyond the 7.62 m pool
+    'xdot': 10.0,  # m/s
+    'omega': 210.0,  # rad/s: the motor limit
+    'thrust_force': 1000.0,  # N
+    'x_d': 100.0,  # m
+    'xdot_d': 10.0,  # m/s
+    'xddot_d': 100.0,  # m/s^2
+    'omega_ref': 210.0,  # rad/s
+}

@@ -1,0 +1,165 @@
+"""rclpy plumbing shared by the uwr nodes: QoS, parameters from settings dataclasses,
+diagnostics, and a main that exits 0 on SIGINT/SIGTERM. The only rclpy-importing module here.
+"""
+
+import dataclasses
+import functools
+import sys
+import threading
+from typing import Callable, Dict, Iterable, Optional, Sequence
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+import rclpy
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from uwr_msgs_json.contract import QosSpec, TopicSpec
+
+__all__ = ['serialized', 'SerializedNode', 'qos_profile', 'declare_settings',
+           'declare_parameter', 'settings_from_node', 'parameter_values', 'diagnostic_array',
+           'LEVELS', 'run_node', 'SetParametersResult']
+
+LEVELS = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
+          'ERROR': DiagnosticStatus.ERROR, 'STALE': DiagnosticStatus.STALE}
+
+
+class SerializedNode(Node):
+    """A Node whose @serialized callbacks never run at the same time, whatever the executor.
+
+    Each callback gets a callback group of its own, so a multi-threaded executor never finds
+    a ready entity behind a busy group (rclpy then skips it until the next wake-up); the
+    node's lock keeps its state consistent instead.
+    """
+
+    def __init__(self, *args, **kwargs) -> None:
+        """Create the node and its callback lock."""
+        self.callback_lock = threading.RLock()
+        super().__init__(*args, **kwargs)
+
+    def publisher(self, message_type: type, topic: TopicSpec):
+        """A publisher on a contract topic, with its QoS."""
+        return self.create_publisher(message_type, topic.name, qos_profile(topic))
+
+    def subscribe(self, message_type: type, topic: TopicSpec, callback: Callable):
+        """A subscription to a contract topic, with its QoS and a callback group of its own."""
+        return self.create_subscription(message_type, topic.name, callback, qos_profile(topic),
+                                        callback_group=MutuallyExclusiveCallbackGroup())
+
+    def every(self, period: float, callback: Callable, steady: bool = False):
+        """A timer of its own callback group, on the ROS clock or (steady) on wall time."""
+        return self.create_timer(period, callback, callback_group=MutuallyExclusiveCallbackGroup(),
+                                 clock=Clock(clock_type=ClockType.STEADY_TIME) if steady else None)
+
+
+def serialized(method):
+    """Run a SerializedNode callback under the node's callback lock."""
+    @functools.wraps(method)
+    def wrapper(self, *args):
+        with self.callback_lock:
+            return method(self, *args)
+    return wrapper
+
+
+def qos_profile(spec) -> QoSProfile:
+    """The rclpy QoSProfile of a contract QosSpec (or of a TopicSpec's)."""
+    if isinstance(spec, TopicSpec):
+        spec = spec.qos
+    assert isinstance(spec, QosSpec)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=spec.depth,
+        reliability=ReliabilityPolicy.RELIABLE if spec.reliable
+        else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if spec.transient_local
+        else DurabilityPolicy.VOLATILE)
+
+
+def declare_parameter(node: Node, name: str, default, description: str,
+                      low=None, high=None, read_only: bool = False) -> None:
+    """Declare one parameter with its description and, for numbers, its inclusive range."""
+    descriptor = ParameterDescriptor(name=name, description=description, read_only=read_only)
+    if isinstance(default, bool) or isinstance(default, str):
+        pass
+    elif isinstance(default, int):
+        descriptor.integer_range = [IntegerRange(
+            from_value=int(low if low is not None else -2 ** 62),
+            to_value=int(high if high is not None else 2 ** 62), step=1)]
+    elif isinstance(default, float):
+        descriptor.floating_point_range = [FloatingPointRange(
+            from_value=float(low if low is not None else -1e300),
+            to_value=float(high if high is not None else 1e300), step=0.0)]
+    node.declare_parameter(name, default, descriptor)
+
+
+def declare_settings(node: Node, settings_type: type, prefix: str = '',
+                     skip: Sequence[str] = (), read_only: bool = False,
+                     defaults: Optional[Dict[str, object]] = None) -> None:
+    """Declare a parameter per field of a settings dataclass, from its metadata."""
+    defaults = defaults or {}
+    for spec in dataclasses.fields(settings_type):
+        if spec.name in skip:
+            continue
+        low, high = spec.metadata.get('range', (None, None))
+        default = defaults.get(spec.name, spec.default)
+        if spec.type is float:
+            default = float(default)
+        declare_parameter(node, prefix + spec.name, default,
+                          spec.metadata.get('description', ''), low, high, read_only)
+
+
+def parameter_values(node: Node, names: Iterable[str],
+                     changes: Sequence = ()) -> Dict[str, object]:
+    """Current values of names, with pending changes (rclpy Parameters) applied."""
+    values = {name: node.get_parameter(name).value for name in names}
+    values.update({change.name: change.value for change in changes if change.name in values})
+    return values
+
+
+def settings_from_node(node: Node, settings_type: type, prefix: str = '',
+                       changes: Sequence = (), **overrides):
+    """Build settings_type from the node's parameters (plus pending changes)."""
+    names = [prefix + spec.name for spec in dataclasses.fields(settings_type)
+             if node.has_parameter(prefix + spec.name)]
+    values = parameter_values(node, names, changes)
+    kwargs = {name[len(prefix):]: value for name, value in values.items()}
+    kwargs.update(overrides)
+    return settings_type(**kwargs)
+
+
+def diagnostic_array(node: Node, name: str, level: str, message: str,
+                     values: Dict[str, object]) -> DiagnosticArray:
+    """One DiagnosticStatus for this node, stamped with its clock."""
+    status = DiagnosticStatus(level=LEVELS[level], name=name, message=message,
+                              hardware_id=node.get_name())
+    status.values = [KeyValue(key=key, value=str(value)) for key, value in values.items()]
+    array = DiagnosticArray()
+    array.header.stamp = node.get_clock().now().to_msg()
+    array.status = [status]
+    return array
+
+
+def run_node(build: Callable[[], Node], args: Optional[Sequence[str]] = None) -> int:
+    """rclpy.init, build the node, spin; 0 on SIGINT/SIGTERM, 2 with one line on bad config."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = build()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as error:
+        print(f'error: {error}', file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

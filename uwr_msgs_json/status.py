@@ -1,0 +1,79 @@
+"""The JSON document on /uwr/controller/status: schema, encoder and strict decoder."""
+
+import json
+import math
+from typing import Any, Dict
+
+from uwr_msgs_json.errors import ContractError
+
+__all__ = ['SCHEMA', 'VERSION', 'FIELDS', 'encode_status', 'decode_status']
+
+SCHEMA = 'uwr.controller_status'
+VERSION = 1
+
+#: Every field and its type; numbers in SI units (u-like fields in rad^2/s^2).
+FIELDS: Dict[str, type] = {
+    'schema': str,
+    'version': int,
+    'stamp_ns': int,  # stamp of the state sample answered
+    'controller': str,  # rnpc | npc | smc | pi
+    'e': float,  # x - x_d [m]
+    'edot': float,  # xdot - xdot_d [m/s]
+    'omega_ref': float,  # command [rad/s]
+    'u': float,  # Omega_ref|Omega_ref| [rad^2/s^2]
+    'u_c': float,
+    'u_s': float,
+    's': float,
+    'bound': float,
+    'saturated': bool,
+    'x_d': float,  # the reference used [m]
+    'xdot_d': float,  # [m/s]
+    'xddot_d': float,  # [m/s^2]
+    'compute_time_s': float,  # wall time of the control law [s]
+}
+
+
+def _check(document: Dict[str, Any]) -> Dict[str, Any]:
+    missing = sorted(set(FIELDS) - set(document))
+    extra = sorted(set(document) - set(FIELDS))
+    if missing:
+        raise ContractError(f'controller status: missing fields {missing}')
+    if extra:
+        raise ContractError(f'controller status: unknown fields {extra}')
+    for name, kind in FIELDS.items():
+        value = document[name]
+        if kind is float:
+            ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+            if ok and not math.isfinite(value):
+                raise ContractError(f'controller status: {name} must be finite')
+        elif kind is int:
+            ok = isinstance(value, int) and not isinstance(value, bool)
+        else:
+            ok = isinstance(value, kind)
+        if not ok:
+            raise ContractError(f'controller status: {name} must be {kind.__name__}, '
+                                f'got {type(value).__name__}')
+    if document['schema'] != SCHEMA:
+        raise ContractError(f'controller status: schema must be {SCHEMA!r}, '
+                            f'got {document["schema"]!r}')
+    if document['version'] != VERSION:
+        raise ContractError(f'controller status: version must be {VERSION}, '
+                            f'got {document["version"]!r}')
+    return document
+
+
+def encode_status(**fields: Any) -> str:
+    """Return the status JSON (sorted keys); schema and version are added here."""
+    document = {'schema': SCHEMA, 'version': VERSION, **fields}
+    return json.dumps(_check(document), sort_keys=True, allow_nan=False)
+
+
+def decode_status(text: str) -> Dict[str, Any]:
+    """Parse and validate a status JSON document."""
+    try:
+        document = json.loads(text)
+    except json.JSONDecodeError as error:
+        raise ContractError(f'controller status: not JSON: {error}') from None
+    if not isinstance(document, dict):
+        raise ContractError('controller status: must be a JSON object')
+    return _check(document)

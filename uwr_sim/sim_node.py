@@ -1,0 +1,213 @@
+"""uwr_sim_node: the simulated UWR on ROS 2, in lockstep or real time (same plant code)."""
+
+import collections
+import time
+from typing import Optional
+
+from diagnostic_msgs.msg import DiagnosticArray
+from nav_msgs.msg import Odometry
+from rosgraph_msgs.msg import Clock as ClockMessage
+from sensor_msgs.msg import JointState
+
+from uwr_msgs_json import contract
+from uwr_msgs_json.codec import decode_command, encode_clock, encode_state, encode_thruster_state
+from uwr_msgs_json.errors import ContractError
+from uwr_msgs_json.ros_support import (
+    SerializedNode,
+    declare_parameter,
+    declare_settings,
+    diagnostic_array,
+    run_node,
+    serialized,
+    settings_from_node,
+)
+from uwr_sim.closed_loop import PlantConfig, make_plant, make_sensor, period_nanoseconds
+
+__all__ = ['MODES', 'SimNode', 'main']
+
+MODES = ('lockstep', 'realtime')
+
+
+class SimNode(SerializedNode):
+    """Publishes /uwr/state and /uwr/thruster/state from the plant; applies /uwr/thruster/command.
+
+    lockstep: owns time (/clock); publishes step k, waits for the command stamped with it,
+    then advances exactly one control period. realtime: integrates against the ROS clock at
+    the control rate, holding the newest command (zero before the first).
+    """
+
+    def __init__(self, **kwargs) -> None:
+        """Declare parameters, build the plant once, create publishers, subscription, timers."""
+        super().__init__('uwr_sim_node', **kwargs)
+        declare_settings(self, PlantConfig, read_only=True)
+        declare_parameter(self, 'mode', 'lockstep', 'lockstep | realtime', read_only=True)
+        declare_parameter(self, 'control_period', 0.01, 'control period [s]', 1e-4, 10.0,
+                          read_only=True)
+        declare_parameter(self, 'duration', 0.0, 'simulated time to run [s]; 0 runs for ever',
+                          0.0, 1e9, read_only=True)
+        declare_parameter(self, 'min_state_subscribers', 1,
+                          'lockstep: matched /uwr/state subscribers needed to start', 0, 100)
+        declare_parameter(self, 'min_clock_subscribers', 0,
+                          'lockstep: matched /clock subscribers needed to start', 0, 100)
+        declare_parameter(self, 'step_timeout', 1.0,
+                          'lockstep: wall time [s] before the current step is published again',
+                          1e-3, 3600.0)
+        self.mode = self.get_parameter('mode').value
+        if self.mode not in MODES:
+            raise ValueError(f'mode must be one of {", ".join(MODES)}, got {self.mode!r}')
+        self.config = settings_from_node(self, PlantConfig)
+        self.period_ns = period_nanoseconds(self.get_parameter('control_period').value)
+        duration = self.get_parameter('duration').value
+        self.total_steps = round(duration * 1e9) // self.period_ns if duration > 0 else None
+        self.plant = make_plant(self.config)
+        self.sensor = make_sensor(self.config)
+
+        self._state_pub = self.publisher(Odometry, contract.STATE)
+        self._thruster_pub = self.publisher(JointState, contract.THRUSTER_STATE)
+        self._diagnostics_pub = self.publisher(DiagnosticArray, contract.DIAGNOSTICS)
+        self._clock_pub = None
+        self._command_sub = self.subscribe(JointState, contract.COMMAND, self._on_command)
+        self.step = 0
+        self.finished = False
+        self.counts = collections.Counter()
+        self._command = 0.0
+        self._awaiting_ns: Optional[int] = None
+        self._published_at = {}
+        self._latencies = collections.deque(maxlen=10_000)
+        self._last_publish_wall = 0.0
+        self._answered_since_tick = True
+        if self.mode == 'lockstep':
+            self._clock_pub = self.publisher(ClockMessage, contract.CLOCK)
+            self._start_timer = self.every(0.01, self._try_start, steady=True)
+            self.every(self.get_parameter('step_timeout').value, self._resend, steady=True)
+        else:
+            self._last_tick_ns = None
+            self._start_ns = None
+            self.every(self.period_ns * 1e-9, self._tick)
+        self.every(1.0, self._report, steady=True)
+
+    # lockstep ------------------------------------------------------------------------
+    def participants_matched(self) -> bool:
+        """True when every lockstep participant is matched on the sim's topics."""
+        return (self._state_pub.get_subscription_count()
+                >= self.get_parameter('min_state_subscribers').value
+                and self._clock_pub.get_subscription_count()
+                >= self.get_parameter('min_clock_subscribers').value
+                and self._command_sub.get_publisher_count() >= 1)
+
+    @serialized
+    def _try_start(self) -> None:
+        if self.participants_matched():
+            self._start_timer.cancel()
+            self.get_logger().info('lockstep: all participants matched, starting')
+            self._publish_step()
+
+    def _publish_step(self) -> None:
+        stamp_ns = self.step * self.period_ns
+        self._clock_pub.publish(encode_clock(stamp_ns))
+        self._publish_sample(stamp_ns)
+        self._awaiting_ns = stamp_ns
+
+    @serialized
+    def _resend(self) -> None:
+        if self._awaiting_ns is None or self.finished:
+            return
+        if time.monotonic() - self._last_publish_wall >= self.get_parameter(
+                'step_timeout').value:
+            self.counts['resent'] += 1
+            self._clock_pub.publish(encode_clock(self._awaiting_ns))
+            self._publish_sample(self._awaiting_ns)
+
+    # both modes ----------------------------------------------------------------------
+    def _publish_sample(self, stamp_ns: int) -> None:
+        state = self.plant.state
+        x, xdot = self.sensor.measure(state.x, state.xdot)
+        self._last_publish_wall = time.monotonic()
+        self._published_at[stamp_ns] = self._last_publish_wall
+        if len(self._published_at) > 1000:
+            self._published_at.pop(next(iter(self._published_at)))
+        self._state_pub.publish(encode_state(stamp_ns, x, xdot))
+        self._thruster_pub.publish(encode_thruster_state(stamp_ns, state.omega,
+                                                         self.plant.thrust_force()))
+        self.counts['states'] += 1
+
+    @serialized
+    def _on_command(self, message: JointState) -> None:
+        try:
+            command = decode_command(message)
+        except ContractError as error:
+            self.counts['rejected_commands'] += 1
+            self.get_logger().warning(f'command refused: {error}',
+                                      throttle_duration_sec=1.0)
+            return
+        watchdog = message.header.frame_id == contract.WATCHDOG_FRAME_ID
+        self.counts['watchdog_commands' if watchdog else 'commands'] += 1
+        published = self._published_at.pop(command.stamp_ns, None)
+        if published is not None and not watchdog:
+            self._latencies.append(time.monotonic() - published)
+        if self.mode == 'realtime':
+            self._command = command.omega_ref
+            self._answered_since_tick = self._answered_since_tick or not watchdog
+            return
+        if watchdog or self.finished or command.stamp_ns != self._awaiting_ns:
+            if not watchdog:
+                self.counts['unexpected_commands'] += 1
+            return
+        self._awaiting_ns = None
+        self.plant.advance(command.omega_ref, self.period_ns * 1e-9)
+        self.step += 1
+        if self.total_steps is not None and self.step >= self.total_steps:
+            self.finished = True
+            self.get_logger().info(f'lockstep: {self.step} steps done')
+            return
+        self._publish_step()
+
+    # realtime ------------------------------------------------------------------------
+    @serialized
+    def _tick(self) -> None:
+        now_ns = self.get_clock().now().nanoseconds
+        if self._last_tick_ns is None:
+            self._start_ns = now_ns
+        else:
+            if not self._answered_since_tick:
+                self.counts['missed_commands'] += 1
+            if now_ns > self._last_tick_ns:
+                self.plant.advance(self._command, (now_ns - self._last_tick_ns) * 1e-9)
+        self._last_tick_ns = now_ns
+        if self.finished:
+            return
+        if (self.total_steps is not None
+                and now_ns - self._start_ns >= self.total_steps * self.period_ns):
+            self.finished = True
+            return
+        self._answered_since_tick = False
+        self._publish_sample(now_ns)
+        self.step += 1
+
+    # diagnostics ---------------------------------------------------------------------
+    def latency_percentiles(self) -> dict:
+        """p50 and p99 of the state-to-command latency [s] so far (empty when none)."""
+        if not self._latencies:
+            return {}
+        ordered = sorted(self._latencies)
+        pick = lambda q: ordered[min(len(ordered) - 1, int(q * len(ordered)))]  # noqa: E731
+        return {'latency_p50_s': pick(0.50), 'latency_p99_s': pick(0.99)}
+
+    @serialized
+    def _report(self) -> None:
+        level, message = 'OK', f'{self.mode}: step {self.step}'
+        if self.finished:
+            message += ' (done)'
+        elif self.mode == 'lockstep' and self._awaiting_ns is None and self.step == 0:
+            level, message = 'WARN', 'lockstep: waiting for participants'
+        if self.counts['rejected_commands']:
+            level = 'WARN'
+        values = {'step': self.step, **self.counts, **self.latency_percentiles()}
+        self._diagnostics_pub.publish(diagnostic_array(self, 'uwr_sim_node: plant', level,
+                                                       message, values))
+
+
+def main(args=None) -> int:
+    """Run uwr_sim_node."""
+    return run_node(SimNode, args)
+
