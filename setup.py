@@ -12,6 +12,7 @@ CONSOLE_SCRIPTS = [
     'uwr_sim_node = uwr_sim.sim_node:main',
     'uwr_trajectory_node = uwr_control.trajectory_node:main',
     'uwr_controller_node = uwr_control.controller_node:main',
+    'uwr_closed_loop = uwr_sim.ros_closed_loop:main',
 ]
 
 setup(

@@ -11,6 +11,7 @@ from rclpy.node import Node
 
 from uwr_msgs_json import contract
 from uwr_msgs_json.codec import decode_command, decode_state
+from uwr_msgs_json.errors import ContractError
 from uwr_msgs_json.ros_support import qos_profile
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
@@ -44,14 +45,16 @@ class SpinningExecutor:
     def __init__(self, executor) -> None:
         """Start spinning executor."""
         self.executor = executor
+        self.error = None
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
 
     def _spin(self) -> None:
         try:
             self.executor.spin()
-        except Exception:  # noqa: BLE001 (the context shut down under it)
-            pass
+        except Exception as error:  # noqa: BLE001 (reported by stop())
+            if self.executor.context.ok():
+                self.error = error
 
     def wait_for(self, predicate, timeout: float) -> bool:
         """Wait until predicate() holds or timeout [s] passes; return whether it holds."""
@@ -66,6 +69,8 @@ class SpinningExecutor:
         """Shut the executor down and join its thread."""
         self.executor.shutdown(timeout_sec=5.0)
         self._thread.join(timeout=5.0)
+        if self.error is not None:
+            raise self.error
 
 
 def spin_until(executor, predicate, timeout: float) -> bool:
@@ -77,6 +82,12 @@ def spin_until(executor, predicate, timeout: float) -> bool:
         spinner.stop()
 
 
+def publishers_matched(node: Node, topic: str) -> int:
+    """How many publishers are matched to node's subscription(s) on topic."""
+    return sum(subscription.get_publisher_count() for subscription in node.subscriptions
+               if subscription.topic_name == topic)
+
+
 class LoopProbe(Node):
     """Collects every /uwr/state and /uwr/thruster/command by stamp."""
 
@@ -84,19 +95,37 @@ class LoopProbe(Node):
         """Subscribe to state and command with the contract's QoS."""
         super().__init__('uwr_test_probe', context=context)
         self.states = {}
+        self.state_arrivals = []
         self.commands = {}
         self.watchdog_commands = []
-        self.create_subscription(type(_odometry()), contract.STATE.name, self._on_state,
-                                 qos_profile(contract.STATE))
-        self.create_subscription(type(_joint_state()), contract.COMMAND.name,
-                                 self._on_command, qos_profile(contract.COMMAND))
+        self.refused = 0
+        self._commands = self.create_subscription(
+            type(_joint_state()), contract.COMMAND.name, self._on_command,
+            qos_profile(contract.COMMAND, 'observer'))
+        # Subscribe to the state (which starts a lockstep sim) once commands can reach us.
+        self._arm_timer = self.create_timer(0.01, self._arm)
+
+    def _arm(self) -> None:
+        if self._commands.get_publisher_count() >= 1:
+            self._arm_timer.cancel()
+            self.create_subscription(type(_odometry()), contract.STATE.name, self._on_state,
+                                     qos_profile(contract.STATE, 'observer'))
 
     def _on_state(self, message) -> None:
-        sample = decode_state(message)
+        try:
+            sample = decode_state(message)
+        except ContractError:
+            self.refused += 1
+            return
+        self.state_arrivals.append(time.monotonic())
         self.states.setdefault(sample.stamp_ns, sample)
 
     def _on_command(self, message) -> None:
-        sample = decode_command(message)
+        try:
+            sample = decode_command(message)
+        except ContractError:
+            self.refused += 1
+            return
         if message.header.frame_id == contract.WATCHDOG_FRAME_ID:
             self.watchdog_commands.append((time.monotonic(), sample))
         else:

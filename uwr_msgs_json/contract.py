@@ -13,11 +13,17 @@ __all__ = ['QosSpec', 'TopicSpec', 'TOPICS', 'STATE', 'THRUSTER_STATE', 'REFEREN
 
 @dataclass(frozen=True)
 class QosSpec:
-    """A QoS profile as plain data (history is always keep-last)."""
+    """A QoS profile as plain data (history is always keep-last).
+
+    Publishers offer transient_local when it is set, so an observer (recorder, monitor) that
+    joins late still gets the last `depth` samples; a consumer that acts on the data (sim,
+    controller, bridge) asks for it only with consumer_history: it never acts on stale data.
+    """
 
     depth: int = 10
     reliable: bool = True
     transient_local: bool = False
+    consumer_history: bool = False
 
 
 @dataclass(frozen=True)
@@ -31,29 +37,30 @@ class TopicSpec:
 
 
 STATE = TopicSpec(
-    '/uwr/state', 'nav_msgs/msg/Odometry', QosSpec(depth=100),
+    '/uwr/state', 'nav_msgs/msg/Odometry', QosSpec(depth=1000, transient_local=True),
     'pose.pose.position.x = x [m] along the wall path, twist.twist.linear.x = xdot [m/s]; '
     'header.stamp = sample time; frame_id odom, child_frame_id base_link')
 THRUSTER_STATE = TopicSpec(
-    '/uwr/thruster/state', 'sensor_msgs/msg/JointState', QosSpec(depth=100),
+    '/uwr/thruster/state', 'sensor_msgs/msg/JointState', QosSpec(depth=1000, transient_local=True),
     'name [main_thruster], velocity = motor speed Omega [rad/s], effort = thrust F_T [N]')
 REFERENCE = TopicSpec(
     '/uwr/reference', 'trajectory_msgs/msg/JointTrajectory',
-    QosSpec(depth=20, transient_local=True),
+    QosSpec(depth=20, transient_local=True, consumer_history=True),
     'joint_names [x]; point j holds x_d [m], xdot_d [m/s], xddot_d [m/s^2] for '
     'header.stamp + time_from_start; point 0 is at header.stamp, later points preview')
 COMMAND = TopicSpec(
-    '/uwr/thruster/command', 'sensor_msgs/msg/JointState', QosSpec(depth=100),
+    '/uwr/thruster/command', 'sensor_msgs/msg/JointState',
+    QosSpec(depth=1000, transient_local=True),
     'name [main_thruster], velocity = Omega_ref [rad/s]; header.stamp = stamp of the '
     "state sample it answers (watchdog zero commands: the node's current time)")
 CONTROLLER_STATUS = TopicSpec(
-    '/uwr/controller/status', 'std_msgs/msg/String', QosSpec(depth=100),
+    '/uwr/controller/status', 'std_msgs/msg/String', QosSpec(depth=1000, transient_local=True),
     'JSON document uwr.controller_status (see uwr_msgs_json.status)')
 DIAGNOSTICS = TopicSpec(
     '/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', QosSpec(depth=10),
     'one DiagnosticStatus per node, about once a second')
 CLOCK = TopicSpec(
-    '/clock', 'rosgraph_msgs/msg/Clock', QosSpec(depth=100),
+    '/clock', 'rosgraph_msgs/msg/Clock', QosSpec(depth=1000, transient_local=True),
     'simulated time, from uwr_sim_node in lockstep mode')
 
 TOPICS: Dict[str, TopicSpec] = {spec.name: spec for spec in (

@@ -50,8 +50,9 @@ class SerializedNode(Node):
         return self.create_publisher(message_type, topic.name, qos_profile(topic))
 
     def subscribe(self, message_type: type, topic: TopicSpec, callback: Callable):
-        """A subscription to a contract topic, with its QoS and a callback group of its own."""
-        return self.create_subscription(message_type, topic.name, callback, qos_profile(topic),
+        """A consumer's subscription to a contract topic, in a callback group of its own."""
+        return self.create_subscription(message_type, topic.name, callback,
+                                        qos_profile(topic, 'consumer'),
                                         callback_group=MutuallyExclusiveCallbackGroup())
 
     def every(self, period: float, callback: Callable, steady: bool = False):
@@ -69,17 +70,20 @@ def serialized(method):
     return wrapper
 
 
-def qos_profile(spec) -> QoSProfile:
-    """The rclpy QoSProfile of a contract QosSpec (or of a TopicSpec's)."""
+ROLES = ('publisher', 'consumer', 'observer')
+
+
+def qos_profile(spec, role: str = 'publisher') -> QoSProfile:
+    """The rclpy QoSProfile of a contract QosSpec (or TopicSpec) for a role in ROLES."""
     if isinstance(spec, TopicSpec):
         spec = spec.qos
-    assert isinstance(spec, QosSpec)
+    assert isinstance(spec, QosSpec) and role in ROLES
+    history = spec.transient_local and (role != 'consumer' or spec.consumer_history)
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST, depth=spec.depth,
         reliability=ReliabilityPolicy.RELIABLE if spec.reliable
         else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if spec.transient_local
-        else DurabilityPolicy.VOLATILE)
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if history else DurabilityPolicy.VOLATILE)
 
 
 def declare_parameter(node: Node, name: str, default, description: str,

@@ -49,6 +49,9 @@ class SimNode(SerializedNode):
                           'lockstep: matched /uwr/state subscribers needed to start', 0, 100)
         declare_parameter(self, 'min_clock_subscribers', 0,
                           'lockstep: matched /clock subscribers needed to start', 0, 100)
+        declare_parameter(self, 'time_origin', -1.0,
+                          'realtime: ROS time [s] where the scenario time of eq. (29) is 0; '
+                          '< 0: the first tick', -1.0, 1e10, read_only=True)
         declare_parameter(self, 'step_timeout', 1.0,
                           'lockstep: wall time [s] before the current step is published again',
                           1e-3, 3600.0)
@@ -168,6 +171,9 @@ class SimNode(SerializedNode):
         now_ns = self.get_clock().now().nanoseconds
         if self._last_tick_ns is None:
             self._start_ns = now_ns
+            origin = self.get_parameter('time_origin').value
+            origin_ns = now_ns if origin < 0 else round(origin * 1e9)
+            self.plant.reset(self.plant.state, (now_ns - origin_ns) * 1e-9)
         else:
             if not self._answered_since_tick:
                 self.counts['missed_commands'] += 1

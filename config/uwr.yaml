@@ -1,0 +1,66 @@
+# Parameters of the uwr nodes (ROS 2 Jazzy): `--ros-args --params-file config/uwr.yaml`.
+# Every value is the node's declared default, in SI units (REP 103); test_config checks it.
+uwr_sim_node:
+  ros__parameters:
+    mode: lockstep            # lockstep (owns /clock, waits for each command) | realtime
+    control_period: 0.01      # s, one plant step per command (lockstep) or timer period
+    duration: 0.0             # s of simulated time to run; 0 runs for ever
+    scenario: paper           # nominal | paper (eq. 29) | constant (the four values below)
+    thruster_model: velocity  # velocity (eq. 3) | torque (eq. 2)
+    thruster_tau: 0.05        # s, T_v of eq. (3a); 0 is an ideal servo
+    thruster_alpha: 0.1       # 1/rad, alpha of eq. (2a)
+    substeps: 10              # RK4 steps per control period
+    initial_x: 0.0            # m
+    initial_xdot: 0.0         # m/s
+    initial_omega: 0.0        # rad/s
+    mass_kg: 70.0             # kg (scenario constant)
+    drag_coefficient: 14.0    # N*s^2/m^2 (scenario constant)
+    thrust_forward: 0.00167   # N/(rad/s)^2 (scenario constant)
+    thrust_backward: 0.00293  # N/(rad/s)^2 (scenario constant)
+    noise_std_x: 0.0          # m, measurement noise on the published position
+    noise_std_xdot: 0.0       # m/s, measurement noise on the published velocity
+    noise_seed: 0             # seed of the measurement noise
+    min_state_subscribers: 1  # lockstep: matched /uwr/state subscribers needed to start
+    min_clock_subscribers: 0  # lockstep: matched /clock subscribers needed to start
+    step_timeout: 1.0         # s of wall time before an unanswered step is published again
+    time_origin: -1.0         # realtime: ROS time [s] where eq. (29)'s time is 0; < 0: first tick
+
+uwr_trajectory_node:
+  ros__parameters:
+    amplitude: 0.25           # m, A of x_d = A (1 - cos(2 pi t / T))
+    period: 10.0              # s, T
+    start_time: 0.0           # s of path time; at rest at 0 before
+    periods: 0                # periods to run, then at rest; 0 runs for ever
+    rate_hz: 100.0            # Hz, publishing rate without sim time (one per /clock step with)
+    preview_points: 10        # points per message, the first at its stamp
+    preview_step: 0.01        # s between points
+    time_origin: -1.0         # s of ROS time where path time is 0; < 0: the node's start
+
+uwr_controller_node:
+  ros__parameters:
+    controller: rnpc          # rnpc | npc | smc | pi
+    h: 1.0                    # s, prediction interval (npc, rnpc)
+    lam: 0.0                  # control weight of J, eq. (8) (npc, rnpc)
+    s_lim: 0.0001             # boundary layer of s = e^T P b (rnpc)
+    bound: paper              # paper (1 - 1/beta) | rigorous (beta - 1) (rnpc)
+    q11: 1.0                  # Lyapunov weight Q (rnpc)
+    q12: 0.0
+    q22: 1.0
+    mass_max: 120.0           # kg, M_max (rnpc, smc)
+    mass_min: 50.0            # kg, M_min
+    drag_max: 40.0            # N*s^2/m^2, C_D,max
+    beta: 0.0                 # gain-ratio bound; 0 derives sqrt(M_max/M_min)
+    drift_gain: -1.0          # 1/m, F/xdot^2; < 0 derives it from the ranges
+    smc_lambda: 2.0           # 1/s, sliding surface slope (smc)
+    eta: 0.1                  # m/s^2, reaching margin (smc)
+    phi: 0.05                 # m/s, boundary layer (smc)
+    position_gain: 1.4142     # 1/s, k_x (pi)
+    velocity_gain: 83832.0    # rad^2/s^2 per m/s, k_p (pi)
+    integral_gain: 83832.0    # rad^2/s^2 per m, k_i (pi)
+    model_mass_kg: 70.0       # kg, M_hat
+    model_drag_coefficient: 14.0   # N*s^2/m^2, C_D_hat
+    model_thrust_forward: 0.00167  # N/(rad/s)^2, C_T_hat forward
+    model_thrust_backward: 0.00293 # N/(rad/s)^2, C_T_hat backward
+    input_limit: 44100.0      # rad^2/s^2, |Omega|Omega|| limit
+    state_timeout: 0.1        # s: a state older, or none for this long, gives command 0
+    watchdog_period: 0.01     # s between watchdog checks

@@ -1,0 +1,67 @@
+"""launch_scripts/closed_loop across processes: lockstep equals offline, realtime is close."""
+
+import json
+import os
+import subprocess
+
+from conftest import REPO, console_script
+import pytest
+from ros_helpers import next_domain_id
+
+from uwr_sim.closed_loop import ExperimentConfig, run_experiment
+
+pytestmark = pytest.mark.ros
+
+
+def closed_loop(tmp_path, *arguments, timeout=240):
+    """Run uwr_closed_loop on a domain of its own; return (process, metrics or None)."""
+    out = tmp_path / 'run'
+    done = subprocess.run([console_script('uwr_closed_loop'), '--out', str(out), '--quiet',
+                           '--domain-id', str(next_domain_id()), *arguments],
+                          capture_output=True, text=True, timeout=timeout,
+                          env={**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
+    metrics = json.loads(done.stdout) if done.returncode == 0 else None
+    return done, metrics, out
+
+
+@pytest.fixture(scope='module')
+def lockstep_metrics(tmp_path_factory):
+    """The README's main command with its defaults: lockstep RNPC, paper scenario, 20 s."""
+    done, metrics, out = closed_loop(tmp_path_factory.mktemp('lockstep'))
+    assert done.returncode == 0, done.stderr
+    assert 'Traceback' not in done.stderr
+    assert json.loads((out / 'metrics.json').read_text()) == metrics
+    run = json.loads((out / 'run.json').read_text())
+    assert set(run['exit_codes'].values()) == {0}
+    for log in os.listdir(out / 'logs'):
+        assert 'Traceback' not in (out / 'logs' / log).read_text()
+    return metrics
+
+
+def test_lockstep_across_processes_equals_uwr_experiment(lockstep_metrics):
+    offline = run_experiment(ExperimentConfig()).metrics
+    assert lockstep_metrics['steps'] == offline['steps'] == 2000
+    for key, value in offline.items():
+        assert lockstep_metrics[key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
+
+
+def test_realtime_rms_is_within_20_percent_of_lockstep(tmp_path, lockstep_metrics):
+    done, metrics, _ = closed_loop(tmp_path, '--mode', 'realtime')
+    assert done.returncode == 0, done.stderr
+    assert metrics['steps'] > 1900  # ~100 Hz for 20 s of wall time
+    assert metrics['rms_error_m'] == pytest.approx(lockstep_metrics['rms_error_m'], rel=0.2)
+
+
+def test_bad_params_file_is_one_line_and_exit_2(tmp_path):
+    done, _, out = closed_loop(tmp_path, '--params', str(tmp_path / 'missing.yaml'))
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines() == [
+        f'closed_loop: error: --params {tmp_path / "missing.yaml"}: no such file']
+    assert not out.exists()
+
+
+def test_launch_script_is_the_readme_main_command():
+    readme = open(os.path.join(REPO, 'README.md')).read()
+    first_block = readme.split('```bash\n', 1)[1].split('```', 1)[0]
+    assert first_block.splitlines()[0].startswith('./launch_scripts/closed_loop')
+    assert os.access(os.path.join(REPO, 'launch_scripts', 'closed_loop'), os.X_OK)

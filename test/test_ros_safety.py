@@ -1,0 +1,156 @@
+"""Safety basics over real DDS: watchdog, refusal of bad values, clean exits on signals."""
+
+import math
+import os
+import signal
+import subprocess
+import time
+
+from conftest import console_script
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from nav_msgs.msg import Odometry
+import pytest
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from ros_helpers import (
+    LoopProbe,
+    RosContext,
+    SpinningExecutor,
+    next_domain_id,
+    publishers_matched,
+)
+from sensor_msgs.msg import JointState
+from test_ros_nodes_inprocess import build_loop
+from trajectory_msgs.msg import JointTrajectory
+
+from uwr_control.controller_node import ControllerNode
+from uwr_msgs_json import contract
+from uwr_msgs_json.codec import encode_command, encode_reference, encode_state
+from uwr_msgs_json.ros_support import qos_profile
+from uwr_sim.sim_node import SimNode
+
+pytestmark = pytest.mark.ros
+
+
+@pytest.fixture
+def ros():
+    """An rclpy context on a domain of its own."""
+    context = RosContext()
+    yield context
+    context.close()
+
+
+def test_watchdog_commands_zero_within_two_periods_after_the_timeout(ros):
+    probe, sim, trajectory, control = build_loop(ros.context, duration=0.0)
+    executor = SingleThreadedExecutor(context=ros.context)
+    for node in (probe, sim, trajectory, control):
+        executor.add_node(node)
+    spinner = SpinningExecutor(executor)
+    try:
+        assert spinner.wait_for(lambda: len(probe.commands) > 100, 60.0)
+        assert not control.tripped
+        executor.remove_node(sim)
+        sim.destroy_node()  # the sim stops: no more states
+        before = len(probe.watchdog_commands)
+        assert spinner.wait_for(lambda: len(probe.watchdog_commands) > before + 5, 10.0)
+    finally:
+        spinner.stop()
+        for node in (probe, trajectory, control):
+            node.destroy_node()
+    last_state = probe.state_arrivals[-1]
+    first_zero = next(arrival for arrival, _ in probe.watchdog_commands[before:])
+    timeout = control.get_parameter('state_timeout').value
+    assert first_zero - last_state <= timeout + 2 * 0.01
+    assert first_zero - last_state >= timeout
+    assert all(sample.omega_ref == 0.0 for _, sample in probe.watchdog_commands[before:])
+    assert control.tripped
+
+
+class Injector(Node):
+    """Publishes hand-made states, references and commands; hears the diagnostics."""
+
+    def __init__(self, context) -> None:
+        """Publishers with the contract's QoS."""
+        super().__init__('uwr_test_injector', context=context)
+        self.state = self.create_publisher(Odometry, contract.STATE.name,
+                                           qos_profile(contract.STATE))
+        self.reference = self.create_publisher(JointTrajectory, contract.REFERENCE.name,
+                                               qos_profile(contract.REFERENCE))
+        self.command = self.create_publisher(JointState, contract.COMMAND.name,
+                                             qos_profile(contract.COMMAND))
+        self.diagnostics = []
+        self.create_subscription(DiagnosticArray, contract.DIAGNOSTICS.name,
+                                 lambda message: self.diagnostics.extend(message.status),
+                                 qos_profile(contract.DIAGNOSTICS))
+
+
+def test_non_finite_and_out_of_range_inputs_are_refused_and_counted(ros):
+    control = ControllerNode(context=ros.context, parameter_overrides=[
+        Parameter('state_timeout', value=5.0)])
+    sim = SimNode(context=ros.context, parameter_overrides=[  # waits for ever: no states
+        Parameter('min_state_subscribers', value=100)])
+    injector = Injector(ros.context)
+    probe = LoopProbe(ros.context)
+    executor = SingleThreadedExecutor(context=ros.context)
+    for node in (control, sim, injector, probe):
+        executor.add_node(node)
+    spinner = SpinningExecutor(executor)
+    try:
+        assert spinner.wait_for(lambda: injector.state.get_subscription_count() >= 2
+                                and injector.reference.get_subscription_count() >= 1
+                                and injector.command.get_subscription_count() >= 2
+                                and publishers_matched(control, contract.STATE.name) >= 1
+                                and publishers_matched(control, contract.REFERENCE.name) >= 1
+                                and publishers_matched(sim, contract.COMMAND.name) >= 2
+                                and publishers_matched(probe, contract.COMMAND.name) >= 2,
+                                10.0)
+        now = control.get_clock().now().nanoseconds
+        offsets = [j * 10_000_000 for j in range(100)]
+        bad_reference = encode_reference(now, offsets, [(0.0, 0.0, 0.0)] * 100)
+        bad_reference.points[3].positions = [math.inf]
+        injector.reference.publish(bad_reference)
+        injector.reference.publish(encode_reference(now, offsets, [(0.1, 0.0, 0.0)] * 100))
+        bad_states = [encode_state(now + 10_000_000, math.nan, 0.0),
+                      encode_state(now + 20_000_000, 0.0, math.inf),
+                      encode_state(now + 30_000_000, 1e6, 0.0),
+                      encode_state(now + 40_000_000, 0.0, -50.0)]
+        for message in bad_states:
+            injector.state.publish(message)
+        injector.state.publish(encode_state(now + 50_000_000, 0.05, 0.0))
+        assert spinner.wait_for(lambda: now + 50_000_000 in probe.commands, 10.0)
+        omega_before = sim.plant.state.omega
+        nan_command = encode_command(now, 0.0)
+        nan_command.velocity = [math.nan]
+        injector.command.publish(nan_command)
+        assert spinner.wait_for(lambda: sim.counts['rejected_commands'] == 1, 10.0)
+        assert spinner.wait_for(lambda: any(
+            status.name == 'uwr_controller_node: control'
+            and status.level == DiagnosticStatus.WARN for status in injector.diagnostics),
+            5.0)
+    finally:
+        spinner.stop()
+        for node in (control, sim, injector, probe):
+            node.destroy_node()
+    assert control.counts['rejected_states'] == 4
+    assert control.counts['rejected_references'] == 1
+    answered = [stamp for stamp in probe.commands if stamp > now]
+    assert answered == [now + 50_000_000]  # nothing refused turned into a command
+    assert math.isfinite(probe.commands[now + 50_000_000].omega_ref)
+    assert sim.plant.state.omega == omega_before
+
+
+@pytest.mark.parametrize('executable', ['uwr_sim_node', 'uwr_trajectory_node',
+                                        'uwr_controller_node'])
+@pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM])
+def test_signals_end_each_node_with_exit_code_0(executable, signum):
+    env = {**os.environ, 'ROS_DOMAIN_ID': str(next_domain_id()),
+           'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
+    process = subprocess.Popen([console_script(executable)], stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True, env=env)
+    time.sleep(1.5)
+    assert process.poll() is None
+    process.send_signal(signum)
+    out, err = process.communicate(timeout=15)
+    assert process.returncode == 0, err
+    assert 'Traceback' not in err + out

@@ -1,0 +1,57 @@
+"""Joins a closed loop's states, commands and statuses by stamp and computes its metrics.
+
+Used by the ROS launcher's monitor (and by bag analysis): the same metrics as the offline
+experiment, from what went over the wire.
+"""
+
+from typing import Dict, Optional
+
+from uwr_control.metrics import tracking_metrics
+from uwr_control.trajectory import CosinePath
+from uwr_msgs_json.codec import CommandSample, StateSample
+
+__all__ = ['LoopLog']
+
+
+class LoopLog:
+    """States, commands and saturation flags keyed by stamp [ns]; the first of each wins."""
+
+    def __init__(self, path: CosinePath, origin_ns: int = 0) -> None:
+        """Errors are measured against path, whose time 0 is origin_ns of ROS time."""
+        self.path = path
+        self.origin_ns = origin_ns
+        self.states: Dict[int, StateSample] = {}
+        self.commands: Dict[int, CommandSample] = {}
+        self.saturated: Dict[int, bool] = {}
+        self.duplicates = 0
+
+    def add_state(self, sample: StateSample) -> None:
+        """Record a state sample."""
+        if sample.stamp_ns in self.states:
+            self.duplicates += 1
+            return
+        self.states[sample.stamp_ns] = sample
+
+    def add_command(self, sample: CommandSample) -> None:
+        """Record a command (watchdog zero commands should not be given here)."""
+        if sample.stamp_ns in self.commands:
+            self.duplicates += 1
+            return
+        self.commands[sample.stamp_ns] = sample
+
+    def add_saturated(self, stamp_ns: int, saturated: bool) -> None:
+        """Record the controller's saturation flag for the sample at stamp_ns."""
+        self.saturated.setdefault(stamp_ns, saturated)
+
+    def answered(self, start_ns: int = 0, end_ns: Optional[int] = None) -> list:
+        """Stamps in [start_ns, end_ns) that have both a state and a command, in order."""
+        return sorted(stamp for stamp in self.states.keys() & self.commands.keys()
+                      if stamp >= start_ns and (end_ns is None or stamp < end_ns))
+
+    def metrics(self, start_ns: int = 0, end_ns: Optional[int] = None) -> dict:
+        """tracking_metrics over the answered samples in [start_ns, end_ns)."""
+        stamps = self.answered(start_ns, end_ns)
+        errors = [self.states[stamp].x
+                  - self.path.sample((stamp - self.origin_ns) * 1e-9).x_d for stamp in stamps]
+        return tracking_metrics(errors, [self.commands[stamp].omega_ref for stamp in stamps],
+                                [self.saturated.get(stamp, False) for stamp in stamps])

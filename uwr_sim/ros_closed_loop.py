@@ -1,0 +1,336 @@
+"""uwr_closed_loop: sim, trajectory and controller nodes as separate processes, and metrics.
+
+The backend of `launch_scripts/closed_loop`: writes nothing but DIR/metrics.json and the
+nodes' logs in DIR/logs/, and prints the metrics as JSON (the keys of uwr_experiment --json).
+"""
+
+import argparse
+import collections
+import ctypes
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from typing import Dict, List, Optional, Sequence
+
+from diagnostic_msgs.msg import DiagnosticArray
+from nav_msgs.msg import Odometry
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.serialization import deserialize_message
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+import yaml
+
+from uwr_control.controllers import CONTROLLERS
+from uwr_control.loop_log import LoopLog
+from uwr_control.trajectory import CosinePath
+from uwr_msgs_json import contract
+from uwr_msgs_json.codec import decode_command, decode_state
+from uwr_msgs_json.errors import ContractError
+from uwr_msgs_json.ros_support import SerializedNode, qos_profile
+from uwr_msgs_json.status import decode_status
+from uwr_sim.closed_loop import period_nanoseconds
+from uwr_sim.sim_node import MODES
+
+__all__ = ['NODES', 'default_params_file', 'Monitor', 'main']
+
+PROGRAM = 'closed_loop'
+NODES = ('uwr_sim_node', 'uwr_trajectory_node', 'uwr_controller_node')
+REALTIME_STARTUP_S = 3.0
+
+
+def default_params_file() -> str:
+    """config/uwr.yaml of the source tree, else of the installed package share."""
+    here = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                        'config', 'uwr.yaml')
+    if os.path.isfile(here):
+        return here
+    from ament_index_python.packages import get_package_share_directory
+    return os.path.join(get_package_share_directory('uwr'), 'config', 'uwr.yaml')
+
+
+def _load_params(path: str) -> dict:
+    try:
+        with open(path) as stream:
+            document = yaml.safe_load(stream)
+    except yaml.YAMLError as error:
+        raise ValueError(f'--params {path}: not YAML: {error}') from None
+    if not isinstance(document, dict):
+        raise ValueError(f'--params {path}: not a ROS parameters file')
+    return document
+
+
+def _node_params(document: dict, node: str) -> dict:
+    section = document.get(node) or document.get('/' + node) or {}
+    return dict(section.get('ros__parameters', {}))
+
+
+class Monitor(SerializedNode):
+    """Listens to the loop (state, command, status, diagnostics) and fills a LoopLog.
+
+    Its callbacks only keep the serialized bytes, so it keeps up with the fastest loop;
+    drain() decodes them in the caller's thread.
+    """
+
+    def __init__(self, log: LoopLog, context: Context) -> None:
+        """Subscribe (raw) with the contract's QoS."""
+        super().__init__('uwr_closed_loop_monitor', context=context)
+        self.log = log
+        self.diagnostics: Dict[str, dict] = {}
+        self.refused = 0
+        self.received = collections.Counter()
+        self._raw = {topic.name: collections.deque() for topic in self.TOPICS}
+        self._topic_subscriptions = {}
+        for topic in (contract.COMMAND, contract.CONTROLLER_STATUS, contract.DIAGNOSTICS):
+            self._subscribe(topic)
+        self._arm_timer = self.every(0.01, self._arm)
+
+    def _subscribe(self, topic) -> None:
+        keep = self._raw[topic.name].append
+        self._topic_subscriptions[topic] = self.create_subscription(
+            self.TOPICS[topic], topic.name, lambda data, keep=keep: keep(data),
+            qos_profile(topic, 'observer'), raw=True)
+
+    def _arm(self) -> None:
+        # The sim starts once the state has all its subscribers: subscribe to it last, when
+        # the controller's command and status reach us, so no early sample is missed.
+        if all(self._topic_subscriptions[topic].get_publisher_count() >= 1
+               for topic in (contract.COMMAND, contract.CONTROLLER_STATUS)):
+            self._arm_timer.cancel()
+            self._subscribe(contract.STATE)
+
+    TOPICS = {contract.STATE: Odometry, contract.COMMAND: JointState,
+              contract.CONTROLLER_STATUS: String, contract.DIAGNOSTICS: DiagnosticArray}
+
+    def drain(self) -> None:
+        """Decode every message received so far into the log."""
+        for topic, message_type in self.TOPICS.items():
+            queue = self._raw[topic.name]
+            while queue:
+                self.received[topic.name] += 1
+                message = deserialize_message(queue.popleft(), message_type)
+                try:
+                    self._decode(topic, message)
+                except ContractError:
+                    self.refused += 1
+
+    def _decode(self, topic, message) -> None:
+        if topic is contract.STATE:
+            self.log.add_state(decode_state(message))
+        elif topic is contract.COMMAND:
+            if message.header.frame_id != contract.WATCHDOG_FRAME_ID:
+                self.log.add_command(decode_command(message))
+        elif topic is contract.CONTROLLER_STATUS:
+            status = decode_status(message.data)
+            self.log.add_saturated(status['stamp_ns'], status['saturated'])
+        else:
+            for status in message.status:
+                self.diagnostics[status.name] = {
+                    'level': int.from_bytes(status.level, 'little'),
+                    'message': status.message,
+                    **{pair.key: pair.value for pair in status.values}}
+
+    def count_answered(self, start_ns: int = 0, end_ns: Optional[int] = None) -> int:
+        """Drain, then count the samples answered so far in the window."""
+        self.drain()
+        return len(self.log.answered(start_ns, end_ns))
+
+
+def _executable(name: str) -> str:
+    beside = os.path.join(os.path.dirname(sys.executable), name)
+    return beside if os.path.exists(beside) else name
+
+
+def _start(node: str, params_file: str, overrides: Dict[str, object], logs: str,
+           env: dict) -> subprocess.Popen:
+    arguments = [_executable(node), '--ros-args', '--params-file', params_file]
+    for key, value in overrides.items():
+        text = ('true' if value else 'false') if isinstance(value, bool) else str(value)
+        arguments += ['-p', f'{key}:={text}']
+    log = open(os.path.join(logs, node + '.log'), 'w')
+    return subprocess.Popen(arguments, stdout=log, stderr=subprocess.STDOUT, env=env,
+                            start_new_session=True, preexec_fn=_die_with_parent)
+
+
+def _die_with_parent() -> None:
+    """In the child: get SIGTERM when the launcher dies, however it dies (Linux)."""
+    try:
+        libc = ctypes.CDLL('libc.so.6', use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+def _stop(processes: Dict[str, subprocess.Popen], timeout: float = 10.0) -> Dict[str, int]:
+    for process in processes.values():
+        if process.poll() is None:
+            process.send_signal(signal.SIGINT)
+    codes = {}
+    deadline = time.monotonic() + timeout
+    for name, process in processes.items():
+        try:
+            codes[name] = process.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            process.send_signal(signal.SIGABRT)  # with PYTHONFAULTHANDLER: a traceback
+            try:
+                process.wait(timeout=2.0)
+            except subprocess.TimeoutExpired:
+                pass
+            process.kill()
+            codes[name] = process.wait()
+    return codes
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The closed_loop argument parser."""
+    parser = argparse.ArgumentParser(
+        prog=PROGRAM, formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        description='Run uwr_sim_node, uwr_trajectory_node and uwr_controller_node as '
+                    'separate processes, then print the metrics as JSON.')
+    parser.add_argument('--controller', choices=CONTROLLERS, default='rnpc')
+    parser.add_argument('--mode', choices=MODES, default='lockstep')
+    parser.add_argument('--duration', type=float, default=20.0,
+                        help='simulated time [s] (wall time in realtime mode)')
+    parser.add_argument('--out', default='results/closed_loop', help='output folder')
+    parser.add_argument('--params', default=None,
+                        help='ROS parameters file (default: config/uwr.yaml)')
+    parser.add_argument('--domain-id', type=int,
+                        default=int(os.environ.get('ROS_DOMAIN_ID', '0')),
+                        help='ROS_DOMAIN_ID of the run')
+    parser.add_argument('--timeout', type=float, default=600.0,
+                        help='give up after this many seconds of wall time')
+    parser.add_argument('--quiet', action='store_true', help='no progress on stderr')
+    return parser
+
+
+def run(args: argparse.Namespace) -> dict:
+    """Run the loop; return {'metrics', 'exit_codes', 'diagnostics', ...}."""
+    if not 0 <= args.domain_id <= 232:
+        raise ValueError(f'--domain-id must be within [0, 232], got {args.domain_id}')
+    if args.duration <= 0:
+        raise ValueError(f'--duration must be positive, got {args.duration}')
+    params_file = os.path.abspath(args.params or default_params_file())
+    if not os.path.isfile(params_file):
+        raise ValueError(f'--params {params_file}: no such file')
+    document = _load_params(params_file)
+    sim_params = _node_params(document, 'uwr_sim_node')
+    path_params = _node_params(document, 'uwr_trajectory_node')
+    period_ns = period_nanoseconds(float(sim_params.get('control_period', 0.01)))
+    path = CosinePath(**{key: path_params[key] for key in ('amplitude', 'period',
+                                                           'start_time', 'periods')
+                         if key in path_params})
+    steps = round(args.duration * 1e9) // period_ns
+    os.makedirs(os.path.join(args.out, 'logs'), exist_ok=True)
+
+    env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain_id), PYTHONFAULTHANDLER='1')
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = env['ROS_AUTOMATIC_DISCOVERY_RANGE']
+    lockstep = args.mode == 'lockstep'
+    origin_ns = 0
+    if lockstep:
+        overrides = {
+            'uwr_sim_node': {'mode': 'lockstep', 'duration': args.duration,
+                             'min_state_subscribers': 2, 'min_clock_subscribers': 3},
+            'uwr_trajectory_node': {'use_sim_time': True, 'time_origin': 0.0},
+            'uwr_controller_node': {'use_sim_time': True, 'controller': args.controller},
+        }
+    else:
+        origin_ns = time.time_ns() + round(REALTIME_STARTUP_S * 1e9)
+        overrides = {
+            'uwr_sim_node': {'mode': 'realtime', 'duration': 0.0,
+                             'time_origin': origin_ns * 1e-9},
+            'uwr_trajectory_node': {'use_sim_time': False, 'time_origin': origin_ns * 1e-9},
+            'uwr_controller_node': {'use_sim_time': False, 'controller': args.controller},
+        }
+    end_ns = origin_ns + steps * period_ns
+
+    context = Context()
+    rclpy.init(context=context, domain_id=args.domain_id,
+               signal_handler_options=SignalHandlerOptions.NO)
+    log = LoopLog(path, origin_ns)
+    monitor = Monitor(log, context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(monitor)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    processes: Dict[str, subprocess.Popen] = {}
+    interrupted = False
+    try:
+        for node in NODES:
+            processes[node] = _start(node, params_file, overrides[node],
+                                     os.path.join(args.out, 'logs'), env)
+        deadline = time.monotonic() + args.timeout
+        shown = -1
+        while True:
+            done = monitor.count_answered(origin_ns, end_ns)
+            if not args.quiet and done * 10 // steps > shown:
+                shown = done * 10 // steps
+                print(f'{PROGRAM}: {args.mode} {args.controller}: {done}/{steps} steps',
+                      file=sys.stderr)
+            if done >= steps:
+                break
+            if not lockstep and time.time_ns() > end_ns + 1_000_000_000:
+                break
+            dead = [name for name, process in processes.items() if process.poll() is not None]
+            if dead:
+                raise RuntimeError(f'{", ".join(dead)} exited early; see '
+                                   f'{os.path.join(args.out, "logs")}')
+            if time.monotonic() > deadline:
+                raise RuntimeError(f'timed out after {args.timeout} s at {done}/{steps} steps '
+                                   f'(received {dict(monitor.received)})')
+            time.sleep(0.02)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        codes = _stop(processes)
+        executor.shutdown(timeout_sec=5.0)
+        spinner.join(timeout=5.0)
+        monitor.destroy_node()
+        rclpy.try_shutdown(context=context)
+    if interrupted:
+        raise KeyboardInterrupt
+    monitor.drain()
+    metrics = log.metrics(origin_ns, end_ns)
+    result = {'metrics': metrics, 'mode': args.mode, 'controller': args.controller,
+              'exit_codes': codes, 'diagnostics': monitor.diagnostics,
+              'params_file': params_file, 'duplicates': log.duplicates}
+    with open(os.path.join(args.out, 'metrics.json'), 'w') as stream:
+        json.dump(metrics, stream, indent=2, sort_keys=True)
+    with open(os.path.join(args.out, 'run.json'), 'w') as stream:
+        json.dump(result, stream, indent=2, sort_keys=True)
+    return result
+
+
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Entry point of uwr_closed_loop (launch_scripts/closed_loop)."""
+    args = build_parser().parse_args(argv)
+    signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        result = run(args)
+    except KeyboardInterrupt:
+        print(f'{PROGRAM}: interrupted; nodes stopped', file=sys.stderr)
+        return 130
+    except (ValueError, OSError, RuntimeError) as error:
+        print(f'{PROGRAM}: error: {error}', file=sys.stderr)
+        return 2
+    print(json.dumps(result['metrics'], sort_keys=True))
+    failed: List[str] = [f'{name} exited {code}' for name, code in result['exit_codes'].items()
+                         if code != 0]
+    if failed:
+        print(f'{PROGRAM}: error: {"; ".join(failed)}', file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
