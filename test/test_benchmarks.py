@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 from conftest import REPO
+import pytest
 
 
 def test_offline_benchmark_quick():
@@ -16,3 +17,19 @@ def test_offline_benchmark_quick():
     assert set(figures['controllers']) == {'rnpc', 'npc', 'smc', 'pi'}
     assert figures['baseline_noop_call_us'] > 0.0
     assert figures['closed_loop_steps_per_s'] > 0.0
+
+
+@pytest.mark.ros
+def test_ros_benchmark_quick():
+    from ros_helpers import next_domain_id
+    first = next_domain_id()
+    for _ in range(3):
+        next_domain_id()  # the benchmark takes four consecutive domain ids
+    done = subprocess.run([sys.executable, os.path.join(REPO, 'benchmarks', 'bench_ros.py'),
+                           '--quick', '--json', '--domain-id', str(first)],
+                          capture_output=True, text=True, timeout=300, check=True)
+    figures = json.loads(done.stdout)
+    assert figures['ping_pong']['round_trips_per_s'] > 0.0
+    assert figures['lockstep']['steps_per_s'] > 0.0
+    for key in ('realtime_100hz', 'realtime_1khz'):
+        assert figures[key]['latency_p99_s'] >= figures[key]['latency_p50_s'] > 0.0

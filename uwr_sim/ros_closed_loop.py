@@ -43,6 +43,7 @@ __all__ = ['NODES', 'default_params_file', 'Monitor', 'main']
 PROGRAM = 'closed_loop'
 NODES = ('uwr_sim_node', 'uwr_trajectory_node', 'uwr_controller_node')
 REALTIME_STARTUP_S = 3.0
+SIM_DIAGNOSTIC = 'uwr_sim_node: plant'
 
 
 def default_params_file() -> str:
@@ -136,10 +137,24 @@ class Monitor(SerializedNode):
                     'message': status.message,
                     **{pair.key: pair.value for pair in status.values}}
 
+    def sim_done(self) -> bool:
+        """True once the sim's diagnostics say its lockstep run is done."""
+        self.drain()
+        return '(done)' in self.diagnostics.get(SIM_DIAGNOSTIC, {}).get('message', '')
+
     def count_answered(self, start_ns: int = 0, end_ns: Optional[int] = None) -> int:
         """Drain, then count the samples answered so far in the window."""
         self.drain()
         return len(self.log.answered(start_ns, end_ns))
+
+
+def _wait_for(predicate, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.01)
+    return True
 
 
 def _executable(name: str) -> str:
@@ -205,6 +220,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help='ROS_DOMAIN_ID of the run')
     parser.add_argument('--timeout', type=float, default=600.0,
                         help='give up after this many seconds of wall time')
+    parser.add_argument('--control-period', type=float, default=None,
+                        help='override control_period of the params file [s]')
     parser.add_argument('--quiet', action='store_true', help='no progress on stderr')
     return parser
 
@@ -221,6 +238,8 @@ def run(args: argparse.Namespace) -> dict:
     document = _load_params(params_file)
     sim_params = _node_params(document, 'uwr_sim_node')
     path_params = _node_params(document, 'uwr_trajectory_node')
+    if args.control_period is not None:
+        sim_params['control_period'] = args.control_period
     period_ns = period_nanoseconds(float(sim_params.get('control_period', 0.01)))
     path = CosinePath(**{key: path_params[key] for key in ('amplitude', 'period',
                                                            'start_time', 'periods')
@@ -236,6 +255,7 @@ def run(args: argparse.Namespace) -> dict:
     if lockstep:
         overrides = {
             'uwr_sim_node': {'mode': 'lockstep', 'duration': args.duration,
+                             'control_period': period_ns * 1e-9,
                              'min_state_subscribers': 2, 'min_clock_subscribers': 3},
             'uwr_trajectory_node': {'use_sim_time': True, 'time_origin': 0.0},
             'uwr_controller_node': {'use_sim_time': True, 'controller': args.controller},
@@ -244,6 +264,7 @@ def run(args: argparse.Namespace) -> dict:
         origin_ns = time.time_ns() + round(REALTIME_STARTUP_S * 1e9)
         overrides = {
             'uwr_sim_node': {'mode': 'realtime', 'duration': 0.0,
+                             'control_period': period_ns * 1e-9,
                              'time_origin': origin_ns * 1e-9},
             'uwr_trajectory_node': {'use_sim_time': False, 'time_origin': origin_ns * 1e-9},
             'uwr_controller_node': {'use_sim_time': False, 'controller': args.controller},
@@ -274,6 +295,8 @@ def run(args: argparse.Namespace) -> dict:
                 print(f'{PROGRAM}: {args.mode} {args.controller}: {done}/{steps} steps',
                       file=sys.stderr)
             if done >= steps:
+                if lockstep:  # the sim reports its pace once done
+                    _wait_for(lambda: monitor.sim_done(), 2.0)
                 break
             if not lockstep and time.time_ns() > end_ns + 1_000_000_000:
                 break
@@ -298,6 +321,7 @@ def run(args: argparse.Namespace) -> dict:
     monitor.drain()
     metrics = log.metrics(origin_ns, end_ns)
     result = {'metrics': metrics, 'mode': args.mode, 'controller': args.controller,
+              'control_period_s': period_ns * 1e-9,
               'exit_codes': codes, 'diagnostics': monitor.diagnostics,
               'params_file': params_file, 'duplicates': log.duplicates}
     with open(os.path.join(args.out, 'metrics.json'), 'w') as stream:

@@ -79,6 +79,9 @@ class SimNode(SerializedNode):
         self._latencies = collections.deque(maxlen=10_000)
         self._last_publish_wall = 0.0
         self._answered_since_tick = True
+        self._loop_closed = False
+        self._run_started = None
+        self._run_wall_s = None
         if self.mode == 'lockstep':
             self._clock_pub = self.publisher(ClockMessage, contract.CLOCK)
             self._start_timer = self.every(0.01, self._try_start, steady=True)
@@ -106,6 +109,8 @@ class SimNode(SerializedNode):
             self._publish_step()
 
     def _publish_step(self) -> None:
+        if self.step == 0:
+            self._run_started = time.monotonic()
         stamp_ns = self.step * self.period_ns
         self._clock_pub.publish(encode_clock(stamp_ns))
         self._publish_sample(stamp_ns)
@@ -150,7 +155,9 @@ class SimNode(SerializedNode):
             self._latencies.append(time.monotonic() - published)
         if self.mode == 'realtime':
             self._command = command.omega_ref
-            self._answered_since_tick = self._answered_since_tick or not watchdog
+            if not watchdog:
+                self._answered_since_tick = True
+                self._loop_closed = True
             return
         if watchdog or self.finished or command.stamp_ns != self._awaiting_ns:
             if not watchdog:
@@ -161,7 +168,10 @@ class SimNode(SerializedNode):
         self.step += 1
         if self.total_steps is not None and self.step >= self.total_steps:
             self.finished = True
-            self.get_logger().info(f'lockstep: {self.step} steps done')
+            self._run_wall_s = time.monotonic() - self._run_started
+            self.get_logger().info(f'lockstep: {self.step} steps done in '
+                                   f'{self._run_wall_s:.3f} s')
+            self._report()
             return
         self._publish_step()
 
@@ -175,8 +185,8 @@ class SimNode(SerializedNode):
             origin_ns = now_ns if origin < 0 else round(origin * 1e9)
             self.plant.reset(self.plant.state, (now_ns - origin_ns) * 1e-9)
         else:
-            if not self._answered_since_tick:
-                self.counts['missed_commands'] += 1
+            if self._loop_closed and not self._answered_since_tick:
+                self.counts['missed_commands'] += 1  # counted once the loop has closed
             if now_ns > self._last_tick_ns:
                 self.plant.advance(self._command, (now_ns - self._last_tick_ns) * 1e-9)
         self._last_tick_ns = now_ns
@@ -192,12 +202,13 @@ class SimNode(SerializedNode):
 
     # diagnostics ---------------------------------------------------------------------
     def latency_percentiles(self) -> dict:
-        """p50 and p99 of the state-to-command latency [s] so far (empty when none)."""
+        """p50, p90, p99 and max of the state-to-command latency [s] (empty when none)."""
         if not self._latencies:
             return {}
         ordered = sorted(self._latencies)
         pick = lambda q: ordered[min(len(ordered) - 1, int(q * len(ordered)))]  # noqa: E731
-        return {'latency_p50_s': pick(0.50), 'latency_p99_s': pick(0.99)}
+        return {'latency_p50_s': pick(0.50), 'latency_p90_s': pick(0.90),
+                'latency_p99_s': pick(0.99), 'latency_max_s': ordered[-1]}
 
     @serialized
     def _report(self) -> None:
@@ -209,6 +220,8 @@ class SimNode(SerializedNode):
         if self.counts['rejected_commands']:
             level = 'WARN'
         values = {'step': self.step, **self.counts, **self.latency_percentiles()}
+        if self._run_wall_s:
+            values['steps_per_s'] = self.step / self._run_wall_s
         self._diagnostics_pub.publish(diagnostic_array(self, 'uwr_sim_node: plant', level,
                                                        message, values))
 
