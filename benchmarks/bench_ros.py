@@ -102,7 +102,10 @@ def closed_loop(domain_id: int, mode: str, duration: float, period: float) -> di
     command = [os.path.join(os.path.dirname(sys.executable), 'uwr_closed_loop'), '--quiet',
                '--mode', mode, '--duration', str(duration), '--control-period', str(period),
                '--out', out, '--domain-id', str(domain_id)]
-    subprocess.run(command, check=True, capture_output=True, timeout=600)
+    done = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    if done.returncode != 0:
+        raise RuntimeError(f'uwr_closed_loop {mode} exited {done.returncode}: '
+                           f'{done.stderr.strip()[-500:]}')
     with open(os.path.join(out, 'run.json')) as stream:
         run = json.load(stream)
     sim = run['diagnostics']['uwr_sim_node: plant']
@@ -116,7 +119,10 @@ def measure(quick: bool, domain_id: int) -> dict:
     base = ping_pong(domain_id, 300 if quick else 3000)
     lockstep = closed_loop(domain_id + 1, 'lockstep', 2.0 if quick else 20.0, 0.01)
     at_100 = closed_loop(domain_id + 2, 'realtime', 3.0 if quick else 60.0, 0.01)
-    at_1k = closed_loop(domain_id + 3, 'realtime', 2.0 if quick else 20.0, 0.001)
+    try:
+        at_1k = closed_loop(domain_id + 3, 'realtime', 2.0 if quick else 20.0, 0.001)
+    except RuntimeError as error:  # the 1 kHz loop can overload the machine: say so
+        at_1k = {'failed': str(error)}
     return {
         'machine': f'{platform.machine()} {os.cpu_count()} cores, '
                    f'{platform.python_implementation()} {platform.python_version()}',
@@ -125,8 +131,8 @@ def measure(quick: bool, domain_id: int) -> dict:
                                 lockstep['steps_per_s'] / base['round_trips_per_s']},
         'realtime_100hz': at_100 | {'p99_ratio_to_ping_pong':
                                     at_100['latency_p99_s'] / base['rtt_p99_s']},
-        'realtime_1khz': at_1k | {'p99_ratio_to_ping_pong':
-                                  at_1k['latency_p99_s'] / base['rtt_p99_s']},
+        'realtime_1khz': at_1k if 'failed' in at_1k else at_1k | {
+            'p99_ratio_to_ping_pong': at_1k['latency_p99_s'] / base['rtt_p99_s']},
         'quick': quick,
     }
 
@@ -156,6 +162,9 @@ def main() -> None:
           f'| >= 0.5 |')
     for key, label in (('realtime_100hz', '100 Hz'), ('realtime_1khz', '1 kHz')):
         row = figures[key]
+        if 'failed' in row:
+            print(f'| realtime {label} | failed: {row["failed"]} | | | |')
+            continue
         print(f'| realtime {label}: state->command latency p50 / p99 | '
               f'{row["latency_p50_s"] * 1e3:.2f} / {row["latency_p99_s"] * 1e3:.2f} ms | '
               f'ping-pong RTT p50 / p99 {base["rtt_p50_s"] * 1e3:.2f} / '

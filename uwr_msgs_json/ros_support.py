@@ -4,6 +4,7 @@ diagnostics, and a main that exits 0 on SIGINT/SIGTERM. The only rclpy-importing
 
 import dataclasses
 import functools
+import signal
 import sys
 import threading
 from typing import Callable, Dict, Iterable, Optional, Sequence
@@ -18,9 +19,10 @@ from rcl_interfaces.msg import (
 import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
 from uwr_msgs_json.contract import QosSpec, TopicSpec
 
@@ -151,19 +153,33 @@ def diagnostic_array(node: Node, name: str, level: str, message: str,
 
 
 def run_node(build: Callable[[], Node], args: Optional[Sequence[str]] = None) -> int:
-    """rclpy.init, build the node, spin; 0 on SIGINT/SIGTERM, 2 with one line on bad config."""
-    rclpy.init(args=args)
+    """rclpy.init, build the node, spin; 0 on SIGINT/SIGTERM, 2 with one line on bad config.
+
+    The signals only set a flag that the spin loop checks between callbacks, so no
+    KeyboardInterrupt ever lands inside a callback (where it can leave the executor holding
+    the node's handles and destroy_node() waiting for ever).
+    """
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    previous = {signum: signal.signal(signum, lambda *_: stop.set())
+                for signum in (signal.SIGINT, signal.SIGTERM)}
+    executor = SingleThreadedExecutor()
     node = None
     try:
         node = build()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
+        executor.add_node(node)
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except ExternalShutdownException:
         pass
     except ValueError as error:
         print(f'error: {error}', file=sys.stderr)
         return 2
     finally:
+        executor.shutdown()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
     return 0

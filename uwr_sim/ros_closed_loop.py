@@ -319,6 +319,9 @@ def run(args: argparse.Namespace) -> dict:
     if interrupted:
         raise KeyboardInterrupt
     monitor.drain()
+    if not log.answered(origin_ns, end_ns):
+        raise RuntimeError('no state sample of the run got a command (overloaded?); see '
+                           f'{os.path.join(args.out, "logs")}')
     metrics = log.metrics(origin_ns, end_ns)
     result = {'metrics': metrics, 'mode': args.mode, 'controller': args.controller,
               'control_period_s': period_ns * 1e-9,
