@@ -5,9 +5,11 @@ import os
 import threading
 import time
 
+from nav_msgs.msg import Odometry
 import rclpy
 from rclpy.context import Context
 from rclpy.node import Node
+from sensor_msgs.msg import JointState
 
 from uwr_msgs_json import contract
 from uwr_msgs_json.codec import decode_command, decode_state
@@ -100,7 +102,7 @@ class LoopProbe(Node):
         self.watchdog_commands = []
         self.refused = 0
         self._commands = self.create_subscription(
-            type(_joint_state()), contract.COMMAND.name, self._on_command,
+            JointState, contract.COMMAND.name, self._on_command,
             qos_profile(contract.COMMAND, 'observer'))
         # Subscribe to the state (which starts a lockstep sim) once commands can reach us.
         self._arm_timer = self.create_timer(0.01, self._arm)
@@ -108,7 +110,7 @@ class LoopProbe(Node):
     def _arm(self) -> None:
         if self._commands.get_publisher_count() >= 1:
             self._arm_timer.cancel()
-            self.create_subscription(type(_odometry()), contract.STATE.name, self._on_state,
+            self.create_subscription(Odometry, contract.STATE.name, self._on_state,
                                      qos_profile(contract.STATE, 'observer'))
 
     def _on_state(self, message) -> None:
@@ -131,12 +133,3 @@ class LoopProbe(Node):
         else:
             self.commands.setdefault(sample.stamp_ns, sample)
 
-
-def _odometry():
-    from nav_msgs.msg import Odometry
-    return Odometry()
-
-
-def _joint_state():
-    from sensor_msgs.msg import JointState
-    return JointState()

@@ -106,17 +106,13 @@ def declare_parameter(node: Node, name: str, default, description: str,
 
 
 def declare_settings(node: Node, settings_type: type, prefix: str = '',
-                     skip: Sequence[str] = (), read_only: bool = False,
-                     defaults: Optional[Dict[str, object]] = None) -> None:
+                     skip: Sequence[str] = (), read_only: bool = False) -> None:
     """Declare a parameter per field of a settings dataclass, from its metadata."""
-    defaults = defaults or {}
     for spec in dataclasses.fields(settings_type):
         if spec.name in skip:
             continue
         low, high = spec.metadata.get('range', (None, None))
-        default = defaults.get(spec.name, spec.default)
-        if spec.type is float:
-            default = float(default)
+        default = float(spec.default) if spec.type is float else spec.default
         declare_parameter(node, prefix + spec.name, default,
                           spec.metadata.get('description', ''), low, high, read_only)
 
