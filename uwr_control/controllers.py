@@ -7,7 +7,7 @@ from uwr_control.errors import ConfigError
 from uwr_control.model import NominalModel, UncertaintyBounds
 from uwr_control.npc import NPC, NPCConfig
 from uwr_control.pi import PIConfig, PIController
-from uwr_control.rnpc import RNPC, RNPCConfig
+from uwr_control.rnpc import BOUND_VARIANTS, RNPC, RNPCConfig
 from uwr_control.smc import SlidingMode, SMCConfig
 from uwr_sim.parameters import check_ranges, setting
 
@@ -56,8 +56,9 @@ class ControllerSettings:
         if self.controller not in CONTROLLERS:
             raise ConfigError(f'controller must be one of {", ".join(CONTROLLERS)}, '
                               f'got {self.controller!r}')
-        if self.bound not in ('paper', 'rigorous'):
-            raise ConfigError(f'bound must be one of paper, rigorous, got {self.bound!r}')
+        if self.bound not in BOUND_VARIANTS:
+            raise ConfigError(f'bound must be one of {", ".join(BOUND_VARIANTS)}, '
+                              f'got {self.bound!r}')
 
     @classmethod
     def names(cls) -> tuple:

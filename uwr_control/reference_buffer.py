@@ -22,18 +22,9 @@ class ReferenceBuffer:
         """Keep at most capacity messages."""
         self._windows = deque(maxlen=capacity)
 
-    def clear(self) -> None:
-        """Forget every message (after a clock jump)."""
-        self._windows.clear()
-
     def add(self, window: ReferenceWindow) -> None:
         """Add a decoded reference message."""
         self._windows.append(window)
-
-    @property
-    def newest_stamp_ns(self) -> Optional[int]:
-        """Stamp of the newest message, or None."""
-        return self._windows[-1].stamp_ns if self._windows else None
 
     def lookup(self, t_ns: int) -> Optional[Reference]:
         """Return the reference at t_ns, or None when no message spans it."""
