@@ -13,13 +13,18 @@ CONSOLE_SCRIPTS = [
     'uwr_trajectory_node = uwr_control.trajectory_node:main',
     'uwr_controller_node = uwr_control.controller_node:main',
     'uwr_closed_loop = uwr_sim.ros_closed_loop:main',
+    'uwr_recorder = uwr_bag.recorder_node:main',
+    'uwr_player = uwr_bag.player_node:main',
+    'uwr_analyze = uwr_bag.analyze:main',
+    'uwr_regress = uwr_bag.regress:main',
+    'uwr_bag = uwr_bag.cli:main',
 ]
 
 setup(
     name=PACKAGE,
     version='0.1.0',
     packages=find_packages(include=['uwr_control', 'uwr_control.*', 'uwr_sim', 'uwr_sim.*',
-                                    'uwr_msgs_json', 'uwr_msgs_json.*']),
+                                    'uwr_msgs_json', 'uwr_msgs_json.*', 'uwr_bag', 'uwr_bag.*']),
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),

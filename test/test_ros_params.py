@@ -56,7 +56,7 @@ def test_params_file_is_loaded(ros, tmp_path):
                           cli_args=['--ros-args', '--params-file', str(params)])
     try:
         assert node.get_parameter('h').value == 0.5
-        assert node.controller.name == 'smc'
+        assert node.loop.controller.name == 'smc'
     finally:
         node.destroy_node()
 
@@ -96,8 +96,8 @@ def test_runtime_changes_are_validated_over_the_parameter_service(ros):
         accepted = _set(client, spinner, 'h', 0.5)
         assert accepted.successful
         assert node.get_parameter('h').value == 0.5
-        assert node.controller.config.npc.h == 1.0  # takes effect on the next step
-        assert node._next_controller.config.npc.h == 0.5
+        assert node.loop.controller.config.npc.h == 1.0  # takes effect on the next step
+        assert node.loop._next_controller.config.npc.h == 0.5
     finally:
         spinner.stop()
         client_node.destroy_node()

@@ -10,11 +10,16 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
-from uwr_control.controllers import ControllerSettings, make_controller
-from uwr_control.model import NominalModel
-from uwr_control.reference_buffer import ReferenceBuffer
+from uwr_control.control_loop import (
+    DEFAULT_STATE_TIMEOUT,
+    MODEL_PARAMETERS,
+    Answer,
+    ControlLoop,
+    controller_from_values,
+)
+from uwr_control.controllers import ControllerSettings
 from uwr_msgs_json import contract
-from uwr_msgs_json.codec import StateSample, decode_reference, decode_state, encode_command
+from uwr_msgs_json.codec import decode_reference, decode_state, encode_command
 from uwr_msgs_json.errors import ContractError
 from uwr_msgs_json.ros_support import (
     SerializedNode,
@@ -25,24 +30,11 @@ from uwr_msgs_json.ros_support import (
     parameter_values,
     run_node,
     serialized,
-    settings_from_node,
 )
 from uwr_msgs_json.status import encode_status
 from uwr_sim.parameters import INPUT_LIMIT, VehicleParameters
 
 __all__ = ['ControllerNode', 'main']
-
-#: Nominal-model parameters: name -> (VehicleParameters field, description, low, high).
-MODEL_PARAMETERS = {
-    'model_mass_kg': ('mass_kg', 'estimated total mass M_hat [kg]', 1e-3, 1e6),
-    'model_drag_coefficient': ('drag_coefficient', 'estimated drag C_D_hat [N s^2/m^2]',
-                               0.0, 1e6),
-    'model_thrust_forward': ('thrust_coefficient_forward',
-                             'estimated forward C_T_hat [N/(rad/s)^2]', 1e-9, 1.0),
-    'model_thrust_backward': ('thrust_coefficient_backward',
-                              'estimated backward C_T_hat [N/(rad/s)^2]', 1e-9, 1.0),
-}
-
 
 class ControllerNode(SerializedNode):
     """One command per state sample, with the reference for the sample's stamp.
@@ -61,19 +53,15 @@ class ControllerNode(SerializedNode):
                               high)
         declare_parameter(self, 'input_limit', INPUT_LIMIT,
                           'limit of |Omega|Omega|| [rad^2/s^2]', 1.0, INPUT_LIMIT)
-        declare_parameter(self, 'state_timeout', 0.1,
+        declare_parameter(self, 'state_timeout', DEFAULT_STATE_TIMEOUT,
                           'a state older than this [s], or none for this long, gives 0',
                           1e-3, 3600.0)
         declare_parameter(self, 'watchdog_period', 0.01, 'watchdog check period [s]',
                           1e-3, 10.0, read_only=True)
-        self.controller = self._build()
-        self._next_controller = None
+        self.loop = ControlLoop(self._build(), self.get_parameter('state_timeout').value)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
-        self.references = ReferenceBuffer()
         self.counts = collections.Counter()
-        self._pending: Optional[StateSample] = None
-        self._last_stamp_ns: Optional[int] = None
         self._last_command: Optional[JointState] = None
         self._last_state_wall: Optional[float] = None
         self.tripped = False
@@ -83,22 +71,22 @@ class ControllerNode(SerializedNode):
         self.subscribe(Odometry, contract.STATE, self._on_state)
         self.subscribe(JointTrajectory, contract.REFERENCE, self._on_reference)
         self.every(self.get_parameter('watchdog_period').value, self._watchdog, steady=True)
-        self.every(1.0, self._report, steady=True)
+        self.every(1.0, self.report, steady=True)
 
     # configuration -------------------------------------------------------------------
     def _build(self, changes=()):
-        settings = settings_from_node(self, ControllerSettings, changes=changes)
-        values = parameter_values(self, [*MODEL_PARAMETERS, 'input_limit'], changes)
-        vehicle = VehicleParameters(**{MODEL_PARAMETERS[name][0]: values[name]
-                                       for name in MODEL_PARAMETERS})
-        return make_controller(settings, NominalModel(vehicle, values['input_limit']))
+        return controller_from_values(parameter_values(
+            self, [*ControllerSettings.names(), *MODEL_PARAMETERS, 'input_limit'], changes))
 
     def _on_set_parameters(self, changes) -> SetParametersResult:
         try:
             candidate = self._build(changes)
         except ValueError as error:
             return SetParametersResult(successful=False, reason=str(error))
-        self._next_controller = candidate
+        self.loop.replace_controller(candidate)
+        for change in changes:
+            if change.name == 'state_timeout':
+                self.loop.state_timeout = change.value
         return SetParametersResult(successful=True)
 
     # inputs --------------------------------------------------------------------------
@@ -109,11 +97,12 @@ class ControllerNode(SerializedNode):
         except ContractError as error:
             self._refuse('rejected_states', f'state refused: {error}')
             return
-        if sample.stamp_ns == self._last_stamp_ns and self._last_command is not None:
+        last_stamp_ns = self.loop.last_stamp_ns
+        if sample.stamp_ns == last_stamp_ns and self._last_command is not None:
             self.counts['duplicate_states'] += 1  # a lockstep resend: answer it again
             self._command_pub.publish(self._last_command)
             return
-        if self._last_stamp_ns is not None and sample.stamp_ns < self._last_stamp_ns:
+        if last_stamp_ns is not None and sample.stamp_ns < last_stamp_ns:
             self._refuse('out_of_order_states', 'state older than the last one: dropped')
             return
         age = self.get_clock().now().nanoseconds - sample.stamp_ns
@@ -121,51 +110,37 @@ class ControllerNode(SerializedNode):
             self._refuse('stale_states', f'state {age * 1e-9:.3f} s old: dropped')
             return
         self._last_state_wall = time.monotonic()
-        self._pending = sample
-        self._try_answer()
+        self._publish(self.loop.offer(sample))
 
     @serialized
     def _on_reference(self, message: JointTrajectory) -> None:
         try:
-            self.references.add(decode_reference(message))
+            window = decode_reference(message)
         except ContractError as error:
             self._refuse('rejected_references', f'reference refused: {error}')
             return
-        self._try_answer()
+        self._publish(self.loop.add_reference(window))
 
     def _refuse(self, counter: str, text: str) -> None:
         self.counts[counter] += 1
         self.get_logger().warning(text, throttle_duration_sec=1.0)
 
     # control -------------------------------------------------------------------------
-    def _try_answer(self) -> None:
-        sample = self._pending
-        if sample is None:
+    def _publish(self, answer: Optional[Answer]) -> None:
+        if answer is None:
+            if self.loop.pending is not None:
+                self.counts['waits_for_reference'] += 1
             return
-        reference = self.references.lookup(sample.stamp_ns)
-        if reference is None:
-            self.counts['waits_for_reference'] += 1
-            return
-        self._pending = None
-        if self._next_controller is not None:
-            self.controller, self._next_controller = self._next_controller, None
-        if (self._last_stamp_ns is not None and sample.stamp_ns - self._last_stamp_ns
-                > self.get_parameter('state_timeout').value * 1e9):
-            self.controller.reset()  # a gap in the data: integrators start afresh
-        started = time.perf_counter()
-        output = self.controller.compute(sample.stamp_ns * 1e-9, sample.x, sample.xdot,
-                                         reference)
-        elapsed = time.perf_counter() - started
+        sample, reference, output, elapsed = answer
         command = encode_command(sample.stamp_ns, output.omega_ref)
         self._command_pub.publish(command)
         self._last_command = command
-        self._last_stamp_ns = sample.stamp_ns
         self.counts['commands'] += 1
         if self.tripped:
             self.tripped = False
             self.get_logger().info('states are back: control resumed')
         self._status_pub.publish(String(data=encode_status(
-            stamp_ns=sample.stamp_ns, controller=self.controller.name,
+            stamp_ns=sample.stamp_ns, controller=self.loop.controller.name,
             e=sample.x - reference.x_d, edot=sample.xdot - reference.xdot_d,
             omega_ref=output.omega_ref, u=output.u, u_c=output.u_c, u_s=output.u_s,
             s=output.s, bound=output.bound, saturated=output.saturated, x_d=reference.x_d,
@@ -186,15 +161,15 @@ class ControllerNode(SerializedNode):
         self.counts['watchdog_commands'] += 1
 
     @serialized
-    def _report(self) -> None:
+    def report(self) -> None:
         rejected = sum(value for key, value in self.counts.items()
                        if key.startswith(('rejected', 'stale', 'out_of_order')))
         if self.tripped:
             level, message = 'ERROR', 'no fresh state: commanding 0'
         elif rejected:
-            level, message = 'WARN', f'{self.controller.name}: {rejected} inputs refused'
+            level, message = 'WARN', f'{self.loop.controller.name}: {rejected} inputs refused'
         else:
-            level, message = 'OK', f'{self.controller.name}: running'
+            level, message = 'OK', f'{self.loop.controller.name}: running'
         self._diagnostics_pub.publish(diagnostic_array(
             self, 'uwr_controller_node: control', level, message, dict(self.counts)))
 

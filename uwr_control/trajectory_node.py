@@ -60,7 +60,7 @@ class TrajectoryNode(SerializedNode):
             self.subscribe(ClockMessage, contract.CLOCK, self._on_clock)
         else:
             self.every(1.0 / self.get_parameter('rate_hz').value, self._on_timer)
-        self.every(1.0, self._report, steady=True)
+        self.every(1.0, self.report, steady=True)
 
     def reference_message(self, stamp_ns: int) -> JointTrajectory:
         """The reference message for stamp_ns [ns of ROS time]."""
@@ -87,7 +87,7 @@ class TrajectoryNode(SerializedNode):
         self._publish(self.get_clock().now().nanoseconds)
 
     @serialized
-    def _report(self) -> None:
+    def report(self) -> None:
         self._diagnostics_pub.publish(diagnostic_array(
             self, 'uwr_trajectory_node: reference', 'OK',
             f'{self.counts["references"]} references', dict(self.counts)))

@@ -2,11 +2,13 @@
 diagnostics, and a main that exits 0 on SIGINT/SIGTERM. The only rclpy-importing module here.
 """
 
+import collections
 import dataclasses
 import functools
 import signal
 import sys
 import threading
+import time
 from typing import Callable, Dict, Iterable, Optional, Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -19,6 +21,7 @@ from rcl_interfaces.msg import (
 import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -26,10 +29,13 @@ from rclpy.signals import SignalHandlerOptions
 
 from uwr_msgs_json.contract import QosSpec, TopicSpec
 
-__all__ = ['serialized', 'SerializedNode', 'qos_profile', 'declare_settings',
-           'declare_parameter', 'settings_from_node', 'parameter_values', 'diagnostic_array',
+__all__ = ['serialized', 'SerializedNode', 'CountedPublisher', 'ACK_TIMEOUT_S', 'qos_profile',
+           'declare_settings', 'declare_parameter', 'settings_from_node', 'parameter_values',
+           'diagnostic_array',
            'LEVELS', 'run_node', 'SetParametersResult']
 
+#: How long a stopping node waits in all for its subscribers to acknowledge its messages [s].
+ACK_TIMEOUT_S = 1.0
 LEVELS = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
           'ERROR': DiagnosticStatus.ERROR, 'STALE': DiagnosticStatus.STALE}
 
@@ -45,11 +51,31 @@ class SerializedNode(Node):
     def __init__(self, *args, **kwargs) -> None:
         """Create the node and its callback lock."""
         self.callback_lock = threading.RLock()
+        self.published: Dict[str, int] = collections.Counter()
+        self._counted: list = []
         super().__init__(*args, **kwargs)
 
-    def publisher(self, message_type: type, topic: TopicSpec):
-        """A publisher on a contract topic, with its QoS."""
-        return self.create_publisher(message_type, topic.name, qos_profile(topic))
+    def publisher(self, message_type: type, topic: TopicSpec) -> 'CountedPublisher':
+        """A publisher on a contract topic, with its QoS, counting what it publishes."""
+        publisher = CountedPublisher(
+            self.create_publisher(message_type, topic.name, qos_profile(topic)),
+            topic.name, self.published)
+        self._counted.append(publisher)
+        return publisher
+
+    def report(self) -> None:
+        """Publish this node's diagnostics (nodes override it); also called at shutdown."""
+
+    def destroy_node(self) -> None:
+        """Publish a last report, let subscribers acknowledge what is out, then destroy."""
+        with self.callback_lock:
+            if self.context.ok():
+                self.report()
+                deadline = time.monotonic() + ACK_TIMEOUT_S
+                for publisher in self._counted:
+                    left = max(0.0, deadline - time.monotonic())
+                    publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
+        super().destroy_node()
 
     def subscribe(self, message_type: type, topic: TopicSpec, callback: Callable):
         """A consumer's subscription to a contract topic, in a callback group of its own."""
@@ -61,6 +87,25 @@ class SerializedNode(Node):
         """A timer of its own callback group, on the ROS clock or (steady) on wall time."""
         return self.create_timer(period, callback, callback_group=MutuallyExclusiveCallbackGroup(),
                                  clock=Clock(clock_type=ClockType.STEADY_TIME) if steady else None)
+
+
+class CountedPublisher:
+    """An rclpy publisher that counts its messages in a node-wide Counter by topic."""
+
+    def __init__(self, publisher, topic: str, counter: Dict[str, int]) -> None:
+        """Wrap publisher."""
+        self.inner = publisher
+        self._topic = topic
+        self._counter = counter
+
+    def publish(self, message) -> None:
+        """Publish and count."""
+        self.inner.publish(message)
+        self._counter[self._topic] += 1
+
+    def __getattr__(self, name: str):
+        """Everything else is the rclpy publisher's."""
+        return getattr(self.inner, name)
 
 
 def serialized(method):
@@ -138,9 +183,15 @@ def settings_from_node(node: Node, settings_type: type, prefix: str = '',
 
 def diagnostic_array(node: Node, name: str, level: str, message: str,
                      values: Dict[str, object]) -> DiagnosticArray:
-    """One DiagnosticStatus for this node, stamped with its clock."""
+    """One DiagnosticStatus for this node, stamped with its clock.
+
+    A SerializedNode's values also get `published <topic>`: messages it published so far
+    (not counting this one).
+    """
     status = DiagnosticStatus(level=LEVELS[level], name=name, message=message,
                               hardware_id=node.get_name())
+    values = {**values, **{f'published {topic}': count
+                           for topic, count in sorted(getattr(node, 'published', {}).items())}}
     status.values = [KeyValue(key=key, value=str(value)) for key, value in values.items()]
     array = DiagnosticArray()
     array.header.stamp = node.get_clock().now().to_msg()

@@ -90,7 +90,7 @@ class SimNode(SerializedNode):
             self._last_tick_ns = None
             self._start_ns = None
             self.every(self.period_ns * 1e-9, self._tick)
-        self.every(1.0, self._report, steady=True)
+        self.every(1.0, self.report, steady=True)
 
     # lockstep ------------------------------------------------------------------------
     def participants_matched(self) -> bool:
@@ -171,7 +171,7 @@ class SimNode(SerializedNode):
             self._run_wall_s = time.monotonic() - self._run_started
             self.get_logger().info(f'lockstep: {self.step} steps done in '
                                    f'{self._run_wall_s:.3f} s')
-            self._report()
+            self.report()
             return
         self._publish_step()
 
@@ -211,7 +211,7 @@ class SimNode(SerializedNode):
                 'latency_p99_s': pick(0.99), 'latency_max_s': ordered[-1]}
 
     @serialized
-    def _report(self) -> None:
+    def report(self) -> None:
         level, message = 'OK', f'{self.mode}: step {self.step}'
         if self.finished:
             message += ' (done)'

@@ -1,0 +1,197 @@
+"""Reads rosbag2 MCAP bags, whole or cut short by a crash, without ROS.
+
+Every file is scanned record by record, so a file that lost its summary (the recorder was
+killed) is read up to its last complete chunk, and `problems` says what was missing.
+"""
+
+from dataclasses import dataclass
+import os
+import re
+import struct
+from typing import Dict, Iterator, List, Optional, Sequence
+
+from mcap.exceptions import McapError
+from mcap.records import Channel, Footer, Header, Message, Schema
+from mcap.stream_reader import StreamReader
+
+from uwr_bag.errors import BagError
+from uwr_bag.metadata import BagInfo, FileInfo, TopicInfo, parse_metadata, qos_from_yaml
+from uwr_bag.writer import METADATA_FILE
+
+__all__ = ['BagMessage', 'BagReader', 'MCAP_MAGIC']
+
+MCAP_MAGIC = b'\x89MCAP0\r\n'
+
+
+@dataclass(frozen=True)
+class BagMessage:
+    """One recorded message: topic, type, times [ns] and the serialized CDR bytes."""
+
+    topic: str
+    type: str
+    log_time_ns: int
+    publish_time_ns: int
+    data: bytes
+
+
+def _file_index(name: str) -> int:
+    match = re.search(r'_(\d+)\.mcap$', name)
+    return int(match.group(1)) if match else 0
+
+
+class BagReader:
+    """A bag directory (metadata.yaml + .mcap files) or a single .mcap file."""
+
+    def __init__(self, path: str) -> None:
+        """Open path and check that it is a rosbag2 MCAP bag; raise BagError if not."""
+        self.path = path
+        self._open_problems: List[str] = []
+        self._scan_problems: List[str] = []
+        self.metadata: Optional[BagInfo] = None
+        if not os.path.exists(path):
+            raise BagError(f'{path}: no such file or directory')
+        if os.path.isdir(path):
+            meta_path = os.path.join(path, METADATA_FILE)
+            if os.path.isfile(meta_path):
+                with open(meta_path, errors='replace') as stream:
+                    self.metadata = parse_metadata(stream.read(), meta_path)
+                if self.metadata.storage_identifier != 'mcap':
+                    raise BagError(f'{path}: storage {self.metadata.storage_identifier!r} '
+                                   'is not supported (only mcap)')
+                if self.metadata.compression_mode:
+                    raise BagError(f'{path}: file compression '
+                                   f'{self.metadata.compression_mode!r} is not supported')
+                self.files = [os.path.join(path, item.path) for item in self.metadata.files]
+                missing = [name for name in self.files if not os.path.isfile(name)]
+                if missing:
+                    raise BagError(f'{path}: metadata.yaml lists missing file {missing[0]}')
+            else:
+                names = sorted((name for name in os.listdir(path) if name.endswith('.mcap')),
+                               key=_file_index)
+                if not names:
+                    raise BagError(f'{path}: not a rosbag2 bag (no metadata.yaml, no .mcap)')
+                self.files = [os.path.join(path, name) for name in names]
+                self._open_problems.append('metadata.yaml missing (the recorder did not close the '
+                                     'bag; `uwr_bag reindex` rebuilds it)')
+        else:
+            self.files = [path]
+        for name in self.files:
+            with open(name, 'rb') as stream:
+                if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+                    raise BagError(f'{name}: not an MCAP file (bad magic)')
+        self.topics: Dict[str, TopicInfo] = {}
+        self.file_summaries: List[FileInfo] = []
+        self.complete = True
+        self._scanned = False
+
+    def messages(self, topics: Optional[Sequence[str]] = None) -> Iterator[BagMessage]:
+        """Every message (of topics, if given) in recorded order, file after file."""
+        wanted = set(topics) if topics is not None else None
+        fresh = not self._scanned
+        if fresh:  # (again, if an earlier pass was not read to the end)
+            self._scan_problems, self.file_summaries, self.complete = [], [], True
+        for name in self.files:
+            yield from self._scan(name, wanted, fresh)
+        if fresh:
+            self._scanned = True
+            self._check_counts()
+
+    @property
+    def problems(self) -> List[str]:
+        """What is wrong with the bag (empty when it was closed properly)."""
+        return [*self._open_problems, *self._scan_problems]
+
+    def scan(self) -> 'BagReader':
+        """Read the whole bag once (topics, counts, problems); return self."""
+        if not self._scanned:
+            for _ in self.messages():
+                pass
+        return self
+
+    def _scan(self, name: str, wanted, fresh: bool) -> Iterator[BagMessage]:
+        schemas: Dict[int, Schema] = {}
+        channels: Dict[int, Channel] = {}
+        count, start, end, footer = 0, None, 0, False
+        size = os.path.getsize(name)
+        with open(name, 'rb') as stream:
+            reader = StreamReader(stream, record_size_limit=size)
+            try:
+                for record in reader.records:
+                    if isinstance(record, Message):
+                        channel = channels.get(record.channel_id)
+                        if channel is None:
+                            raise BagError(f'{name}: message on unknown channel '
+                                           f'{record.channel_id}')
+                        count += 1
+                        start = record.log_time if start is None else min(start,
+                                                                          record.log_time)
+                        end = max(end, record.log_time)
+                        if wanted is None or channel.topic in wanted:
+                            yield BagMessage(channel.topic, schemas[channel.schema_id].name,
+                                             record.log_time, record.publish_time,
+                                             record.data)
+                    elif isinstance(record, Channel):
+                        self._add_channel(name, record, schemas, fresh)
+                        channels[record.id] = record
+                    elif isinstance(record, Schema):
+                        schemas[record.id] = record
+                    elif isinstance(record, Footer):
+                        footer = True
+                    elif isinstance(record, Header) and record.profile != 'ros2':
+                        raise BagError(f'{name}: MCAP profile {record.profile!r}, not ros2')
+            except (McapError, struct.error, ValueError, EOFError) as error:
+                if isinstance(error, BagError):
+                    raise
+                if fresh:
+                    self.complete = False
+                    self._scan_problems.append(
+                        f'{os.path.basename(name)}: cut short after {count} messages '
+                        f'({error.__class__.__name__}; the chunk open at the crash is lost)')
+        if fresh:
+            if footer is False and self.complete:
+                self.complete = False
+                self._scan_problems.append(f'{os.path.basename(name)}: no summary')
+            self.file_summaries.append(FileInfo(os.path.basename(name), start or 0,
+                                                max(0, end - (start or 0)), count))
+
+    def _add_channel(self, name: str, channel: Channel, schemas: Dict[int, Schema],
+                     fresh: bool) -> None:
+        schema = schemas.get(channel.schema_id)
+        if schema is None:
+            raise BagError(f'{name}: channel {channel.topic} has no schema')
+        if channel.message_encoding != 'cdr' or schema.encoding not in ('ros2msg', 'ros2idl'):
+            raise BagError(f'{name}: {channel.topic} is {channel.message_encoding}/'
+                           f'{schema.encoding}, not a ROS 2 cdr channel')
+        if fresh and channel.topic not in self.topics:
+            self.topics[channel.topic] = TopicInfo(
+                name=channel.topic, type=schema.name,
+                offered_qos_profiles=qos_from_yaml(
+                    channel.metadata.get('offered_qos_profiles', ''), channel.topic),
+                type_description_hash=channel.metadata.get('topic_type_hash', ''))
+
+    def _check_counts(self) -> None:
+        if self.metadata is None:
+            return
+        scanned = sum(item.message_count for item in self.file_summaries)
+        if scanned != self.metadata.message_count:
+            self._scan_problems.append(f'metadata.yaml says {self.metadata.message_count} '
+                                       f'messages, the files hold {scanned}')
+
+    def info(self) -> BagInfo:
+        """Metadata as found by scanning the files (counts per topic included)."""
+        counts: Dict[str, int] = {}
+        for message in self.messages():
+            counts[message.topic] = counts.get(message.topic, 0) + 1
+        files = tuple(self.file_summaries)
+        with_counts = [item for item in files if item.message_count]
+        start = min((item.starting_time_ns for item in with_counts), default=0)
+        end = max((item.starting_time_ns + item.duration_ns for item in with_counts), default=0)
+        topics = tuple(TopicInfo(name=t.name, type=t.type,
+                                 offered_qos_profiles=t.offered_qos_profiles,
+                                 type_description_hash=t.type_description_hash,
+                                 message_count=counts.get(t.name, 0))
+                       for t in self.topics.values())
+        custom = self.metadata.custom_data if self.metadata else {}
+        return BagInfo(topics=topics, files=files, starting_time_ns=start,
+                       duration_ns=end - start, message_count=sum(counts.values()),
+                       custom_data=dict(custom))

@@ -1,0 +1,223 @@
+"""uwr_recorder: every contract topic (or the ones given, or all) into a rosbag2 MCAP bag.
+
+Subscriptions are raw: the serialized CDR goes straight to the bag, with the receive time
+as log time and the source time as publish time. Each callback drains everything its
+subscription holds, so one executor wake-up writes a burst.
+"""
+
+import datetime
+import importlib
+import os
+from typing import Dict, List, Optional
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.exceptions import InvalidHandle
+from rclpy.qos import QoSProfile
+
+from uwr_bag.errors import BagError
+from uwr_bag.ros_qos import recording_profile, to_record
+from uwr_bag.writer import COMPRESSIONS, BagWriter, WriterOptions
+from uwr_msgs_json import contract
+from uwr_msgs_json.ros_support import (
+    SerializedNode,
+    declare_parameter,
+    diagnostic_array,
+    qos_profile,
+    run_node,
+    serialized,
+)
+
+__all__ = ['RecorderNode', 'message_class', 'main']
+
+DIAGNOSTIC_NAME = 'uwr_recorder: bag'
+
+
+def message_class(type_name: str) -> type:
+    """The Python message class of a package/msg/Type."""
+    package, _, name = type_name.partition('/msg/')
+    try:
+        return getattr(importlib.import_module(f'{package}.msg'), name)
+    except (ImportError, AttributeError, ValueError):
+        raise BagError(f'{type_name}: no Python message class (is {package} installed?)') \
+            from None
+
+
+class RecorderNode(SerializedNode):
+    """Records topics as they are published; closes the bag when destroyed."""
+
+    def __init__(self, **kwargs) -> None:
+        """Declare parameters, open the bag, subscribe to what is known, watch the graph."""
+        super().__init__('uwr_recorder', **kwargs)
+        declare_parameter(self, 'output', '', 'bag directory to create; empty: '
+                          'uwr_bag_<UTC date-time> in the working directory', read_only=True)
+        self.declare_parameter('topics', list(contract.TOPICS), _descriptor(
+            'topics to record (default: every topic of the uwr contract)'))
+        declare_parameter(self, 'all_topics', False, 'record every topic found in the graph',
+                          read_only=True)
+        declare_parameter(self, 'compression', 'zstd',
+                          f'chunk compression: {", ".join(COMPRESSIONS)}', read_only=True)
+        declare_parameter(self, 'chunk_size', 1024 * 1024, 'close a chunk at this size [B]',
+                          1024, 2 ** 31, read_only=True)
+        declare_parameter(self, 'chunk_duration', 1.0, 'close a chunk this often [s]: '
+                          'what a crash can lose', 0.01, 3600.0, read_only=True)
+        declare_parameter(self, 'split_size', 0, 'start a new file at this size [B]; 0: never',
+                          0, 2 ** 62, read_only=True)
+        declare_parameter(self, 'split_duration', 0.0, 'start a new file after this much '
+                          'recorded time [s]; 0: never', 0.0, 1e9, read_only=True)
+        declare_parameter(self, 'fsync', True, 'fsync each closed chunk', read_only=True)
+        declare_parameter(self, 'queue_depth', 1000, 'subscription history depth [messages]',
+                          1, 1_000_000, read_only=True)
+        declare_parameter(self, 'discovery_period', 0.5, 'graph polling period [s]',
+                          0.01, 60.0, read_only=True)
+        value = self.get_parameter
+        options = WriterOptions(
+            compression=value('compression').value, chunk_size=value('chunk_size').value,
+            chunk_duration=value('chunk_duration').value, split_size=value('split_size').value,
+            split_duration=value('split_duration').value, fsync=value('fsync').value)
+        self.path = value('output').value or datetime.datetime.now(
+            datetime.timezone.utc).strftime('uwr_bag_%Y%m%d-%H%M%S')
+        self.writer: Optional[BagWriter] = BagWriter(self.path, options)
+        self.depth = value('queue_depth').value
+        self.wanted: List[str] = list(value('topics').value)
+        self.all_topics = value('all_topics').value
+        self.dropped = 0
+        self.lost_in_transport = 0
+        self.failure: Optional[str] = None
+        self._recorded: Dict[str, object] = {}
+        self._diagnostics_pub = self.publisher(DiagnosticArray, contract.DIAGNOSTICS)
+        self._discover()
+        self.every(value('discovery_period').value, self._discover, steady=True)
+        self.every(0.1, self._flush, steady=True)
+        self.every(1.0, self.report, steady=True)
+        self.get_logger().info(f'recording into {os.path.abspath(self.path)}')
+
+    # subscriptions -----------------------------------------------------------------------
+    @serialized
+    def _discover(self) -> None:
+        graph = dict(self.get_topic_names_and_types())
+        names = set(graph) if self.all_topics else set(self.wanted)
+        for name in sorted(names - set(self._recorded)):
+            spec = contract.TOPICS.get(name)
+            if spec is not None:
+                self._record(name, spec.type_name, qos_profile(spec, 'observer'),
+                             [qos_profile(spec)])
+            elif name in graph and len(graph[name]) == 1:
+                offered = [info.qos_profile for info in self.get_publishers_info_by_topic(name)]
+                if offered:
+                    self._record(name, graph[name][0], recording_profile(offered, self.depth),
+                                 offered)
+
+    def _record(self, name: str, type_name: str, qos: QoSProfile, offered) -> None:
+        qos.depth = max(qos.depth, self.depth)
+        self.writer.add_topic(name, type_name, [to_record(profile) for profile in offered])
+        holder = {}
+
+        def on_message(data: bytes, info: dict) -> None:
+            self._write(name, holder['subscription'], data, info)
+        events = SubscriptionEventCallbacks(message_lost=self._on_lost)
+        holder['subscription'] = self.create_subscription(
+            message_class(type_name), name, on_message, qos, raw=True, event_callbacks=events)
+        self._recorded[name] = holder['subscription']
+
+    def _on_lost(self, status) -> None:
+        self.lost_in_transport += status.total_count_change
+
+    # writing -----------------------------------------------------------------------------
+    @serialized
+    def _write(self, topic: str, subscription, data: bytes, info: dict) -> None:
+        self._store(topic, data, info)
+        for data, info in _drain(subscription):
+            self._store(topic, data, info)
+
+    def _store(self, topic: str, data: bytes, info: dict) -> None:
+        if self.writer is None or self.failure is not None:
+            self.dropped += 1
+            return
+        try:
+            self.writer.write(topic, info['received_timestamp'], data,
+                              info['source_timestamp'],
+                              info.get('publication_sequence_number') or 0)
+        except (OSError, BagError) as error:
+            self.dropped += 1
+            self.failure = f'{error.__class__.__name__}: {error}'
+            self.get_logger().error(f'writing {self.path} failed: {self.failure}')
+
+    @serialized
+    def _flush(self) -> None:
+        if self.writer is not None and self.failure is None:
+            try:
+                self.writer.flush_if_due()
+            except OSError as error:
+                self.failure = f'{error.__class__.__name__}: {error}'
+                self.get_logger().error(f'flushing {self.path} failed: {self.failure}')
+
+    @serialized
+    def report(self) -> None:
+        """Publish messages written, per topic, and what was dropped or lost."""
+        written = self.writer.message_count if self.writer is not None else self.closed_count
+        values = {'bag': os.path.abspath(self.path), 'messages_written': written,
+                  'dropped': self.dropped, 'lost_in_transport': self.lost_in_transport}
+        if self.writer is not None:
+            values.update({f'topic {name}': topic.message_count
+                           for name, topic in self.writer.topics.items()})
+        if self.failure is not None:
+            level, message = 'ERROR', f'not recording: {self.failure}'
+        elif self.dropped or self.lost_in_transport:
+            level, message = 'WARN', f'{self.dropped + self.lost_in_transport} messages lost'
+        else:
+            level, message = 'OK', f'recording: {written} messages'
+        self._diagnostics_pub.publish(diagnostic_array(self, DIAGNOSTIC_NAME, level, message,
+                                                       values))
+
+    closed_count = 0
+
+    def close_bag(self) -> None:
+        """Write what the subscriptions still hold, then close the bag (summary, metadata)."""
+        with self.callback_lock:
+            if self.writer is None:
+                return
+            for topic, subscription in self._recorded.items():
+                for data, info in _drain(subscription):
+                    self._store(topic, data, info)
+            try:
+                info = self.writer.close()
+            except OSError as error:
+                self.failure = f'{error.__class__.__name__}: {error}'
+                self.get_logger().error(f'closing {self.path} failed: {self.failure}')
+                return
+            finally:
+                self.closed_count = self.writer.message_count
+                self.writer = None
+            self.get_logger().info(
+                f'bag {os.path.abspath(self.path)} closed: {info.message_count} messages on '
+                f'{len(info.topics)} topics, {self.dropped} dropped, '
+                f'{self.lost_in_transport} lost in transport')
+
+    def destroy_node(self) -> None:
+        """Close the bag first: SIGINT and SIGTERM always leave a finished bag."""
+        self.close_bag()
+        super().destroy_node()
+
+
+def _drain(subscription):
+    """Take every message the subscription holds (raw bytes and message info)."""
+    try:
+        with subscription.handle:
+            while True:
+                taken = subscription.handle.take_message(subscription.msg_type, True)
+                if taken is None:
+                    return
+                yield taken
+    except InvalidHandle:
+        return
+
+
+def _descriptor(description: str):
+    from rcl_interfaces.msg import ParameterDescriptor
+    return ParameterDescriptor(description=description, read_only=True)
+
+
+def main(args=None) -> int:
+    """Run uwr_recorder."""
+    return run_node(RecorderNode, args)

@@ -1,0 +1,105 @@
+"""The controller node's decisions without ROS, shared with the regression from bags.
+
+Which reference a state sample uses, when the controller starts afresh, which controller a
+parameter change swaps in, and the command: the node decodes and encodes around this, and
+`uwr_regress` replays a bag through it, so both compute bit for bit the same commands.
+"""
+
+import time
+from typing import Mapping, NamedTuple, Optional
+
+from uwr_control.base import Controller, ControlOutput
+from uwr_control.controllers import ControllerSettings, make_controller
+from uwr_control.model import NominalModel
+from uwr_control.reference_buffer import ReferenceBuffer
+from uwr_control.trajectory import Reference
+from uwr_msgs_json.codec import ReferenceWindow, StateSample
+from uwr_sim.parameters import INPUT_LIMIT, VehicleParameters
+
+__all__ = ['MODEL_PARAMETERS', 'DEFAULT_STATE_TIMEOUT', 'controller_from_values', 'Answer',
+           'ControlLoop']
+
+#: Nominal-model parameters: name -> (VehicleParameters field, description, low, high).
+MODEL_PARAMETERS = {
+    'model_mass_kg': ('mass_kg', 'estimated total mass M_hat [kg]', 1e-3, 1e6),
+    'model_drag_coefficient': ('drag_coefficient', 'estimated drag C_D_hat [N s^2/m^2]',
+                               0.0, 1e6),
+    'model_thrust_forward': ('thrust_coefficient_forward',
+                             'estimated forward C_T_hat [N/(rad/s)^2]', 1e-9, 1.0),
+    'model_thrust_backward': ('thrust_coefficient_backward',
+                              'estimated backward C_T_hat [N/(rad/s)^2]', 1e-9, 1.0),
+}
+DEFAULT_STATE_TIMEOUT = 0.1  # s
+
+
+def controller_from_values(values: Mapping[str, object]) -> Controller:
+    """The controller that uwr_controller_node parameters (name -> value) describe.
+
+    Missing names take their defaults; a bad value raises ConfigError (a ValueError).
+    """
+    names = set(ControllerSettings.names())
+    settings = ControllerSettings(**{k: v for k, v in values.items() if k in names})
+    nominal = VehicleParameters()
+    vehicle = VehicleParameters(**{
+        field: values.get(name, getattr(nominal, field))
+        for name, (field, *_) in MODEL_PARAMETERS.items()})
+    return make_controller(settings, NominalModel(vehicle,
+                                                  values.get('input_limit', INPUT_LIMIT)))
+
+
+class Answer(NamedTuple):
+    """A state sample answered: the reference used and the controller's output."""
+
+    sample: StateSample
+    reference: Reference
+    output: ControlOutput
+    compute_time_s: float
+
+
+class ControlLoop:
+    """One pending state sample, the reference buffer, and the controller that answers."""
+
+    def __init__(self, controller: Controller,
+                 state_timeout: float = DEFAULT_STATE_TIMEOUT) -> None:
+        """Answer with controller; a gap over state_timeout [s] between samples resets it."""
+        self.controller = controller
+        self.state_timeout = state_timeout
+        self.references = ReferenceBuffer()
+        self.pending: Optional[StateSample] = None
+        self.last_stamp_ns: Optional[int] = None
+        self._next_controller: Optional[Controller] = None
+
+    def replace_controller(self, controller: Controller) -> None:
+        """Answer with controller from the next sample on."""
+        self._next_controller = controller
+
+    def add_reference(self, window: ReferenceWindow) -> Optional[Answer]:
+        """Keep a reference message; answer the pending sample if it was waiting for it."""
+        self.references.add(window)
+        return self.try_answer()
+
+    def offer(self, sample: StateSample) -> Optional[Answer]:
+        """Make sample the pending one and answer it if its reference is here."""
+        self.pending = sample
+        return self.try_answer()
+
+    def try_answer(self) -> Optional[Answer]:
+        """Answer the pending sample, or None while its reference is missing."""
+        sample = self.pending
+        if sample is None:
+            return None
+        reference = self.references.lookup(sample.stamp_ns)
+        if reference is None:
+            return None
+        self.pending = None
+        if self._next_controller is not None:
+            self.controller, self._next_controller = self._next_controller, None
+        if (self.last_stamp_ns is not None
+                and sample.stamp_ns - self.last_stamp_ns > self.state_timeout * 1e9):
+            self.controller.reset()  # a gap in the data: integrators start afresh
+        started = time.perf_counter()
+        output = self.controller.compute(sample.stamp_ns * 1e-9, sample.x, sample.xdot,
+                                         reference)
+        elapsed = time.perf_counter() - started
+        self.last_stamp_ns = sample.stamp_ns
+        return Answer(sample, reference, output, elapsed)
