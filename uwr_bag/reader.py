@@ -18,7 +18,7 @@ from uwr_bag.errors import BagError
 from uwr_bag.metadata import BagInfo, FileInfo, TopicInfo, parse_metadata, qos_from_yaml
 from uwr_bag.writer import METADATA_FILE
 
-__all__ = ['BagMessage', 'BagReader', 'MCAP_MAGIC']
+__all__ = ['BagMessage', 'BagReader', 'MCAP_MAGIC', 'check_intact']
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'
 
@@ -195,3 +195,14 @@ class BagReader:
         return BagInfo(topics=topics, files=files, starting_time_ns=start,
                        duration_ns=end - start, message_count=sum(counts.values()),
                        custom_data=dict(custom))
+
+
+def check_intact(reader: BagReader) -> BagReader:
+    """Raise BagError when a closed bag (it has metadata.yaml) does not hold what it says.
+
+    A bag the recorder never closed (no metadata.yaml) passes: it is read as far as it goes.
+    """
+    if reader.metadata is not None and reader.problems:
+        raise BagError(f'{reader.path}: damaged or truncated: {"; ".join(reader.problems)} '
+                       '(`uwr_bag reindex` salvages what is readable)')
+    return reader

@@ -85,6 +85,7 @@ class RecorderNode(SerializedNode):
         self.lost_in_transport = 0
         self.failure: Optional[str] = None
         self._recorded: Dict[str, object] = {}
+        self._matched: Dict[str, int] = {}
         self._diagnostics_pub = self.publisher(DiagnosticArray, contract.DIAGNOSTICS)
         self._discover()
         self.every(value('discovery_period').value, self._discover, steady=True)
@@ -95,6 +96,10 @@ class RecorderNode(SerializedNode):
     # subscriptions -----------------------------------------------------------------------
     @serialized
     def _discover(self) -> None:
+        matched = self.publisher_counts()
+        if matched != self._matched:  # tell at once (a launcher may be waiting for it)
+            self._matched = matched
+            self.report()
         graph = dict(self.get_topic_names_and_types())
         names = set(graph) if self.all_topics else set(self.wanted)
         for name in sorted(names - set(self._recorded)):
@@ -119,6 +124,11 @@ class RecorderNode(SerializedNode):
         holder['subscription'] = self.create_subscription(
             message_class(type_name), name, on_message, qos, raw=True, event_callbacks=events)
         self._recorded[name] = holder['subscription']
+
+    def publisher_counts(self) -> Dict[str, int]:
+        """Publishers matched per recorded topic."""
+        return {name: subscription.get_publisher_count()
+                for name, subscription in self._recorded.items()}
 
     def _on_lost(self, status) -> None:
         self.lost_in_transport += status.total_count_change
@@ -161,6 +171,8 @@ class RecorderNode(SerializedNode):
         if self.writer is not None:
             values.update({f'topic {name}': topic.message_count
                            for name, topic in self.writer.topics.items()})
+        values.update({f'publishers {name}': count
+                       for name, count in self.publisher_counts().items()})
         if self.failure is not None:
             level, message = 'ERROR', f'not recording: {self.failure}'
         elif self.dropped or self.lost_in_transport:

@@ -83,8 +83,12 @@ class BagWriter:
     """Writes one rosbag2 bag directory; close() (or the with block) finishes it."""
 
     def __init__(self, path: str, options: WriterOptions = WriterOptions(),
-                 custom_data: Optional[Dict[str, str]] = None) -> None:
-        """Create the bag directory path (it must not exist) and its first file."""
+                 custom_data: Optional[Dict[str, str]] = None,
+                 stem: Optional[str] = None) -> None:
+        """Create the bag directory path (it must not exist) and its first file.
+
+        Files are named <stem>_<index>.mcap, stem defaulting to the directory's name.
+        """
         if os.path.exists(path):
             raise BagError(f'{path}: already exists (a bag is never overwritten)')
         parent = os.path.dirname(os.path.abspath(path))
@@ -94,6 +98,7 @@ class BagWriter:
         self.path = path
         self.options = options
         self.custom_data = dict(custom_data or {})
+        self.stem = stem or os.path.basename(os.path.normpath(path))
         self._topics: Dict[str, _Topic] = {}
         self._closed_files: List[FileInfo] = []
         self._file = self._open_file()
@@ -174,9 +179,8 @@ class BagWriter:
 
     # files ------------------------------------------------------------------------------
     def _open_file(self) -> _File:
-        stem = os.path.basename(os.path.normpath(self.path))
         index = len(self._closed_files)
-        return _File(os.path.join(self.path, f'{stem}_{index}.mcap'), self.options)
+        return _File(os.path.join(self.path, f'{self.stem}_{index}.mcap'), self.options)
 
     def _split_due(self, file: _File, log_time_ns: int) -> bool:
         options = self.options

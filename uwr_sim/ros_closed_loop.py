@@ -1,7 +1,8 @@
-"""uwr_closed_loop: sim, trajectory and controller nodes as separate processes, and metrics.
+"""uwr_closed_loop: sim, trajectory, controller and recorder nodes as processes, and metrics.
 
-The backend of `launch_scripts/closed_loop`: writes nothing but DIR/metrics.json and the
-nodes' logs in DIR/logs/, and prints the metrics as JSON (the keys of uwr_experiment --json).
+The backend of `launch_scripts/closed_loop`: writes DIR/metrics.json, DIR/run.json, the
+nodes' logs in DIR/logs/ and (unless --no-record) the bag DIR/bag-<UTC time>/ with its plot
+DIR/closed_loop.png; prints the metrics as JSON (the keys of uwr_experiment --json).
 """
 
 import argparse
@@ -42,6 +43,12 @@ __all__ = ['NODES', 'default_params_file', 'Monitor', 'main']
 
 PROGRAM = 'closed_loop'
 NODES = ('uwr_sim_node', 'uwr_trajectory_node', 'uwr_controller_node')
+RECORDER = 'uwr_recorder'
+RECORDER_DIAGNOSTIC = 'uwr_recorder: bag'
+#: Publishers the recorder must be matched with before the loop starts (one node each;
+#: /diagnostics from the three nodes and the recorder itself).
+RECORDED_PUBLISHERS = {**{topic.name: 1 for topic in contract.TOPICS.values()},
+                       contract.DIAGNOSTICS.name: len(NODES) + 1}
 REALTIME_STARTUP_S = 3.0
 SIM_DIAGNOSTIC = 'uwr_sim_node: plant'
 
@@ -79,10 +86,11 @@ class Monitor(SerializedNode):
     drain() decodes them in the caller's thread.
     """
 
-    def __init__(self, log: LoopLog, context: Context) -> None:
-        """Subscribe (raw) with the contract's QoS."""
+    def __init__(self, log: LoopLog, context: Context, wait_for_recorder: bool = False) -> None:
+        """Subscribe (raw) with the contract's QoS; start the loop once the recorder is ready."""
         super().__init__('uwr_closed_loop_monitor', context=context)
         self.log = log
+        self.wait_for_recorder = wait_for_recorder
         self.diagnostics: Dict[str, dict] = {}
         self.refused = 0
         self.received = collections.Counter()
@@ -101,8 +109,10 @@ class Monitor(SerializedNode):
     def _arm(self) -> None:
         # The sim starts once the state has all its subscribers: subscribe to it last, when
         # the controller's command and status reach us, so no early sample is missed.
+        # With a recorder, also wait until it is matched with every publisher of the loop.
         if all(self._topic_subscriptions[topic].get_publisher_count() >= 1
-               for topic in (contract.COMMAND, contract.CONTROLLER_STATUS)):
+               for topic in (contract.COMMAND, contract.CONTROLLER_STATUS)) and (
+                not self.wait_for_recorder or self.recorder_ready()):
             self._arm_timer.cancel()
             self._subscribe(contract.STATE)
 
@@ -136,6 +146,12 @@ class Monitor(SerializedNode):
                     'level': int.from_bytes(status.level, 'little'),
                     'message': status.message,
                     **{pair.key: pair.value for pair in status.values}}
+
+    def recorder_ready(self) -> bool:
+        """True once the recorder reports a match with every publisher of the loop."""
+        values = self.diagnostics.get(RECORDER_DIAGNOSTIC, {})
+        return all(int(values.get(f'publishers {topic}', 0)) >= count
+                   for topic, count in RECORDED_PUBLISHERS.items())
 
     def sim_done(self) -> bool:
         """True once the sim's diagnostics say its lockstep run is done."""
@@ -223,6 +239,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--control-period', type=float, default=None,
                         help='override control_period of the params file [s]')
     parser.add_argument('--quiet', action='store_true', help='no progress on stderr')
+    parser.add_argument('--no-record', action='store_true',
+                        help='do not record the bag (DIR/bag-<UTC time>/) nor plot it')
     return parser
 
 
@@ -246,6 +264,11 @@ def run(args: argparse.Namespace) -> dict:
                          if key in path_params})
     steps = round(args.duration * 1e9) // period_ns
     os.makedirs(os.path.join(args.out, 'logs'), exist_ok=True)
+    record = not args.no_record
+    bag = os.path.abspath(os.path.join(args.out, time.strftime('bag-%Y%m%d-%H%M%S',
+                                                               time.gmtime())))
+    if record and os.path.exists(bag):
+        raise ValueError(f'{bag} exists already (one run per second per --out)')
 
     env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain_id), PYTHONFAULTHANDLER='1')
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -256,7 +279,8 @@ def run(args: argparse.Namespace) -> dict:
         overrides = {
             'uwr_sim_node': {'mode': 'lockstep', 'duration': args.duration,
                              'control_period': period_ns * 1e-9,
-                             'min_state_subscribers': 2, 'min_clock_subscribers': 3},
+                             'min_state_subscribers': 2 + record,
+                             'min_clock_subscribers': 3 + record},
             'uwr_trajectory_node': {'use_sim_time': True, 'time_origin': 0.0},
             'uwr_controller_node': {'use_sim_time': True, 'controller': args.controller},
         }
@@ -270,12 +294,13 @@ def run(args: argparse.Namespace) -> dict:
             'uwr_controller_node': {'use_sim_time': False, 'controller': args.controller},
         }
     end_ns = origin_ns + steps * period_ns
+    overrides[RECORDER] = {'output': bag, 'discovery_period': 0.1}
 
     context = Context()
     rclpy.init(context=context, domain_id=args.domain_id,
                signal_handler_options=SignalHandlerOptions.NO)
     log = LoopLog(path, origin_ns)
-    monitor = Monitor(log, context)
+    monitor = Monitor(log, context, wait_for_recorder=record and lockstep)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(monitor)
     spinner = threading.Thread(target=executor.spin, daemon=True)
@@ -283,7 +308,7 @@ def run(args: argparse.Namespace) -> dict:
     processes: Dict[str, subprocess.Popen] = {}
     interrupted = False
     try:
-        for node in NODES:
+        for node in ((RECORDER,) if record else ()) + NODES:
             processes[node] = _start(node, params_file, overrides[node],
                                      os.path.join(args.out, 'logs'), env)
         deadline = time.monotonic() + args.timeout
@@ -311,7 +336,9 @@ def run(args: argparse.Namespace) -> dict:
     except KeyboardInterrupt:
         interrupted = True
     finally:
-        codes = _stop(processes)
+        recorder = {name: processes.pop(name) for name in (RECORDER,) if name in processes}
+        codes = _stop(processes)  # the recorder last: it records the nodes' final reports
+        codes.update(_stop(recorder))
         executor.shutdown(timeout_sec=5.0)
         spinner.join(timeout=5.0)
         monitor.destroy_node()
@@ -327,11 +354,26 @@ def run(args: argparse.Namespace) -> dict:
               'control_period_s': period_ns * 1e-9,
               'exit_codes': codes, 'diagnostics': monitor.diagnostics,
               'params_file': params_file, 'duplicates': log.duplicates}
+    if record:
+        result.update(_analyze_bag(bag, os.path.join(args.out, 'closed_loop.png')))
     with open(os.path.join(args.out, 'metrics.json'), 'w') as stream:
         json.dump(metrics, stream, indent=2, sort_keys=True)
     with open(os.path.join(args.out, 'run.json'), 'w') as stream:
         json.dump(result, stream, indent=2, sort_keys=True)
     return result
+
+
+def _analyze_bag(bag: str, plot: str) -> dict:
+    """The bag's own metrics and plot (uwr_analyze), or why they could not be made."""
+    from uwr_bag.analysis import load_loop, loop_metrics, plot_loop
+    try:
+        record = load_loop(bag)
+        return {'bag': bag, 'bag_metrics': loop_metrics(record), 'bag_complete': record.complete,
+                'bag_messages': record.counts,
+                'plot': plot_loop(record, plot, f'{record.controller}: ROS 2 closed loop, '
+                                                f'{record.steps} samples from the bag')}
+    except ValueError as error:
+        return {'bag': bag, 'bag_error': str(error)}
 
 
 def _interrupt(signum, frame) -> None:
@@ -350,7 +392,16 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except (ValueError, OSError, RuntimeError) as error:
         print(f'{PROGRAM}: error: {error}', file=sys.stderr)
         return 2
+    if 'bag' in result:
+        print(f'{PROGRAM}: bag: {result["bag"]}', file=sys.stderr)
     print(json.dumps(result['metrics'], sort_keys=True))
+    sys.stdout.flush()
+    if 'plot' in result:
+        print(f'{PROGRAM}: plot: {result["plot"]}', file=sys.stderr)
+    elif 'bag_error' in result:
+        print(f'{PROGRAM}: error: the bag could not be analysed: {result["bag_error"]}',
+              file=sys.stderr)
+        return 1
     failed: List[str] = [f'{name} exited {code}' for name, code in result['exit_codes'].items()
                          if code != 0]
     if failed:

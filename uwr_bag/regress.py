@@ -1,0 +1,212 @@
+"""uwr_regress: replay a bag's states and references into a fresh controller, compare commands.
+
+The replay goes through the controller node's own decision code (`ControlLoop`), in the
+order the messages were recorded. Equal parameters give the recorded commands bit for bit
+(lockstep runs; in realtime the reference a sample used can depend on arrival order, which
+the recorder sees only approximately). Exit code 0 when every command matches, 1 when some
+differ (the report says where and by how much), 2 on bad input.
+"""
+
+import argparse
+from dataclasses import dataclass, field
+import json
+import math
+import sys
+from typing import Dict, List, Optional, Sequence
+
+import yaml
+
+from uwr_bag.errors import BagError
+from uwr_bag.msgdefs import typestore
+from uwr_bag.reader import BagReader
+from uwr_control.control_loop import DEFAULT_STATE_TIMEOUT, ControlLoop, controller_from_values
+from uwr_msgs_json import contract
+from uwr_msgs_json.codec import (
+    ReferenceWindow,
+    StateSample,
+    decode_command,
+    decode_reference,
+    decode_state,
+)
+from uwr_msgs_json.errors import ContractError
+from uwr_msgs_json.status import decode_status
+from uwr_sim.cli import run_cli
+
+__all__ = ['Mismatch', 'RegressionReport', 'replay', 'controller_parameters', 'main']
+
+PROGRAM = 'uwr_regress'
+NODE = 'uwr_controller_node'
+
+
+@dataclass(frozen=True)
+class Mismatch:
+    """A replayed command that differs from the recorded one."""
+
+    stamp_ns: int
+    recorded: float
+    replayed: float
+
+    @property
+    def difference(self) -> float:
+        """replayed - recorded [rad/s]."""
+        return self.replayed - self.recorded
+
+
+@dataclass
+class RegressionReport:
+    """What the replay found."""
+
+    controller: str
+    compared: int = 0
+    equal: int = 0
+    mismatches: List[Mismatch] = field(default_factory=list)
+    not_replayed: int = 0  # recorded commands the replay produced no answer for
+    not_recorded: int = 0  # replayed answers with no recorded command
+    complete: bool = True
+
+    @property
+    def max_abs_difference(self) -> float:
+        """Largest |replayed - recorded| [rad/s] (0 when all equal)."""
+        return max((abs(m.difference) for m in self.mismatches), default=0.0)
+
+    def as_dict(self) -> dict:
+        """JSON-ready summary (the first 10 mismatches)."""
+        return {'controller': self.controller, 'compared': self.compared, 'equal': self.equal,
+                'mismatched': len(self.mismatches), 'max_abs_difference': self.max_abs_difference,
+                'first_mismatches': [{'t': m.stamp_ns * 1e-9, 'recorded': m.recorded,
+                                      'replayed': m.replayed, 'difference': m.difference}
+                                     for m in self.mismatches[:10]],
+                'not_replayed': self.not_replayed, 'not_recorded': self.not_recorded,
+                'bit_for_bit': self.compared > 0 and not self.mismatches
+                and not self.not_replayed, 'complete': self.complete}
+
+
+def _as_floats_state(sample: StateSample) -> StateSample:
+    return StateSample(sample.stamp_ns, float(sample.x), float(sample.xdot))
+
+
+def _as_floats_window(window: ReferenceWindow) -> ReferenceWindow:
+    return ReferenceWindow(window.stamp_ns, tuple(int(t) for t in window.times_ns),
+                           tuple(tuple(float(v) for v in point) for point in window.points))
+
+
+def recorded_controller(reader: BagReader) -> Optional[str]:
+    """The controller name the bag's first controller status gives, if any."""
+    store = typestore()
+    for message in reader.messages([contract.CONTROLLER_STATUS.name]):
+        try:
+            return decode_status(store.deserialize_cdr(message.data, message.type).data)[
+                'controller']
+        except ValueError:
+            continue
+    return None
+
+
+def replay(path: str, parameters: Dict[str, object]) -> RegressionReport:
+    """Replay the bag at path through a fresh controller built from parameters."""
+    reader = BagReader(path)
+    values = dict(parameters)
+    if 'controller' not in values:
+        values['controller'] = recorded_controller(reader) or 'rnpc'
+    loop = ControlLoop(controller_from_values(values),
+                       float(values.get('state_timeout', DEFAULT_STATE_TIMEOUT)))
+    store = typestore()
+    recorded: Dict[int, float] = {}
+    replayed: Dict[int, float] = {}
+    topics = [contract.STATE.name, contract.REFERENCE.name, contract.COMMAND.name]
+    for message in reader.messages(topics):
+        decoded = store.deserialize_cdr(message.data, message.type)
+        try:
+            if message.topic == contract.COMMAND.name:
+                if decoded.header.frame_id != contract.WATCHDOG_FRAME_ID:
+                    command = decode_command(decoded)
+                    recorded.setdefault(command.stamp_ns, float(command.omega_ref))
+                continue
+            if message.topic == contract.REFERENCE.name:
+                answer = loop.add_reference(_as_floats_window(decode_reference(decoded)))
+            else:
+                sample = _as_floats_state(decode_state(decoded))
+                last = loop.last_stamp_ns
+                if last is not None and sample.stamp_ns <= last:
+                    continue  # a resend (answered again unchanged) or out of order: dropped
+                answer = loop.offer(sample)
+        except ContractError:
+            continue  # the node refuses these too
+        if answer is not None:
+            replayed[answer.sample.stamp_ns] = answer.output.omega_ref
+    report = RegressionReport(controller=loop.controller.name,
+                              complete=reader.complete and not reader.problems)
+    for stamp in sorted(recorded):
+        if stamp not in replayed:
+            report.not_replayed += 1
+            continue
+        report.compared += 1
+        a, b = recorded[stamp], replayed[stamp]
+        if a == b or (math.isnan(a) and math.isnan(b)):
+            report.equal += 1
+        else:
+            report.mismatches.append(Mismatch(stamp, a, b))
+    report.not_recorded = len(replayed.keys() - recorded.keys())
+    return report
+
+
+def controller_parameters(params_file: Optional[str], overrides: Sequence[str]) -> dict:
+    """uwr_controller_node parameters from a ROS params file, then name=value overrides."""
+    values: Dict[str, object] = {}
+    if params_file:
+        try:
+            with open(params_file) as stream:
+                document = yaml.safe_load(stream)
+        except yaml.YAMLError:
+            raise BagError(f'--params {params_file}: not YAML') from None
+        if not isinstance(document, dict):
+            raise BagError(f'--params {params_file}: not a ROS parameters file')
+        section = document.get(NODE) or document.get('/' + NODE) or {}
+        values.update((section or {}).get('ros__parameters', {}) or {})
+    for item in overrides:
+        name, sep, text = item.partition('=')
+        if not sep or not name:
+            raise BagError(f'-p {item}: expected name=value')
+        values[name] = yaml.safe_load(text)
+    return values
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The uwr_regress argument parser."""
+    parser = argparse.ArgumentParser(
+        prog=PROGRAM, description="Replay a bag's states and references into a fresh "
+        'controller and compare its commands with the recorded ones.')
+    parser.add_argument('bag', help='bag directory (or one .mcap file)')
+    parser.add_argument('--params', help='ROS parameters file (its uwr_controller_node '
+                        'section); default: the node defaults')
+    parser.add_argument('-p', '--param', action='append', default=[], metavar='NAME=VALUE',
+                        help='override one controller parameter (repeatable); the '
+                        "controller defaults to the one the bag's status names")
+    return parser
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Entry point of uwr_regress."""
+    args = build_parser().parse_args(argv)
+
+    def body() -> int:
+        report = replay(args.bag, controller_parameters(args.params, args.param))
+        summary = report.as_dict()
+        print(json.dumps(summary, sort_keys=True))
+        if summary['bit_for_bit']:
+            print(f'{PROGRAM}: {report.compared} commands replayed bit for bit '
+                  f'({report.controller})', file=sys.stderr)
+            return 0
+        first = report.mismatches[0] if report.mismatches else None
+        where = (f'; first at t = {first.stamp_ns * 1e-9:.6f} s ({first.recorded!r} recorded, '
+                 f'{first.replayed!r} replayed)' if first else '')
+        print(f'{PROGRAM}: {len(report.mismatches)} of {report.compared} commands differ, '
+              f'max |difference| {report.max_abs_difference:.6g} rad/s, '
+              f'{report.not_replayed} not replayed{where}', file=sys.stderr)
+        return 1
+
+    return run_cli(PROGRAM, body)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
