@@ -103,7 +103,7 @@ class Player:
         started = time.monotonic()
         offset_ns = round(self.args.start_offset * 1e9)
         next_clock = 0.0
-        for message in self.reader.messages(self.topics):
+        for message in self.reader.in_log_time_order(self.topics):
             if stop():
                 return
             if first is None:

@@ -5,6 +5,7 @@ killed) is read up to its last complete chunk, and `problems` says what was miss
 """
 
 from dataclasses import dataclass
+import heapq
 import os
 import re
 import struct
@@ -21,6 +22,8 @@ from uwr_bag.writer import METADATA_FILE
 __all__ = ['BagMessage', 'BagReader', 'MCAP_MAGIC', 'check_intact']
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'
+#: How far out of receive order a recorder may write (see BagReader.in_log_time_order).
+REORDER_WINDOW_NS = 2_000_000_000
 
 
 @dataclass(frozen=True)
@@ -100,6 +103,24 @@ class BagReader:
     def problems(self) -> List[str]:
         """What is wrong with the bag (empty when it was closed properly)."""
         return [*self._open_problems, *self._scan_problems]
+
+    def in_log_time_order(self, topics: Optional[Sequence[str]] = None,
+                          window_ns: int = REORDER_WINDOW_NS) -> Iterator[BagMessage]:
+        """messages() sorted by log (receive) time, ties in recorded order.
+
+        A recorder writes each subscription's backlog in a burst, so the files are in
+        receive order only per topic; this re-sorts within a sliding window_ns.
+        """
+        heap: list = []
+        newest = None
+        for index, message in enumerate(self.messages(topics)):
+            heapq.heappush(heap, (message.log_time_ns, index, message))
+            newest = message.log_time_ns if newest is None else max(newest,
+                                                                    message.log_time_ns)
+            while heap and heap[0][0] < newest - window_ns:
+                yield heapq.heappop(heap)[2]
+        while heap:
+            yield heapq.heappop(heap)[2]
 
     def scan(self) -> 'BagReader':
         """Read the whole bag once (topics, counts, problems); return self."""

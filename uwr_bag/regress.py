@@ -1,7 +1,8 @@
 """uwr_regress: replay a bag's states and references into a fresh controller, compare commands.
 
-The replay goes through the controller node's own decision code (`ControlLoop`), in the
-order the messages were recorded. Equal parameters give the recorded commands bit for bit
+The replay goes through the controller node's own decision code (`ControlLoop`): every
+state sample the node answered (its command is in the bag) is answered again, in order, with
+the references received so far. Equal parameters give the recorded commands bit for bit
 (lockstep runs; in realtime the reference a sample used can depend on arrival order, which
 the recorder sees only approximately). Exit code 0 when every command matches, 1 when some
 differ (the report says where and by how much), 2 on bad input.
@@ -113,23 +114,34 @@ def replay(path: str, parameters: Dict[str, object]) -> RegressionReport:
     store = typestore()
     recorded: Dict[int, float] = {}
     replayed: Dict[int, float] = {}
+    states: Dict[int, StateSample] = {}
+
+    def answer_if_due(stamp: int):
+        # The node answered this sample (its command is in the bag): answer it as well,
+        # with the references received so far (or the next one, if none spans it yet).
+        last = loop.last_stamp_ns
+        if stamp in states and stamp in recorded and (last is None or stamp > last):
+            return loop.offer(states.pop(stamp))
+        return None
+
     topics = [contract.STATE.name, contract.REFERENCE.name, contract.COMMAND.name]
-    for message in reader.messages(topics):
+    for message in reader.in_log_time_order(topics):
         decoded = store.deserialize_cdr(message.data, message.type)
         try:
             if message.topic == contract.COMMAND.name:
-                if decoded.header.frame_id != contract.WATCHDOG_FRAME_ID:
-                    command = decode_command(decoded)
-                    recorded.setdefault(command.stamp_ns, float(command.omega_ref))
-                continue
-            if message.topic == contract.REFERENCE.name:
+                if decoded.header.frame_id == contract.WATCHDOG_FRAME_ID:
+                    continue
+                command = decode_command(decoded)
+                if command.stamp_ns in recorded:
+                    continue  # a lockstep resend answered again
+                recorded[command.stamp_ns] = float(command.omega_ref)
+                answer = answer_if_due(command.stamp_ns)
+            elif message.topic == contract.REFERENCE.name:
                 answer = loop.add_reference(_as_floats_window(decode_reference(decoded)))
             else:
                 sample = _as_floats_state(decode_state(decoded))
-                last = loop.last_stamp_ns
-                if last is not None and sample.stamp_ns <= last:
-                    continue  # a resend (answered again unchanged) or out of order: dropped
-                answer = loop.offer(sample)
+                states.setdefault(sample.stamp_ns, sample)
+                answer = answer_if_due(sample.stamp_ns)
         except ContractError:
             continue  # the node refuses these too
         if answer is not None:

@@ -281,7 +281,10 @@ def run(args: argparse.Namespace) -> dict:
                              'control_period': period_ns * 1e-9,
                              'min_state_subscribers': 2 + record,
                              'min_clock_subscribers': 3 + record},
-            'uwr_trajectory_node': {'use_sim_time': True, 'time_origin': 0.0},
+            # preview points on the sample times: every lookup is exact, whatever the order
+            # in which state and reference reach the controller
+            'uwr_trajectory_node': {'use_sim_time': True, 'time_origin': 0.0,
+                                    'preview_step': period_ns * 1e-9},
             'uwr_controller_node': {'use_sim_time': True, 'controller': args.controller},
         }
     else:

@@ -1,0 +1,283 @@
+"""uwr_bag without DDS: writer, reader, metadata, decoder, reindex, bad input to the CLIs."""
+
+import hashlib
+import os
+import subprocess
+
+from conftest import console_script
+from mcap.reader import make_reader
+import numpy as np
+import pytest
+from rosbags.rosbag2 import Reader as RosbagsReader
+
+from uwr_bag.cli import reindex
+from uwr_bag.decode import decode_columns
+from uwr_bag.errors import BagError
+from uwr_bag.metadata import QosProfile, dump_metadata, parse_metadata
+from uwr_bag.msgdefs import message_definition, typestore
+from uwr_bag.reader import BagReader
+from uwr_bag.writer import BagWriter, WriterOptions
+from uwr_control.trajectory import CosinePath
+from uwr_msgs_json import contract
+from uwr_msgs_json.codec import (
+    encode_clock,
+    encode_command,
+    encode_reference,
+    encode_state,
+    encode_thruster_state,
+)
+
+STEPS = 300
+PERIOD_NS = 10_000_000
+NUMPY = {'float64': np.float64, 'float32': np.float32, 'int32': np.int32, 'uint32': np.uint32,
+         'int64': np.int64, 'uint64': np.uint64, 'uint8': np.uint8, 'int8': np.int8,
+         'int16': np.int16, 'uint16': np.uint16, 'byte': np.uint8, 'char': np.uint8,
+         'bool': np.bool_}
+
+
+def serialize(message, type_name):
+    """The CDR bytes of an rclpy message, as DDS sends them.
+
+    (rclpy's own serialize_message here returns a few stray bytes past the message end.)
+    """
+    return typestore().serialize_cdr(_convert(message, type_name), type_name).tobytes()
+
+
+def _convert(message, type_name):
+    store = typestore()
+    values = {}
+    for name, (kind, detail) in store.fielddefs[type_name][1]:
+        value = getattr(message, name)
+        if kind.name == 'NAME':
+            values[name] = _convert(value, detail)
+        elif kind.name == 'BASE':
+            values[name] = value
+        else:
+            (element_kind, element), _ = detail
+            if element_kind.name == 'NAME':
+                values[name] = [_convert(item, element) for item in value]
+            elif element[0] in NUMPY:
+                values[name] = np.array(value, dtype=NUMPY[element[0]])
+            else:
+                values[name] = list(value)
+    return store.types[type_name](**values)
+
+
+def contract_objects():
+    """(topic, rclpy message) for a small lockstep-like loop, in publishing order."""
+    path = CosinePath()
+    offsets = [j * PERIOD_NS for j in range(10)]
+    for step in range(STEPS):
+        stamp = step * PERIOD_NS
+        yield from (
+            (contract.CLOCK.name, encode_clock(stamp)),
+            (contract.STATE.name, encode_state(stamp, 1e-3 * step, 0.5)),
+            (contract.THRUSTER_STATE.name, encode_thruster_state(stamp, 10.0 + step, 0.1 * step)),
+            (contract.REFERENCE.name, encode_reference(
+                stamp, offsets, [path.sample((stamp + o) * 1e-9) for o in offsets])),
+            (contract.COMMAND.name, encode_command(stamp, -50.0 + step)))
+
+
+def contract_messages():
+    """(topic, CDR bytes) for a small lockstep-like loop, in publishing order."""
+    for topic, message in contract_objects():
+        yield topic, serialize(message, contract.TOPICS[topic].type_name)
+
+
+def write_bag(path, options=None, close=True):
+    """A bag of contract_messages() at 1 ms log-time spacing; returns the writer."""
+    writer = BagWriter(str(path), options or WriterOptions())
+    for spec in contract.TOPICS.values():
+        writer.add_topic(spec.name, spec.type_name, [QosProfile(depth=spec.qos.depth)])
+    for index, (topic, data) in enumerate(contract_messages()):
+        writer.write(topic, 1_000_000_000 + index * 1_000_000, data)
+    if close:
+        writer.close()
+    return writer
+
+
+def digest(folder) -> dict:
+    """sha256 of every file under folder."""
+    return {str(path): hashlib.sha256(path.read_bytes()).hexdigest()
+            for path in sorted(folder.rglob('*')) if path.is_file()}
+
+
+def test_bag_opens_with_rosbags_and_mcap_and_metadata_agrees(tmp_path):
+    write_bag(tmp_path / 'bag')
+    expected = {}
+    for topic, data in contract_messages():
+        expected.setdefault(topic, []).append(data)
+    meta = parse_metadata((tmp_path / 'bag' / 'metadata.yaml').read_text())
+    assert meta.version == 9 and meta.storage_identifier == 'mcap'
+    assert meta.message_count == 5 * STEPS
+    assert {t.name: t.message_count for t in meta.topics} == {
+        name: len(expected.get(name, [])) for name in contract.TOPICS}
+    store = typestore()
+    with RosbagsReader(tmp_path / 'bag') as bag:
+        assert bag.message_count == meta.message_count
+        assert bag.duration == meta.duration_ns + 1  # rosbags counts the end inclusively
+        assert {c.topic: c.msgtype for c in bag.connections} == {
+            spec.name: spec.type_name for spec in contract.TOPICS.values()}
+        seen = {}
+        for connection, _, raw in bag.messages():
+            store.deserialize_cdr(raw, connection.msgtype)  # every message decodes
+            seen.setdefault(connection.topic, []).append(bytes(raw))
+    assert seen == expected
+    with open(tmp_path / 'bag' / 'bag_0.mcap', 'rb') as stream:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        assert summary.statistics.message_count == meta.message_count
+        assert reader.get_header().profile == 'ros2'
+        for schema in summary.schemas.values():
+            assert schema.encoding == 'ros2msg'
+            assert schema.data == message_definition(schema.name)[1]
+        for channel in summary.channels.values():
+            assert channel.message_encoding == 'cdr'
+            assert channel.metadata['topic_type_hash'].startswith('RIHS01_')
+        assert sum(1 for _ in reader.iter_messages()) == meta.message_count
+        assert [m.name for m in reader.iter_metadata()] == ['rosbag2']
+
+
+def test_metadata_round_trips_and_rejects_garbage():
+    writer_info = parse_metadata(dump_metadata(parse_metadata(dump_metadata(
+        _sample_info()))))
+    assert writer_info == _sample_info()
+    with pytest.raises(BagError, match='not rosbag2 metadata'):
+        parse_metadata('just: text')
+    with pytest.raises(BagError, match='version 99 is not supported'):
+        parse_metadata(dump_metadata(_sample_info()).replace('version: 9', 'version: 99'))
+
+
+def _sample_info():
+    from uwr_bag.metadata import BagInfo, FileInfo, TopicInfo
+    return BagInfo(topics=(TopicInfo('/a', 'std_msgs/msg/String', (QosProfile(),), 'RIHS01_x',
+                                     3),),
+                   files=(FileInfo('a_0.mcap', 5, 10, 3),), starting_time_ns=5, duration_ns=10,
+                   message_count=3, custom_data={'k': 'v'})
+
+
+@pytest.mark.parametrize('compression', ['zstd', 'lz4', 'none'])
+def test_split_by_size_and_every_compression(tmp_path, compression):
+    options = WriterOptions(compression=compression, chunk_size=4096, split_size=64 * 1024)
+    info = write_bag(tmp_path / 'bag', options).info()
+    assert len(info.files) > 1
+    assert sum(item.message_count for item in info.files) == 5 * STEPS
+    reader = BagReader(str(tmp_path / 'bag'))
+    assert [m.data for m in reader.messages()] == [d for _, d in contract_messages()]
+    assert reader.problems == []
+
+
+def test_writer_refuses_bad_options_and_existing_bags(tmp_path):
+    with pytest.raises(BagError, match='compression must be one of'):
+        WriterOptions(compression='gzip')
+    with pytest.raises(BagError, match='chunk_duration'):
+        WriterOptions(chunk_duration=0.0)
+    (tmp_path / 'taken').mkdir()
+    with pytest.raises(BagError, match='already exists'):
+        BagWriter(str(tmp_path / 'taken'))
+    writer = BagWriter(str(tmp_path / 'bag'))
+    with pytest.raises(BagError, match='no message definition'):
+        writer.add_topic('/x', 'no_such_pkg/msg/Nothing')
+    with pytest.raises(BagError, match='not a registered topic'):
+        writer.write('/y', 0, b'')
+
+
+@pytest.mark.parametrize('type_name,topic', [(s.type_name, s.name) for s in (
+    contract.STATE, contract.THRUSTER_STATE, contract.REFERENCE, contract.COMMAND,
+    contract.CLOCK)])
+def test_fast_decoder_equals_rosbags(type_name, topic):
+    messages = [data for name, data in contract_messages() if name == topic]
+    columns = decode_columns(type_name, messages)
+    store = typestore()
+    for index in (0, 1, len(messages) - 1):
+        generic = store.deserialize_cdr(messages[index], type_name)
+        for path, column in columns.items():
+            value = _attribute(generic, path)
+            np.testing.assert_array_equal(np.asarray(column[index]), np.asarray(value), path)
+
+
+def _attribute(message, path):
+    value = message
+    for part in path.split('.'):
+        if '[' in part:
+            name, index = part[:-1].split('[')
+            value = getattr(value, name)[int(index)]
+        else:
+            value = getattr(value, part)
+    return value
+
+
+def test_fast_decoder_groups_lengths_and_refuses_a_changing_layout():
+    commands = [serialize(encode_command(i, float(i)), contract.COMMAND.type_name)
+                for i in range(5)]
+    watchdog = encode_command(99, 0.0)
+    watchdog.header.frame_id = contract.WATCHDOG_FRAME_ID
+    mixed = [*commands[:2], serialize(watchdog, contract.COMMAND.type_name), *commands[2:]]
+    columns = decode_columns(contract.COMMAND.type_name, mixed, ['header', 'velocity'])
+    assert list(columns['header.frame_id']).count(contract.WATCHDOG_FRAME_ID) == 1
+    np.testing.assert_array_equal(columns['velocity'][:, 0], [0, 1, 0, 2, 3, 4])
+    changing = encode_command(7, 1.0)
+    changing.velocity = [1.0, 2.0]
+    changing.name = ['main_thruster', 'b']
+    with pytest.raises(BagError, match='not fixed-layout'):
+        decode_columns(contract.COMMAND.type_name,
+                       [commands[0], serialize(changing, contract.COMMAND.type_name)],
+                       ['velocity'])
+
+
+def test_crashed_bag_reads_to_its_last_chunk_and_reindexes(tmp_path):
+    writer = write_bag(tmp_path / 'bag', WriterOptions(chunk_size=8192), close=False)
+    writer.flush()
+    kept = writer.message_count
+    writer.write(contract.CLOCK.name, 9_000_000_000,
+                 serialize(encode_clock(0), contract.CLOCK.type_name))
+    writer._file.stream.flush()  # the open chunk never reaches the file: a crash loses it
+    # and the kill lands while the last message index is being written:
+    os.truncate(writer._file.stream.name, os.path.getsize(writer._file.stream.name) - 3)
+    reader = BagReader(str(tmp_path / 'bag'))
+    assert sum(1 for _ in reader.messages()) == kept  # every message of a closed chunk
+    assert not reader.complete and 'metadata.yaml missing' in reader.problems[0]
+    salvaged = sum(1 for _ in reader.messages())
+    text = reindex(str(tmp_path / 'bag'))
+    assert f'reindexed {salvaged} messages' in text
+    with RosbagsReader(tmp_path / 'bag') as bag:
+        assert bag.message_count == salvaged
+    assert BagReader(str(tmp_path / 'bag')).scan().problems == []
+    assert reindex(str(tmp_path / 'bag')).endswith('intact, nothing to do')
+
+
+BAD_INPUTS = ['missing', 'foreign', 'truncated', 'foreign_dir']
+
+
+def make_bad(tmp_path, kind):
+    """A bad bag path of the given kind."""
+    if kind == 'missing':
+        return tmp_path / 'nothing-here'
+    if kind == 'foreign':
+        path = tmp_path / 'notes.mcap'
+        path.write_text('this is not an MCAP file\n')
+        return path
+    if kind == 'foreign_dir':
+        path = tmp_path / 'folder'
+        path.mkdir()
+        (path / 'readme.txt').write_text('hello')
+        return path
+    write_bag(tmp_path / 'bag')
+    data = tmp_path / 'bag' / 'bag_0.mcap'
+    os.truncate(data, os.path.getsize(data) // 2)
+    return tmp_path / 'bag'
+
+
+@pytest.mark.parametrize('kind', BAD_INPUTS)
+@pytest.mark.parametrize('program', ['uwr_analyze', 'uwr_player'])
+def test_bad_input_is_one_line_exit_2_and_nothing_written(tmp_path, program, kind):
+    bad = make_bad(tmp_path, kind)
+    before = digest(tmp_path)
+    extra = ['--csv', str(tmp_path / 'out.csv'), '--plot', str(tmp_path / 'out.png')] \
+        if program == 'uwr_analyze' else []
+    done = subprocess.run([console_script(program), str(bad), *extra], capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f'{program}: error: '), done.stderr
+    assert digest(tmp_path) == before

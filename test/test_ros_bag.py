@@ -1,0 +1,195 @@
+"""Recording over real DDS: zero loss, contents, regression, SIGKILL, record-play-record."""
+
+import json
+import os
+import signal
+import subprocess
+import time
+
+from conftest import console_script
+import numpy as np
+import pytest
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from ros_helpers import RosContext, next_domain_id
+
+from uwr_bag.analysis import load_loop, loop_metrics
+from uwr_bag.decode import decode_columns
+from uwr_bag.msgdefs import typestore
+from uwr_bag.reader import BagReader
+from uwr_msgs_json import contract
+from uwr_msgs_json.codec import encode_state
+from uwr_msgs_json.ros_support import qos_profile
+from uwr_sim.closed_loop import ExperimentConfig, run_experiment
+
+pytestmark = pytest.mark.ros
+
+RUNS = {'100Hz': (0.01, 10.0), '1kHz': (0.001, 2.0)}
+
+
+def _env(domain_id: int) -> dict:
+    return {**os.environ, 'ROS_DOMAIN_ID': str(domain_id),
+            'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
+
+
+@pytest.fixture(scope='module', params=list(RUNS))
+def recorded_run(request, tmp_path_factory):
+    """A lockstep closed loop recorded by uwr_closed_loop: (bag path, run.json, period, T)."""
+    period, duration = RUNS[request.param]
+    out = tmp_path_factory.mktemp(request.param)
+    done = subprocess.run(
+        [console_script('uwr_closed_loop'), '--out', str(out), '--quiet', '--duration',
+         str(duration), '--control-period', str(period), '--domain-id',
+         str(next_domain_id())], capture_output=True, text=True, timeout=300,
+        env=_env(0))
+    assert done.returncode == 0, done.stderr
+    run = json.loads((out / 'run.json').read_text())
+    assert run['bag_complete'] and set(run['exit_codes'].values()) == {0}
+    return run['bag'], run, period, duration
+
+
+def _messages(bag):
+    by_topic = {}
+    for message in BagReader(bag).messages():
+        by_topic.setdefault(message.topic, []).append(message)
+    return by_topic
+
+
+def test_every_published_message_is_in_the_bag(recorded_run):
+    bag, run, _, _ = recorded_run
+    by_topic = _messages(bag)
+    store = typestore()
+    published, reports = {}, {}
+    for message in by_topic[contract.DIAGNOSTICS.name]:
+        for status in store.deserialize_cdr(message.data, message.type).status:
+            reports[status.hardware_id] = reports.get(status.hardware_id, 0) + 1
+            values = {pair.key: pair.value for pair in status.values}
+            counts = {key[len('published '):]: int(value) for key, value in values.items()
+                      if key.startswith('published ')}
+            published[status.hardware_id] = counts  # the last report, sent at shutdown
+    nodes = ('uwr_sim_node', 'uwr_trajectory_node', 'uwr_controller_node')
+    assert set(nodes) <= set(published)
+    expected = {}
+    for node in nodes:
+        for topic, count in published[node].items():
+            expected[topic] = expected.get(topic, 0) + count
+        assert published[node].get(contract.DIAGNOSTICS.name, 0) + 1 == reports[node], node
+    expected.pop(contract.DIAGNOSTICS.name)
+    assert {topic: len(by_topic[topic]) for topic in expected} == expected
+    assert run['bag_messages'] == {topic: len(items) for topic, items in by_topic.items()}
+
+
+def test_timestamps_are_monotonic_and_contents_equal_the_offline_run(recorded_run):
+    bag, _, period, duration = recorded_run
+    by_topic = _messages(bag)
+    for topic, messages in by_topic.items():
+        assert np.all(np.diff([m.log_time_ns for m in messages]) >= 0), topic
+    state = decode_columns(contract.STATE.type_name, [m.data for m in by_topic['/uwr/state']])
+    stamps = state['header.stamp.sec'].astype(np.int64) * 10**9 + state['header.stamp.nanosec']
+    assert np.all(np.diff(stamps) >= 0)
+    offline = run_experiment(ExperimentConfig(control_period=period,
+                                              duration=duration)).trace
+    record = load_loop(bag)
+    assert record.steps == len(offline['x']) == round(duration / period)
+    np.testing.assert_allclose(record.columns['x'], offline['x'], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(record.columns['omega_ref'], offline['omega_ref'], rtol=0,
+                               atol=1e-9)
+    np.testing.assert_allclose(record.columns['x_d'], offline['x_d'], rtol=0, atol=1e-12)
+
+
+def test_analysis_of_the_bag_gives_the_runs_metrics(recorded_run, tmp_path):
+    bag, run, _, _ = recorded_run
+    done = subprocess.run([console_script('uwr_analyze'), bag, '--csv', str(tmp_path / 't.csv'),
+                           '--plot', str(tmp_path / 't.png')], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr
+    metrics = json.loads(done.stdout)
+    assert metrics == run['metrics'] == loop_metrics(load_loop(bag))
+    assert (tmp_path / 't.png').stat().st_size > 10_000
+    assert len((tmp_path / 't.csv').read_text().splitlines()) == metrics['steps'] + 1
+
+
+def test_regression_replays_the_commands_bit_for_bit(recorded_run):
+    bag = recorded_run[0]
+    same = subprocess.run([console_script('uwr_regress'), bag], capture_output=True,
+                          text=True, timeout=120)
+    assert same.returncode == 0, same.stderr
+    report = json.loads(same.stdout)
+    assert report['bit_for_bit'] and report['compared'] == report['equal'] > 100
+    changed = subprocess.run([console_script('uwr_regress'), bag, '-p', 'h=0.5'],
+                             capture_output=True, text=True, timeout=120)
+    assert changed.returncode == 1
+    report = json.loads(changed.stdout)
+    assert report['mismatched'] > 0 and report['max_abs_difference'] > 0
+    assert 'commands differ, max |difference|' in changed.stderr
+
+
+def test_record_play_record_gives_the_same_messages(recorded_run, tmp_path):
+    bag = recorded_run[0]
+    if recorded_run[2] != 0.01:
+        pytest.skip('one replay is enough (the 100 Hz run)')
+    domain = next_domain_id()
+    again = tmp_path / 'again'
+    recorder = subprocess.Popen([console_script('uwr_recorder'), '--ros-args', '-p',
+                                 f'output:={again}'], env=_env(domain),
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        played = subprocess.run([console_script('uwr_player'), bag,
+                                 '--wait-for-subscribers', '20'], capture_output=True,
+                                text=True, timeout=120, env=_env(domain))
+        assert played.returncode == 0, played.stderr
+    finally:
+        recorder.send_signal(signal.SIGINT)
+        output = recorder.communicate(timeout=30)[0]
+    assert recorder.returncode == 0 and 'Traceback' not in output
+    first, second = _messages(bag), _messages(str(again))
+    for topic in contract.TOPICS:
+        if topic == contract.DIAGNOSTICS.name:
+            continue  # the second recorder adds its own reports
+        assert [m.data for m in second[topic]] == [m.data for m in first[topic]], topic
+
+
+def test_sigkill_loses_at_most_the_open_chunk(tmp_path):
+    ros = RosContext()
+    bag = tmp_path / 'killed'
+    recorder = subprocess.Popen([console_script('uwr_recorder'), '--ros-args', '-p',
+                                 f'output:={bag}'], env=_env(ros.domain_id),
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    node = Node('killed_bag_publisher', context=ros.context)
+    executor = SingleThreadedExecutor(context=ros.context)
+    executor.add_node(node)
+    try:
+        publisher = node.create_publisher(type(encode_state(0, 0, 0)), contract.STATE.name,
+                                          qos_profile(contract.STATE))
+        deadline = time.monotonic() + 20
+        while publisher.get_subscription_count() < 1:
+            assert time.monotonic() < deadline, 'the recorder never subscribed'
+            time.sleep(0.05)
+        sent_at = []
+        start = time.monotonic()
+        while time.monotonic() - start < 3.0:
+            publisher.publish(encode_state(len(sent_at) * 1_000_000, 0.0, 0.0))
+            sent_at.append(time.monotonic())
+            time.sleep(0.001)
+        recorder.send_signal(signal.SIGKILL)
+        killed = time.monotonic()
+        recorder.wait(timeout=10)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        ros.close()
+    reader = BagReader(str(bag))
+    kept = [m.data for m in reader.messages([contract.STATE.name])]
+    assert not reader.complete
+    header = decode_columns(contract.STATE.type_name, kept, ['header'])
+    stamps = header['header.stamp.sec'].astype(np.int64) * 10**9 + header['header.stamp.nanosec']
+    np.testing.assert_array_equal(stamps, np.arange(len(kept)) * 1_000_000)  # a prefix
+    older = sum(1 for t in sent_at if t < killed - 1.0 - 0.3)  # chunk_duration 1 s + slack
+    assert len(kept) >= older > 1000
+    done = subprocess.run([console_script('uwr_bag'), 'reindex', str(bag)],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0 and 'reindexed' in done.stdout, done.stderr
+    from rosbags.rosbag2 import Reader
+    with Reader(bag) as rosbag:
+        states = [c for c in rosbag.connections if c.topic == contract.STATE.name]
+        assert sum(1 for _ in rosbag.messages(connections=states)) == len(kept)
