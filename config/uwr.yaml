@@ -64,3 +64,24 @@ uwr_controller_node:
     input_limit: 44100.0      # rad^2/s^2, |Omega|Omega|| limit
     state_timeout: 0.1        # s: a state older, or none for this long, gives command 0
     watchdog_period: 0.01     # s between watchdog checks
+
+uwr_recorder:
+  ros__parameters:
+    output: ''                # bag directory to create; '' gives uwr_bag_<UTC date-time>
+    topics:                   # recorded topics (the uwr contract)
+      - /uwr/state
+      - /uwr/thruster/state
+      - /uwr/reference
+      - /uwr/thruster/command
+      - /uwr/controller/status
+      - /diagnostics
+      - /clock
+    all_topics: false         # also record every other topic found in the graph
+    compression: zstd         # chunk compression: zstd | lz4 | none
+    chunk_size: 1048576       # bytes: close a chunk at this size
+    chunk_duration: 1.0       # s: close a chunk this often (what a crash can lose)
+    split_size: 0             # bytes: start a new .mcap file at this size; 0: never
+    split_duration: 0.0       # s of recorded time per .mcap file; 0: never
+    fsync: true               # fsync each closed chunk
+    queue_depth: 1000         # messages of subscription history per topic
+    discovery_period: 0.5     # s between graph polls (new publishers, new topics)

@@ -14,7 +14,7 @@ from uwr_bag.cli import reindex
 from uwr_bag.decode import decode_columns
 from uwr_bag.errors import BagError
 from uwr_bag.metadata import QosProfile, dump_metadata, parse_metadata
-from uwr_bag.msgdefs import message_definition, typestore
+from uwr_bag.msgdefs import message_definition, serialize, typestore
 from uwr_bag.reader import BagReader
 from uwr_bag.writer import BagWriter, WriterOptions
 from uwr_control.trajectory import CosinePath
@@ -29,40 +29,6 @@ from uwr_msgs_json.codec import (
 
 STEPS = 300
 PERIOD_NS = 10_000_000
-NUMPY = {'float64': np.float64, 'float32': np.float32, 'int32': np.int32, 'uint32': np.uint32,
-         'int64': np.int64, 'uint64': np.uint64, 'uint8': np.uint8, 'int8': np.int8,
-         'int16': np.int16, 'uint16': np.uint16, 'byte': np.uint8, 'char': np.uint8,
-         'bool': np.bool_}
-
-
-def serialize(message, type_name):
-    """The CDR bytes of an rclpy message, as DDS sends them.
-
-    (rclpy's own serialize_message here returns a few stray bytes past the message end.)
-    """
-    return typestore().serialize_cdr(_convert(message, type_name), type_name).tobytes()
-
-
-def _convert(message, type_name):
-    store = typestore()
-    values = {}
-    for name, (kind, detail) in store.fielddefs[type_name][1]:
-        value = getattr(message, name)
-        if kind.name == 'NAME':
-            values[name] = _convert(value, detail)
-        elif kind.name == 'BASE':
-            values[name] = value
-        else:
-            (element_kind, element), _ = detail
-            if element_kind.name == 'NAME':
-                values[name] = [_convert(item, element) for item in value]
-            elif element[0] in NUMPY:
-                values[name] = np.array(value, dtype=NUMPY[element[0]])
-            else:
-                values[name] = list(value)
-    return store.types[type_name](**values)
-
-
 def contract_objects():
     """(topic, rclpy message) for a small lockstep-like loop, in publishing order."""
     path = CosinePath()

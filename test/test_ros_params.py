@@ -11,9 +11,11 @@ from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from ros_helpers import RosContext, SpinningExecutor, next_domain_id
 import yaml
 
+from uwr_bag.recorder_node import RecorderNode
 from uwr_control.controller_node import ControllerNode
 from uwr_control.trajectory_node import TrajectoryNode
 from uwr_sim.sim_node import SimNode
@@ -32,13 +34,18 @@ def ros():
     context.close()
 
 
-@pytest.mark.parametrize('node_type', [SimNode, TrajectoryNode, ControllerNode])
-def test_config_file_mirrors_every_declared_default(ros, node_type):
-    node = node_type(context=ros.context)
+@pytest.mark.parametrize('node_type', [SimNode, TrajectoryNode, ControllerNode, RecorderNode])
+def test_config_file_mirrors_every_declared_default(ros, node_type, tmp_path):
+    # the recorder opens its bag at once: give it a folder (its default output is '')
+    overrides = [Parameter('output', value=str(tmp_path / 'bag'))] \
+        if node_type is RecorderNode else []
+    node = node_type(context=ros.context, parameter_overrides=overrides)
     node_name = node.get_name()
     try:
         declared = {name: node.get_parameter(name).value
                     for name in node._parameters if name not in ROS_OWN}
+        if overrides:
+            declared['output'] = ''
         for name in declared:
             assert node.describe_parameter(name).description, name
     finally:

@@ -9,11 +9,12 @@ import os
 import sys
 from typing import Tuple
 
+import numpy as np
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from uwr_bag.errors import BagError
 
-__all__ = ['typestore', 'message_definition', 'type_hash']
+__all__ = ['typestore', 'message_definition', 'type_hash', 'to_typestore', 'serialize']
 
 
 @functools.lru_cache(maxsize=1)
@@ -75,3 +76,39 @@ def type_hash(type_name: str) -> str:
     """The RIHS01 type hash of a package/msg/Type, as rosbag2 writes it."""
     _ensure(type_name)
     return typestore().hash_rihs01(type_name)
+
+
+_NUMPY = {'float64': np.float64, 'float32': np.float32, 'int8': np.int8, 'uint8': np.uint8,
+          'int16': np.int16, 'uint16': np.uint16, 'int32': np.int32, 'uint32': np.uint32,
+          'int64': np.int64, 'uint64': np.uint64, 'byte': np.uint8, 'char': np.uint8,
+          'bool': np.bool_}
+
+
+def to_typestore(message, type_name: str):
+    """The typestore object of any message with the same fields (an rclpy message, say)."""
+    _ensure(type_name)
+    store = typestore()
+    values = {}
+    for name, (kind, detail) in store.fielddefs[type_name][1]:
+        value = getattr(message, name)
+        if kind.name == 'NAME':
+            values[name] = to_typestore(value, detail)
+        elif kind.name == 'BASE':
+            values[name] = value
+        else:
+            (element_kind, element), _ = detail
+            if element_kind.name == 'NAME':
+                values[name] = [to_typestore(item, element) for item in value]
+            elif element[0] in _NUMPY:
+                values[name] = np.array(value, dtype=_NUMPY[element[0]])
+            else:
+                values[name] = list(value)
+    return store.types[type_name](**values)
+
+
+def serialize(message, type_name: str) -> bytes:
+    """CDR bytes of a message, exactly as DDS carries them.
+
+    (rclpy's serialize_message in these wheels returns a few stray bytes after the end.)
+    """
+    return typestore().serialize_cdr(to_typestore(message, type_name), type_name).tobytes()
