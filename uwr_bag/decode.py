@@ -22,7 +22,8 @@ PRIMITIVES = {
     'int16': '<i2', 'uint16': '<u2', 'int32': '<i4', 'uint32': '<u4',
     'int64': '<i8', 'uint64': '<u8', 'float32': '<f4', 'float64': '<f8',
 }
-CDR_LE = (b'\x00\x01', b'\x00\x03')  # plain and parameter-list little-endian encapsulations
+CDR_LE = (b'\x00\x01', b'\x00\x03')  # plain and parameter-list little-endian
+BATCH = 2048  # messages decoded together: 2048 x 724 B of Odometry stays in the L2 cache
 
 
 @dataclass(frozen=True)
@@ -123,17 +124,21 @@ def decode_columns(type_name: str, messages: Sequence[bytes],
         rows = np.flatnonzero(lengths == length)
         first = messages[rows[0]]
         leaves, words = layout(type_name, first)
-        block = np.frombuffer(b''.join([messages[i] for i in rows]),
-                              dtype=np.uint8).reshape(len(rows), int(length))
+        leaves = [leaf for leaf in leaves if wanted is None or _selected(leaf.path, wanted)]
         reference = np.frombuffer(first, dtype=np.uint8)
-        for offset in (0, *words):
-            size = 2 if offset == 0 else 4
-            if not (block[:, offset:offset + size] == reference[offset:offset + size]).all():
-                raise BagError(f'{type_name}: messages of {length} bytes differ in layout')
-        for leaf in leaves:
-            if wanted is not None and not _selected(leaf.path, wanted):
-                continue
-            _fill(columns, shapes, leaf, block, rows, total, type_name)
+        contiguous = len(rows) == total
+        for start in range(0, len(rows), BATCH):  # batches that stay in the CPU cache
+            batch = rows[start:start + BATCH]
+            block = np.frombuffer(b''.join([messages[i] for i in batch]),
+                                  dtype=np.uint8).reshape(len(batch), int(length))
+            for offset in (0, *words):
+                size = 2 if offset == 0 else 4
+                if not (block[:, offset:offset + size]
+                        == reference[offset:offset + size]).all():
+                    raise BagError(f'{type_name}: messages of {length} bytes differ in layout')
+            where = slice(start, start + len(batch)) if contiguous else batch
+            for leaf in leaves:
+                _fill(columns, shapes, leaf, block, where, total, type_name)
     return columns
 
 
@@ -142,29 +147,32 @@ def _selected(path: str, wanted: Tuple[str, ...]) -> bool:
                for prefix in wanted)
 
 
-def _fill(columns, shapes, leaf: Leaf, block: np.ndarray, rows: np.ndarray, total: int,
+def _fill(columns, shapes, leaf: Leaf, block: np.ndarray, where, total: int,
           type_name: str) -> None:
     shape = (leaf.dtype, leaf.count, leaf.vector)
     known = shapes.setdefault(leaf.path, shape)
     if leaf.dtype == 'str':
         if known[0] != 'str':
             raise BagError(f'{type_name}: {leaf.path} changes type')
-        column = columns.setdefault(leaf.path, np.full(total, '', dtype=object))
+        column = columns.get(leaf.path)
+        if column is None:
+            column = columns[leaf.path] = np.full(total, '', dtype=object)
         raw = block[:, leaf.offset:leaf.offset + leaf.count]
         if (raw == raw[0]).all():  # the usual case: one frame id for the whole topic
-            column[rows] = bytes(raw[0]).decode('utf-8', 'replace')
+            column[where] = bytes(raw[0]).decode('utf-8', 'replace')
             return
         unique, inverse = np.unique(raw, axis=0, return_inverse=True)
         texts = np.array([bytes(row).decode('utf-8', 'replace') for row in unique],
                          dtype=object)
-        column[rows] = texts[inverse.reshape(-1)]
+        column[where] = texts[inverse.reshape(-1)]
         return
     if known != shape:
         raise BagError(f'{type_name}: {leaf.path} is not fixed-layout (its length changes)')
     width = np.dtype(leaf.dtype).itemsize
     values = np.ndarray((block.shape[0], leaf.count), dtype=leaf.dtype, buffer=block,
                         offset=leaf.offset, strides=(block.shape[1], width))
-    if leaf.path not in columns:
-        columns[leaf.path] = np.zeros((total, leaf.count) if leaf.vector else total,
-                                      dtype=leaf.dtype)
-    columns[leaf.path][rows] = values if leaf.vector else values[:, 0]
+    column = columns.get(leaf.path)
+    if column is None:
+        column = columns[leaf.path] = np.empty(
+            (total, leaf.count) if leaf.vector else total, dtype=leaf.dtype)
+    column[where] = values if leaf.vector else values[:, 0]
