@@ -35,3 +35,20 @@ def test_ros_benchmark_quick():
     assert at_100['latency_p99_s'] >= at_100['latency_p50_s'] > 0.0
     at_1k = figures['realtime_1khz']  # may overload the machine; then it says so
     assert 'failed' in at_1k or at_1k['latency_p99_s'] >= at_1k['latency_p50_s'] > 0.0
+
+
+@pytest.mark.ros
+def test_bag_benchmark_quick():
+    from ros_helpers import next_domain_id
+    first = next_domain_id()
+    next_domain_id()  # the benchmark takes two consecutive domain ids
+    done = subprocess.run([sys.executable, os.path.join(REPO, 'benchmarks', 'bench_bag.py'),
+                           '--quick', '--json', '--domain-id', str(first)],
+                          capture_output=True, text=True, timeout=300, check=True)
+    figures = json.loads(done.stdout)
+    slowest = figures['recorder']['tried'][0]
+    assert slowest['lost'] == 0 and slowest['received'] == slowest['sent'] > 1000
+    assert figures['recorder']['cpu_s_per_1000_msgs'] > 0.0
+    assert figures['baseline_counter']['tried']
+    decode = figures['decode']
+    assert decode['ratio_fields'] > 3.0  # a ratio in the same run, not a time

@@ -358,7 +358,8 @@ def run(args: argparse.Namespace) -> dict:
               'exit_codes': codes, 'diagnostics': monitor.diagnostics,
               'params_file': params_file, 'duplicates': log.duplicates}
     if record:
-        result.update(_analyze_bag(bag, os.path.join(args.out, 'closed_loop.png')))
+        result.update(_analyze_bag(bag, os.path.abspath(os.path.join(args.out,
+                                                                     'closed_loop.png'))))
     with open(os.path.join(args.out, 'metrics.json'), 'w') as stream:
         json.dump(metrics, stream, indent=2, sort_keys=True)
     with open(os.path.join(args.out, 'run.json'), 'w') as stream:
