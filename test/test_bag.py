@@ -247,3 +247,13 @@ def test_bad_input_is_one_line_exit_2_and_nothing_written(tmp_path, program, kin
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f'{program}: error: '), done.stderr
     assert digest(tmp_path) == before
+
+
+def test_split_by_duration(tmp_path):
+    options = WriterOptions(split_duration=0.4)  # contract_messages() spans 1.5 s of log time
+    info = write_bag(tmp_path / 'bag', options).info()
+    assert len(info.files) == 4
+    assert all(item.duration_ns < 0.4e9 for item in info.files)
+    assert [item.path for item in info.files] == [f'bag_{i}.mcap' for i in range(4)]
+    with RosbagsReader(tmp_path / 'bag') as bag:
+        assert bag.message_count == 5 * STEPS

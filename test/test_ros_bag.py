@@ -193,3 +193,43 @@ def test_sigkill_loses_at_most_the_open_chunk(tmp_path):
     with Reader(bag) as rosbag:
         states = [c for c in rosbag.connections if c.topic == contract.STATE.name]
         assert sum(1 for _ in rosbag.messages(connections=states)) == len(kept)
+
+
+def test_all_topics_sigterm_and_the_recorders_own_report(tmp_path):
+    from std_msgs.msg import String
+    ros = RosContext()
+    bag = tmp_path / 'all'
+    recorder = subprocess.Popen([console_script('uwr_recorder'), '--ros-args', '-p',
+                                 f'output:={bag}', '-p', 'all_topics:=true', '-p',
+                                 'discovery_period:=0.1', '-p', 'compression:=lz4'],
+                                env=_env(ros.domain_id), stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True)
+    node = Node('chatter', context=ros.context)
+    try:
+        publisher = node.create_publisher(String, '/chatter', 10)
+        deadline = time.monotonic() + 20
+        while publisher.get_subscription_count() < 1:
+            assert time.monotonic() < deadline, 'the recorder never found /chatter'
+            time.sleep(0.05)
+        for index in range(50):
+            publisher.publish(String(data=f'hello {index}'))
+            time.sleep(0.01)
+        time.sleep(1.5)  # one report of the recorder's own goes out
+    finally:
+        recorder.send_signal(signal.SIGTERM)
+        output = recorder.communicate(timeout=30)[0]
+        node.destroy_node()
+        ros.close()
+    assert recorder.returncode == 0 and 'Traceback' not in output
+    assert 'closed: ' in output and '0 dropped' in output
+    reader = BagReader(str(bag))
+    store = typestore()
+    texts = [store.deserialize_cdr(m.data, m.type).data for m in reader.messages(['/chatter'])]
+    assert texts == [f'hello {index}' for index in range(50)]
+    assert reader.topics['/chatter'].offered_qos_profiles[0].reliability == 'reliable'
+    reports = [status for m in reader.messages([contract.DIAGNOSTICS.name])
+               for status in store.deserialize_cdr(m.data, m.type).status
+               if status.name == 'uwr_recorder: bag']
+    assert reports and {'messages_written', 'dropped', 'lost_in_transport',
+                        'topic /chatter'} <= {pair.key for pair in reports[-1].values}
+    assert reader.problems == []

@@ -9,6 +9,7 @@ from conftest import console_script
 import pytest
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from ros_helpers import RosContext, SpinningExecutor
 from rosgraph_msgs.msg import Clock
 
@@ -114,6 +115,9 @@ def test_loop_plays_again_until_sigint(bag, listener):
                               stderr=subprocess.PIPE, text=True)
     try:
         assert spinner.wait_for(lambda: len(node.states) > 2 * COUNT, 30)
+        offered = node.get_publishers_info_by_topic(contract.STATE.name)[0].qos_profile
+        assert offered.durability == DurabilityPolicy.TRANSIENT_LOCAL  # as recorded
+        assert offered.reliability == ReliabilityPolicy.RELIABLE
     finally:
         player.send_signal(signal.SIGINT)
         _, errors = player.communicate(timeout=20)
