@@ -126,8 +126,6 @@ def test_regression_replays_the_commands_bit_for_bit(recorded_run):
 
 def test_record_play_record_gives_the_same_messages(recorded_run, tmp_path):
     bag = recorded_run[0]
-    if recorded_run[2] != 0.01:
-        pytest.skip('one replay is enough (the 100 Hz run)')
     domain = next_domain_id()
     again = tmp_path / 'again'
     recorder = subprocess.Popen([console_script('uwr_recorder'), '--ros-args', '-p',
