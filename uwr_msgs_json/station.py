@@ -1,0 +1,314 @@
+"""The station protocol, once: authenticated JSON frames between the ROS bridge and the robot.
+
+On the real system the robot's sensors and thrusters are reached through the Remote
+Operating Station over the tether's Ethernet. Both sides speak this over TCP:
+
+- a frame is a 4-byte big-endian length, then that many bytes of UTF-8 JSON (at most
+  MAX_FRAME_BYTES);
+- the JSON is an object with exactly the keys `v` (VERSION), `type`, `session`, `seq`,
+  `t_ns`, `body` and `mac`; `mac` is HMAC-SHA256 (hex) over the canonical JSON of the other
+  keys (sorted keys, no spaces), with a pre-shared key of at least 32 bytes;
+- each side opens with a `hello` (seq 0) carrying a fresh random nonce; every later frame
+  carries `session` = the bridge's nonce + the station's nonce, so a frame of another
+  session never verifies, and `seq` counts up from 1 per direction: a seq not above the last
+  one accepted (a replay) or more than SEQ_WINDOW above it is refused;
+- bodies per type are in BODIES: every key present, no other, of its type, numbers finite and
+  within the contract's LIMITS.
+
+Pure: no rclpy, no sockets (see `FrameReader` for the byte stream side).
+"""
+
+import hashlib
+import hmac
+import json
+import math
+import os
+import secrets
+import stat
+from typing import Any, Dict, Optional, Tuple
+
+from uwr_msgs_json.contract import LIMITS
+from uwr_msgs_json.errors import ContractError
+
+__all__ = ['VERSION', 'MAX_FRAME_BYTES', 'SEQ_WINDOW', 'BODIES', 'SENSORS', 'ProtocolError',
+           'KeyFileError', 'load_key', 'new_nonce', 'Endpoint', 'FrameReader', 'encode_frame',
+           'parse_frame', 'HEADER_BYTES']
+
+VERSION = 1
+MAX_FRAME_BYTES = 4096
+HEADER_BYTES = 4
+SEQ_WINDOW = 1000
+MIN_KEY_BYTES = 32
+NONCE_HEX = 32
+SENSORS = ('laser', 'inclinometer', 'encoder')
+SENSOR_STATES = ('ok', 'degraded', 'fault')
+ROLES = ('bridge', 'station')
+MODES = ('lockstep', 'realtime')
+FRAME_KEYS = ('v', 'type', 'session', 'seq', 't_ns', 'body', 'mac')
+
+#: Body schema per frame type: key -> kind ('x'... name a LIMITS entry; others are types).
+BODIES: Dict[str, Dict[str, str]] = {
+    'hello': {'role': 'role', 'nonce': 'nonce', 'mode': 'mode'},
+    'sync': {},  # bridge -> station: send the current state now (lockstep start, resend)
+    'state': {'stamp_ns': 'stamp', 'x': 'x', 'xdot': 'xdot', 'omega': 'omega',
+              'thrust_force': 'thrust_force', 'sensors': 'sensors'},
+    'command': {'stamp_ns': 'stamp', 'omega_ref': 'omega_ref'},
+    'heartbeat': {'sent_ns': 'stamp', 'echo_ns': 'stamp_or_null'},
+    'error': {'code': 'code', 'message': 'text'},
+}
+
+
+class ProtocolError(ContractError):
+    """A frame refused: the reason names what was wrong (counted by reason)."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        """reason is a short counter name (bad_mac, replayed_seq, ...); detail says more."""
+        super().__init__(f'{reason}: {detail}')
+        self.reason = reason
+
+
+class KeyFileError(ValueError):
+    """The pre-shared key file is missing, unsafe or too short."""
+
+
+def load_key(path: Optional[str]) -> bytes:
+    """The pre-shared key in path (hex text or raw bytes); refuses files others can read."""
+    if not path:
+        raise KeyFileError('no key file given (key_file); there is no built-in key')
+    try:
+        info = os.stat(path)
+    except OSError as error:
+        raise KeyFileError(f'key file {path}: {error.strerror}') from None
+    if not stat.S_ISREG(info.st_mode):
+        raise KeyFileError(f'key file {path}: not a regular file')
+    if info.st_mode & 0o077:
+        raise KeyFileError(f'key file {path}: readable or writable by others (mode '
+                           f'{stat.S_IMODE(info.st_mode):04o}); chmod 600 it')
+    with open(path, 'rb') as stream:
+        data = stream.read()
+    text = data.strip()
+    try:
+        key = bytes.fromhex(text.decode('ascii'))
+    except (UnicodeDecodeError, ValueError):
+        key = data
+    if len(key) < MIN_KEY_BYTES:
+        raise KeyFileError(f'key file {path}: key shorter than {MIN_KEY_BYTES} bytes')
+    return key
+
+
+def new_nonce() -> str:
+    """A fresh session nonce (hex)."""
+    return secrets.token_hex(NONCE_HEX // 2)
+
+
+def _canonical(document: Dict[str, Any]) -> bytes:
+    return json.dumps(document, sort_keys=True, separators=(',', ':'),
+                      allow_nan=False).encode()
+
+
+def _mac(key: bytes, document: Dict[str, Any]) -> str:
+    return hmac.new(key, _canonical(document), hashlib.sha256).hexdigest()
+
+
+def encode_frame(key: bytes, frame_type: str, session: str, seq: int, t_ns: int,
+                 body: Dict[str, Any]) -> bytes:
+    """The bytes of one frame (length prefix included); the body is checked first."""
+    _check_body(frame_type, body)
+    document = {'v': VERSION, 'type': frame_type, 'session': session, 'seq': seq,
+                't_ns': t_ns, 'body': body}
+    document['mac'] = _mac(key, document)
+    payload = _canonical(document)
+    if len(payload) > MAX_FRAME_BYTES:
+        raise ProtocolError('oversize', f'{len(payload)} bytes > {MAX_FRAME_BYTES}')
+    return len(payload).to_bytes(HEADER_BYTES, 'big') + payload
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _check_value(key: str, kind: str, value) -> None:
+    where = f'body.{key}'
+    if kind in LIMITS:
+        if not isinstance(value, (int, float)) or isinstance(value, bool):
+            raise ProtocolError('bad_field', f'{where} must be a number')
+        if not math.isfinite(value) or abs(value) > LIMITS[kind]:
+            raise ProtocolError('bad_value', f'{where} = {value!r} is not finite or beyond '
+                                f'+-{LIMITS[kind]}')
+    elif kind == 'stamp' or (kind == 'stamp_or_null' and value is not None):
+        if not _is_int(value) or not 0 <= value < 2 ** 63:
+            raise ProtocolError('bad_field', f'{where} must be an integer in [0, 2^63)')
+    elif kind == 'stamp_or_null':
+        pass
+    elif kind == 'role':
+        if value not in ROLES:
+            raise ProtocolError('bad_field', f'{where} must be one of {", ".join(ROLES)}')
+    elif kind == 'mode':
+        if value not in MODES:
+            raise ProtocolError('bad_field', f'{where} must be one of {", ".join(MODES)}')
+    elif kind == 'nonce':
+        if not isinstance(value, str) or len(value) != NONCE_HEX or any(
+                c not in '0123456789abcdef' for c in value):
+            raise ProtocolError('bad_field', f'{where} must be {NONCE_HEX} hex digits')
+    elif kind == 'sensors':
+        if not isinstance(value, dict) or set(value) != set(SENSORS) or any(
+                item not in SENSOR_STATES for item in value.values()):
+            raise ProtocolError('bad_field', f'{where} must map {", ".join(SENSORS)} to one '
+                                f'of {", ".join(SENSOR_STATES)}')
+    elif kind in ('code', 'text'):
+        if not isinstance(value, str) or len(value) > 256:
+            raise ProtocolError('bad_field', f'{where} must be a string of <= 256 chars')
+    else:  # pragma: no cover - BODIES names only the kinds above
+        raise AssertionError(kind)
+
+
+def _check_body(frame_type: str, body) -> None:
+    schema = BODIES.get(frame_type)
+    if schema is None:
+        raise ProtocolError('unknown_type', f'type {frame_type!r}')
+    if not isinstance(body, dict):
+        raise ProtocolError('bad_schema', 'body must be an object')
+    missing, extra = sorted(set(schema) - set(body)), sorted(set(body) - set(schema))
+    if missing or extra:
+        raise ProtocolError('bad_schema', f'{frame_type} body: missing {missing}, '
+                            f'extra {extra}')
+    for key, kind in schema.items():
+        _check_value(key, kind, body[key])
+
+
+def parse_frame(key: bytes, payload: bytes) -> Dict[str, Any]:
+    """Check one frame's JSON payload (no length prefix): syntax, MAC, then schema.
+
+    Sequence and session are the Endpoint's business.
+    """
+    if len(payload) > MAX_FRAME_BYTES:
+        raise ProtocolError('oversize', f'{len(payload)} bytes > {MAX_FRAME_BYTES}')
+    try:
+        document = json.loads(payload.decode('utf-8'), parse_constant=_refuse_constant)
+    except (UnicodeDecodeError, json.JSONDecodeError, ValueError) as error:
+        raise ProtocolError('malformed', f'not JSON ({error.__class__.__name__})') from None
+    if not isinstance(document, dict):
+        raise ProtocolError('malformed', 'not a JSON object')
+    if document.get('v') != VERSION:
+        raise ProtocolError('bad_version', f'v = {document.get("v")!r}, expected {VERSION}')
+    if set(document) != set(FRAME_KEYS):
+        raise ProtocolError('bad_schema', f'keys {sorted(document)}, expected '
+                            f'{sorted(FRAME_KEYS)}')
+    mac = document.pop('mac')
+    try:
+        expected = _mac(key, document)
+    except (TypeError, ValueError):
+        raise ProtocolError('malformed', 'not canonical JSON') from None
+    if not isinstance(mac, str) or len(mac) != 64 or not mac.isascii() \
+            or not hmac.compare_digest(mac, expected):
+        raise ProtocolError('bad_mac', 'HMAC does not verify')
+    if not isinstance(document['type'], str) or not isinstance(document['session'], str):
+        raise ProtocolError('bad_schema', 'type and session must be strings')
+    if not _is_int(document['seq']) or not _is_int(document['t_ns']) \
+            or document['seq'] < 0 or document['t_ns'] < 0:
+        raise ProtocolError('bad_schema', 'seq and t_ns must be non-negative integers')
+    _check_body(document['type'], document['body'])
+    return document
+
+
+def _refuse_constant(name: str):
+    raise ValueError(f'{name} is not JSON')
+
+
+class Endpoint:
+    """One side of a session: numbers what it sends, checks what it receives.
+
+    Open with hello() / on_hello(); then frame() to send and accept() to receive.
+    """
+
+    def __init__(self, key: bytes, role: str, mode: str = 'lockstep') -> None:
+        """role: 'bridge' (opens the session) or 'station'."""
+        if role not in ROLES or mode not in MODES:
+            raise ValueError(f'role must be in {ROLES} and mode in {MODES}')
+        self.key = key
+        self.role = role
+        self.mode = mode
+        self.nonce = new_nonce()
+        self.peer_nonce: Optional[str] = None
+        self.sent_seq = 0
+        self.received_seq = 0
+
+    @property
+    def session(self) -> Optional[str]:
+        """The session id (bridge nonce + station nonce), once both hellos are known."""
+        if self.peer_nonce is None:
+            return None
+        ours, theirs = self.nonce, self.peer_nonce
+        return ours + theirs if self.role == 'bridge' else theirs + ours
+
+    def hello(self, t_ns: int) -> bytes:
+        """This side's hello frame (seq 0, no session yet)."""
+        return encode_frame(self.key, 'hello', '', 0, t_ns,
+                            {'role': self.role, 'nonce': self.nonce, 'mode': self.mode})
+
+    def frame(self, frame_type: str, t_ns: int, body: Dict[str, Any]) -> bytes:
+        """The next frame of the session."""
+        if self.session is None:
+            raise ProtocolError('no_session', 'no hello received yet')
+        self.sent_seq += 1
+        return encode_frame(self.key, frame_type, self.session, self.sent_seq, t_ns, body)
+
+    def accept(self, payload: bytes) -> Tuple[str, Dict[str, Any], Dict[str, Any]]:
+        """(type, body, whole frame) of a received payload, or ProtocolError."""
+        frame = parse_frame(self.key, payload)
+        if frame['type'] == 'hello':
+            body = frame['body']
+            if self.peer_nonce is not None:
+                raise ProtocolError('bad_sequence', 'second hello in a session')
+            if body['role'] == self.role or frame['seq'] != 0 or frame['session'] != '':
+                raise ProtocolError('bad_sequence', 'hello from the same role or numbered')
+            if body['mode'] != self.mode:
+                raise ProtocolError('bad_mode', f'peer runs {body["mode"]}, we run '
+                                    f'{self.mode}')
+            self.peer_nonce = body['nonce']
+            return 'hello', body, frame
+        if self.session is None:
+            raise ProtocolError('no_session', f'{frame["type"]} before hello')
+        if frame['session'] != self.session:
+            raise ProtocolError('bad_session', 'frame of another session')
+        seq = frame['seq']
+        if seq <= self.received_seq:
+            raise ProtocolError('replayed_seq', f'seq {seq} <= last {self.received_seq}')
+        if seq > self.received_seq + SEQ_WINDOW:
+            raise ProtocolError('seq_window', f'seq {seq} > last {self.received_seq} + '
+                                f'{SEQ_WINDOW}')
+        self.received_seq = seq
+        return frame['type'], frame['body'], frame
+
+
+class FrameReader:
+    """Splits a byte stream into frame payloads; refuses oversize or never-ending frames."""
+
+    def __init__(self, frame_timeout: float = 1.0) -> None:
+        """A frame must be complete within frame_timeout [s] of its first byte."""
+        self.buffer = bytearray()
+        self.frame_timeout = frame_timeout
+        self.started: Optional[float] = None
+
+    def feed(self, data: bytes, now: float) -> list:
+        """Add received bytes; return the complete payloads (raise ProtocolError to drop)."""
+        if data and not self.buffer:
+            self.started = now
+        self.buffer += data
+        payloads = []
+        while len(self.buffer) >= HEADER_BYTES:
+            length = int.from_bytes(self.buffer[:HEADER_BYTES], 'big')
+            if length > MAX_FRAME_BYTES or length == 0:
+                raise ProtocolError('oversize', f'frame of {length} bytes announced')
+            if len(self.buffer) < HEADER_BYTES + length:
+                break
+            payloads.append(bytes(self.buffer[HEADER_BYTES:HEADER_BYTES + length]))
+            del self.buffer[:HEADER_BYTES + length]
+            self.started = now if self.buffer else None
+        self.check(now)
+        return payloads
+
+    def check(self, now: float) -> None:
+        """Raise ProtocolError when a started frame is overdue (a slow-loris sender)."""
+        if self.buffer and self.started is not None and now - self.started > self.frame_timeout:
+            raise ProtocolError('slow_sender', f'frame incomplete after {self.frame_timeout} s')
