@@ -51,7 +51,7 @@ def _resigned(frame: dict) -> bytes:
     frame = dict(frame)
     frame.pop('mac', None)
     frame['mac'] = station._mac(KEY, frame)
-    return json.dumps(frame).encode()
+    return station.canonical(frame)
 
 
 def _good():
@@ -65,6 +65,7 @@ def _good():
     ('malformed', lambda f: b'\xff\xfe not utf-8'),
     ('malformed', lambda f: b'[1, 2, 3]'),
     ('malformed', lambda f: _resigned(f).replace(b'0.1', b'NaN', 1)),
+    ('malformed', lambda f: _resigned(f).replace(b'"x":0.1', b'"x":1e-1', 1)),
     ('bad_version', lambda f: _resigned({**f, 'v': 2})),
     ('bad_schema', lambda f: _resigned({k: v for k, v in f.items() if k != 't_ns'})),
     ('bad_schema', lambda f: _resigned({**f, 'extra': 1})),
@@ -75,8 +76,9 @@ def _good():
     ('bad_value', lambda f: _resigned({**f, 'body': {**f['body'], 'omega': 1e9}})),
     ('bad_field', lambda f: _resigned({**f, 'body': {**f['body'], 'sensors': {}}})),
     ('unknown_type', lambda f: _resigned({**f, 'type': 'launch'})),
-    ('bad_mac', lambda f: json.dumps({**f, 'mac': '0' * 64}).encode()),
-    ('bad_mac', lambda f: json.dumps({**f, 'seq': f['seq'] + 1}).encode()),
+    ('bad_mac', lambda f: station.canonical({**f, 'mac': '0' * 64})),
+    ('bad_mac', lambda f: station.canonical({**f, 'seq': f['seq'] + 1})),
+    ('malformed', lambda f: json.dumps(f).encode()),  # not canonical
     ('bad_session', lambda f: _resigned({**f, 'session': 'a' * 64})),
     ('seq_window', lambda f: _resigned({**f, 'seq': f['seq'] + station.SEQ_WINDOW + 1})),
 ])

@@ -6,8 +6,9 @@ Operating Station over the tether's Ethernet. Both sides speak this over TCP:
 - a frame is a 4-byte big-endian length, then that many bytes of UTF-8 JSON (at most
   MAX_FRAME_BYTES);
 - the JSON is an object with exactly the keys `v` (VERSION), `type`, `session`, `seq`,
-  `t_ns`, `body` and `mac`; `mac` is HMAC-SHA256 (hex) over the canonical JSON of the other
-  keys (sorted keys, no spaces), with a pre-shared key of at least 32 bytes;
+  `t_ns`, `body` and `mac`, in canonical form (sorted keys, no spaces, no NaN); `mac` is
+  HMAC-SHA256 (hex) over the canonical JSON of the other keys, with a pre-shared key of at
+  least 32 bytes;
 - each side opens with a `hello` (seq 0) carrying a fresh random nonce; every later frame
   carries `session` = the bridge's nonce + the station's nonce, so a frame of another
   session never verifies, and `seq` counts up from 1 per direction: a seq not above the last
@@ -32,7 +33,7 @@ from uwr_msgs_json.errors import ContractError
 
 __all__ = ['VERSION', 'MAX_FRAME_BYTES', 'SEQ_WINDOW', 'BODIES', 'SENSORS', 'ProtocolError',
            'KeyFileError', 'load_key', 'new_nonce', 'Endpoint', 'FrameReader', 'encode_frame',
-           'parse_frame', 'HEADER_BYTES']
+           'parse_frame', 'HEADER_BYTES', 'canonical']
 
 VERSION = 1
 MAX_FRAME_BYTES = 4096
@@ -101,13 +102,14 @@ def new_nonce() -> str:
     return secrets.token_hex(NONCE_HEX // 2)
 
 
-def _canonical(document: Dict[str, Any]) -> bytes:
+def canonical(document: Dict[str, Any]) -> bytes:
+    """The one accepted encoding of a JSON document: sorted keys, no spaces, no NaN."""
     return json.dumps(document, sort_keys=True, separators=(',', ':'),
                       allow_nan=False).encode()
 
 
 def _mac(key: bytes, document: Dict[str, Any]) -> str:
-    return hmac.new(key, _canonical(document), hashlib.sha256).hexdigest()
+    return hmac.new(key, canonical(document), hashlib.sha256).hexdigest()
 
 
 def encode_frame(key: bytes, frame_type: str, session: str, seq: int, t_ns: int,
@@ -117,7 +119,7 @@ def encode_frame(key: bytes, frame_type: str, session: str, seq: int, t_ns: int,
     document = {'v': VERSION, 'type': frame_type, 'session': session, 'seq': seq,
                 't_ns': t_ns, 'body': body}
     document['mac'] = _mac(key, document)
-    payload = _canonical(document)
+    payload = canonical(document)
     if len(payload) > MAX_FRAME_BYTES:
         raise ProtocolError('oversize', f'{len(payload)} bytes > {MAX_FRAME_BYTES}')
     return len(payload).to_bytes(HEADER_BYTES, 'big') + payload
@@ -194,11 +196,14 @@ def parse_frame(key: bytes, payload: bytes) -> Dict[str, Any]:
     if set(document) != set(FRAME_KEYS):
         raise ProtocolError('bad_schema', f'keys {sorted(document)}, expected '
                             f'{sorted(FRAME_KEYS)}')
-    mac = document.pop('mac')
     try:
+        in_canonical_form = canonical(document) == payload
+        mac = document.pop('mac')
         expected = _mac(key, document)
     except (TypeError, ValueError):
         raise ProtocolError('malformed', 'not canonical JSON') from None
+    if not in_canonical_form:  # one encoding per frame: no malleable whitespace or key order
+        raise ProtocolError('malformed', 'not in canonical form (sorted keys, no spaces)')
     if not isinstance(mac, str) or len(mac) != 64 or not mac.isascii() \
             or not hmac.compare_digest(mac, expected):
         raise ProtocolError('bad_mac', 'HMAC does not verify')
