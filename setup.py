@@ -18,6 +18,8 @@ CONSOLE_SCRIPTS = [
     'uwr_analyze = uwr_bag.analyze:main',
     'uwr_regress = uwr_bag.regress:main',
     'uwr_bag = uwr_bag.cli:main',
+    'uwr_station_emulator = uwr_sim.station_emulator:main',
+    'uwr_station_bridge = uwr_sim.station_bridge_node:main',
 ]
 
 setup(

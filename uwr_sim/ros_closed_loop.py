@@ -8,9 +8,12 @@ DIR/closed_loop.png; prints the metrics as JSON (the keys of uwr_experiment --js
 import argparse
 import collections
 import ctypes
+import dataclasses
 import json
 import os
+import secrets
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -36,7 +39,7 @@ from uwr_msgs_json.codec import decode_command, decode_state
 from uwr_msgs_json.errors import ContractError
 from uwr_msgs_json.ros_support import SerializedNode, qos_profile
 from uwr_msgs_json.status import decode_status
-from uwr_sim.closed_loop import period_nanoseconds
+from uwr_sim.closed_loop import PlantConfig, period_nanoseconds
 from uwr_sim.sim_node import MODES
 
 __all__ = ['NODES', 'default_params_file', 'Monitor', 'main']
@@ -51,6 +54,10 @@ RECORDED_PUBLISHERS = {**{topic.name: 1 for topic in contract.TOPICS.values()},
                        contract.DIAGNOSTICS.name: len(NODES) + 1}
 REALTIME_STARTUP_S = 3.0
 SIM_DIAGNOSTIC = 'uwr_sim_node: plant'
+BRIDGE = 'uwr_station_bridge'
+EMULATOR = 'uwr_station_emulator'
+PLANTS = ('sim', 'bridge')
+DONE_DIAGNOSTIC = {'sim': SIM_DIAGNOSTIC, 'bridge': 'uwr_station_bridge: link'}
 
 
 def default_params_file() -> str:
@@ -86,11 +93,13 @@ class Monitor(SerializedNode):
     drain() decodes them in the caller's thread.
     """
 
-    def __init__(self, log: LoopLog, context: Context, wait_for_recorder: bool = False) -> None:
+    def __init__(self, log: LoopLog, context: Context, wait_for_recorder: bool = False,
+                 plant_diagnostic: str = SIM_DIAGNOSTIC) -> None:
         """Subscribe (raw) with the contract's QoS; start the loop once the recorder is ready."""
         super().__init__('uwr_closed_loop_monitor', context=context)
         self.log = log
         self.wait_for_recorder = wait_for_recorder
+        self.plant_diagnostic = plant_diagnostic
         self.diagnostics: Dict[str, dict] = {}
         self.refused = 0
         self.received = collections.Counter()
@@ -156,7 +165,7 @@ class Monitor(SerializedNode):
     def sim_done(self) -> bool:
         """True once the sim's diagnostics say its lockstep run is done."""
         self.drain()
-        return '(done)' in self.diagnostics.get(SIM_DIAGNOSTIC, {}).get('message', '')
+        return '(done)' in self.diagnostics.get(self.plant_diagnostic, {}).get('message', '')
 
     def count_answered(self, start_ns: int = 0, end_ns: Optional[int] = None) -> int:
         """Drain, then count the samples answered so far in the window."""
@@ -180,13 +189,49 @@ def _executable(name: str) -> str:
 
 def _start(node: str, params_file: str, overrides: Dict[str, object], logs: str,
            env: dict) -> subprocess.Popen:
-    arguments = [_executable(node), '--ros-args', '--params-file', params_file]
+    arguments = ['--ros-args', '--params-file', params_file]
     for key, value in overrides.items():
         text = ('true' if value else 'false') if isinstance(value, bool) else str(value)
         arguments += ['-p', f'{key}:={text}']
-    log = open(os.path.join(logs, node + '.log'), 'w')
-    return subprocess.Popen(arguments, stdout=log, stderr=subprocess.STDOUT, env=env,
-                            start_new_session=True, preexec_fn=_die_with_parent)
+    return _start_process(node, arguments, logs, env)
+
+
+def _start_process(name: str, arguments: List[str], logs: str, env: dict) -> subprocess.Popen:
+    log = open(os.path.join(logs, name + '.log'), 'w')
+    return subprocess.Popen([_executable(name), *arguments], stdout=log,
+                            stderr=subprocess.STDOUT, env=env, start_new_session=True,
+                            preexec_fn=_die_with_parent)
+
+
+def _free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(('127.0.0.1', 0))
+        return probe.getsockname()[1]
+
+
+def _station_key(path: Optional[str], out: str) -> str:
+    """The key file to use: the one given, else a fresh one in out (mode 600)."""
+    if path:
+        return os.path.abspath(path)
+    key = os.path.abspath(os.path.join(out, 'station.key'))
+    descriptor = os.open(key, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(descriptor, 'w') as stream:
+        stream.write(secrets.token_hex(32) + '\n')
+    os.chmod(key, 0o600)
+    return key
+
+
+def _emulator_arguments(sim_params: dict, mode: str, period_s: float, origin_ns: int,
+                        key: str, port: int, stats: str) -> List[str]:
+    """uwr_station_emulator's command line: the sim node's plant parameters as options."""
+    arguments = ['--key-file', key, '--port', str(port), '--mode', mode,
+                 '--control-period', repr(period_s), '--stats', stats]
+    if mode == 'realtime':
+        arguments += ['--time-origin', repr(origin_ns * 1e-9)]
+    for spec in dataclasses.fields(PlantConfig):
+        if spec.name in sim_params:
+            arguments += ['--' + spec.name.replace('_', '-'), str(sim_params[spec.name])]
+    return arguments
 
 
 def _die_with_parent() -> None:
@@ -239,6 +284,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--control-period', type=float, default=None,
                         help='override control_period of the params file [s]')
     parser.add_argument('--quiet', action='store_true', help='no progress on stderr')
+    parser.add_argument('--plant', choices=PLANTS, default='sim',
+                        help='sim: uwr_sim_node; bridge: uwr_station_emulator (the robot side '
+                        'of the station protocol) behind uwr_station_bridge')
+    parser.add_argument('--key-file', help='--plant bridge: pre-shared key (default: a new '
+                        'one in DIR/station.key)')
     parser.add_argument('--no-record', action='store_true',
                         help='do not record the bag (DIR/bag-<UTC time>/) nor plot it')
     return parser
@@ -298,12 +348,24 @@ def run(args: argparse.Namespace) -> dict:
         }
     end_ns = origin_ns + steps * period_ns
     overrides[RECORDER] = {'output': bag, 'discovery_period': 0.1}
+    nodes = NODES
+    emulator_arguments = None
+    if args.plant == 'bridge':
+        key, port = _station_key(args.key_file, args.out), _free_port()
+        overrides[BRIDGE] = {**{name: value for name, value in overrides['uwr_sim_node'].items()
+                                if name != 'time_origin'},
+                             'station_port': port, 'key_file': key}
+        nodes = (BRIDGE, *NODES[1:])
+        emulator_arguments = _emulator_arguments(
+            sim_params, args.mode, period_ns * 1e-9, origin_ns, key, port,
+            os.path.abspath(os.path.join(args.out, 'station_stats.json')))
 
     context = Context()
     rclpy.init(context=context, domain_id=args.domain_id,
                signal_handler_options=SignalHandlerOptions.NO)
     log = LoopLog(path, origin_ns)
-    monitor = Monitor(log, context, wait_for_recorder=record and lockstep)
+    monitor = Monitor(log, context, wait_for_recorder=record and lockstep,
+                      plant_diagnostic=DONE_DIAGNOSTIC[args.plant])
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(monitor)
     spinner = threading.Thread(target=executor.spin, daemon=True)
@@ -311,9 +373,11 @@ def run(args: argparse.Namespace) -> dict:
     processes: Dict[str, subprocess.Popen] = {}
     interrupted = False
     try:
-        for node in ((RECORDER,) if record else ()) + NODES:
-            processes[node] = _start(node, params_file, overrides[node],
-                                     os.path.join(args.out, 'logs'), env)
+        logs = os.path.join(args.out, 'logs')
+        if emulator_arguments is not None:
+            processes[EMULATOR] = _start_process(EMULATOR, emulator_arguments, logs, env)
+        for node in ((RECORDER,) if record else ()) + nodes:
+            processes[node] = _start(node, params_file, overrides[node], logs, env)
         deadline = time.monotonic() + args.timeout
         shown = -1
         while True:
@@ -339,9 +403,11 @@ def run(args: argparse.Namespace) -> dict:
     except KeyboardInterrupt:
         interrupted = True
     finally:
-        recorder = {name: processes.pop(name) for name in (RECORDER,) if name in processes}
-        codes = _stop(processes)  # the recorder last: it records the nodes' final reports
-        codes.update(_stop(recorder))
+        later = [{name: processes.pop(name)} for name in (EMULATOR, RECORDER)
+                 if name in processes]
+        codes = _stop(processes)  # then the station, and the recorder last: it records
+        for group in later:       # the nodes' final reports
+            codes.update(_stop(group))
         executor.shutdown(timeout_sec=5.0)
         spinner.join(timeout=5.0)
         monitor.destroy_node()
@@ -356,7 +422,11 @@ def run(args: argparse.Namespace) -> dict:
     result = {'metrics': metrics, 'mode': args.mode, 'controller': args.controller,
               'control_period_s': period_ns * 1e-9,
               'exit_codes': codes, 'diagnostics': monitor.diagnostics,
-              'params_file': params_file, 'duplicates': log.duplicates}
+              'params_file': params_file, 'duplicates': log.duplicates, 'plant': args.plant}
+    stats = os.path.join(args.out, 'station_stats.json')
+    if args.plant == 'bridge' and os.path.isfile(stats):
+        with open(stats) as stream:
+            result['station'] = json.load(stream)
     if record:
         result.update(_analyze_bag(bag, os.path.abspath(os.path.join(args.out,
                                                                      'closed_loop.png'))))

@@ -1,0 +1,207 @@
+"""The bridge's end of the station link: connect, authenticate, heartbeat, reconnect.
+
+A thread of its own owns the TCP connection: it connects with exponential backoff, opens
+the session (hello both ways), reads frames and hands each accepted one to on_frame, sends
+heartbeats, and declares the link down when nothing arrived for link_timeout. send() may be
+called from any thread. Pure (no rclpy).
+"""
+
+import collections
+from dataclasses import dataclass
+import select
+import socket
+import threading
+import time
+from typing import Callable, Dict, Optional
+
+from uwr_msgs_json.station import Endpoint, FrameReader, ProtocolError
+
+__all__ = ['LinkConfig', 'StationLink']
+
+MAX_REJECTIONS = 100  # per connection, then it is dropped and made again
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    """Where the station is and how the link behaves (seconds)."""
+
+    host: str = '127.0.0.1'
+    port: int = 7788
+    mode: str = 'lockstep'
+    heartbeat_period: float = 0.1
+    link_timeout: float = 0.5
+    connect_timeout: float = 1.0
+    reconnect_min: float = 0.1
+    reconnect_max: float = 2.0
+    frame_timeout: float = 1.0
+
+
+class _LinkDown(Exception):
+    pass
+
+
+class StationLink:
+    """One session at a time with the station, remade after any failure."""
+
+    def __init__(self, key: bytes, config: LinkConfig,
+                 on_frame: Callable[[str, dict], None],
+                 on_link: Callable[[bool, str], None]) -> None:
+        """on_frame(type, body) gets every accepted frame but hellos and heartbeats;
+        on_link(up, reason) every change of the link state. Both run in the link thread."""
+        self.key = key
+        self.config = config
+        self.on_frame = on_frame
+        self.on_link = on_link
+        self.up = False
+        self.counts: Dict[str, int] = collections.Counter()
+        self.round_trips = collections.deque(maxlen=1000)  # heartbeat RTT [s]
+        self.last_reason = 'not connected yet'
+        self._stop = threading.Event()
+        self._send_lock = threading.Lock()
+        self._sock: Optional[socket.socket] = None
+        self._endpoint: Optional[Endpoint] = None
+        self._reader: Optional[FrameReader] = None
+        self._early: list = []
+        self._thread = threading.Thread(target=self._run, name='station-link', daemon=True)
+
+    def start(self) -> None:
+        """Start the link thread."""
+        self._thread.start()
+
+    def stop(self) -> None:
+        """Close the link and join the thread."""
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+        self._close()
+
+    def send(self, frame_type: str, body: dict) -> bool:
+        """Send one frame now; False when the link is down (nothing is queued)."""
+        with self._send_lock:
+            if not self.up or self._sock is None:
+                self.counts['not_sent_link_down'] += 1
+                return False
+            try:
+                self._sock.sendall(self._endpoint.frame(frame_type, time.time_ns(), body))
+            except OSError as error:
+                self.counts['send_failed'] += 1
+                self.last_reason = f'send failed: {error}'
+                return False
+            self.counts[f'sent_{frame_type}'] += 1
+            return True
+
+    # the thread -------------------------------------------------------------------------
+    def _run(self) -> None:
+        backoff = self.config.reconnect_min
+        while not self._stop.is_set():
+            try:
+                self._connect()
+                backoff = self.config.reconnect_min
+                self._serve()
+            except (OSError, ProtocolError, _LinkDown) as error:
+                reason = str(error) or error.__class__.__name__
+                if isinstance(error, ProtocolError):
+                    self.counts[f'rejected_{error.reason}'] += 1
+                self._went_down(reason)
+            if self._stop.wait(backoff):
+                break
+            backoff = min(backoff * 2.0, self.config.reconnect_max)
+        self._went_down('stopped')
+
+    def _connect(self) -> None:
+        self.counts['connect_attempts'] += 1
+        sock = socket.create_connection((self.config.host, self.config.port),
+                                        timeout=self.config.connect_timeout)
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        sock.settimeout(self.config.connect_timeout)
+        endpoint = Endpoint(self.key, 'bridge', self.config.mode)
+        reader = FrameReader(self.config.frame_timeout)
+        sock.sendall(endpoint.hello(time.time_ns()))
+        deadline = time.monotonic() + self.config.frame_timeout
+        while endpoint.session is None:
+            if time.monotonic() > deadline:
+                sock.close()
+                raise _LinkDown('no hello from the station')
+            ready, _, _ = select.select([sock], [], [], 0.05)
+            if not ready:
+                continue
+            data = sock.recv(65536)
+            if not data:
+                sock.close()
+                raise _LinkDown('the station closed the connection')
+            payloads = reader.feed(data, time.monotonic())
+            while payloads and endpoint.session is None:
+                endpoint.accept(payloads.pop(0))  # the first frame must be the station's hello
+        early = payloads  # frames that came in the same segment as the hello
+        with self._send_lock:
+            self._sock, self._endpoint, self._reader = sock, endpoint, reader
+            self.up = True
+        self.counts['connects'] += 1
+        self.last_reason = 'connected'
+        self.on_link(True, f'connected to {self.config.host}:{self.config.port}')
+        self._early = early
+
+    def _serve(self) -> None:
+        sock, endpoint, reader = self._sock, self._endpoint, self._reader
+        last_heard = time.monotonic()
+        next_heartbeat = 0.0
+        rejections = 0
+        backlog, self._early = self._early, []
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now >= next_heartbeat:
+                next_heartbeat = now + self.config.heartbeat_period
+                self.send('heartbeat', {'sent_ns': time.time_ns(), 'echo_ns': None})
+            ready, _, _ = select.select([sock], [], [], min(0.01, max(
+                0.0, next_heartbeat - time.monotonic())))
+            now = time.monotonic()
+            if ready or backlog:
+                payloads, backlog = backlog, []
+                if ready:
+                    data = sock.recv(65536)
+                    if not data:
+                        raise _LinkDown('the station closed the connection')
+                    payloads += reader.feed(data, now)
+                for payload in payloads:
+                    try:
+                        frame_type, body, _ = endpoint.accept(payload)
+                    except ProtocolError as error:
+                        self.counts[f'rejected_{error.reason}'] += 1
+                        rejections += 1
+                        if rejections > MAX_REJECTIONS:
+                            raise _LinkDown('too many rejected frames') from None
+                        continue
+                    last_heard = now
+                    self.counts[f'received_{frame_type}'] += 1
+                    self._dispatch(frame_type, body)
+            else:
+                reader.check(now)
+            if now - last_heard > self.config.link_timeout:
+                raise _LinkDown(f'nothing from the station for {self.config.link_timeout} s')
+
+    def _dispatch(self, frame_type: str, body: dict) -> None:
+        if frame_type == 'heartbeat':
+            if body['echo_ns'] is not None:
+                self.round_trips.append(max(0, time.time_ns() - body['echo_ns']) * 1e-9)
+            else:
+                self.send('heartbeat', {'sent_ns': time.time_ns(), 'echo_ns': body['sent_ns']})
+        else:
+            self.on_frame(frame_type, body)
+
+    def _close(self) -> None:
+        with self._send_lock:
+            if self._sock is not None:
+                try:
+                    self._sock.close()
+                except OSError:
+                    pass
+            self._sock, self._endpoint = None, None
+
+    def _went_down(self, reason: str) -> None:
+        was_up = self.up
+        with self._send_lock:
+            self.up = False
+        self._close()
+        self.last_reason = reason
+        if was_up:
+            self.counts['disconnects'] += 1
+            self.on_link(False, reason)

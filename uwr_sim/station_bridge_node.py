@@ -1,0 +1,261 @@
+"""uwr_station_bridge: uwr_sim_node's ROS interface, served by the robot over the station link.
+
+Same topics, QoS and modes as uwr_sim_node — state, thruster state, /clock in lockstep,
+diagnostics out; commands in — so swapping the sim for the robot changes nothing else. The
+link (uwr_msgs_json.station_link) runs in a thread of its own; states are published as they
+arrive, commands forwarded as they come. On link loss nothing is published (no stale state:
+the controller's watchdog trips) and the diagnostics say ERROR until the link is back.
+"""
+
+import collections
+import time
+from typing import Dict, Optional
+
+from diagnostic_msgs.msg import DiagnosticArray
+from nav_msgs.msg import Odometry
+from rosgraph_msgs.msg import Clock as ClockMessage
+from sensor_msgs.msg import JointState
+
+from uwr_msgs_json import contract
+from uwr_msgs_json.codec import decode_command, encode_clock, encode_state, encode_thruster_state
+from uwr_msgs_json.errors import ContractError
+from uwr_msgs_json.ros_support import (
+    SerializedNode,
+    declare_parameter,
+    diagnostic_array,
+    run_node,
+    serialized,
+)
+from uwr_msgs_json.station import MODES, load_key
+from uwr_msgs_json.station_link import LinkConfig, StationLink
+from uwr_sim.closed_loop import period_nanoseconds
+
+__all__ = ['StationBridge', 'main', 'DIAGNOSTIC_NAME']
+
+DIAGNOSTIC_NAME = 'uwr_station_bridge: link'
+
+
+class StationBridge(SerializedNode):
+    """Publishes the robot's state reports; forwards thruster commands to it."""
+
+    def __init__(self, **kwargs) -> None:
+        """Declare parameters, read the key, start the link, wire topics and timers."""
+        super().__init__('uwr_station_bridge', **kwargs)
+        declare_parameter(self, 'mode', 'lockstep', 'lockstep | realtime (as the station)',
+                          read_only=True)
+        declare_parameter(self, 'control_period', 0.01, 'control period [s]', 1e-4, 10.0,
+                          read_only=True)
+        declare_parameter(self, 'duration', 0.0, 'lockstep: simulated time to run [s]; 0 runs '
+                          'for ever', 0.0, 1e9, read_only=True)
+        declare_parameter(self, 'min_state_subscribers', 1,
+                          'lockstep: matched /uwr/state subscribers needed to start', 0, 100)
+        declare_parameter(self, 'min_clock_subscribers', 0,
+                          'lockstep: matched /clock subscribers needed to start', 0, 100)
+        declare_parameter(self, 'step_timeout', 1.0, 'lockstep: wall time [s] before the '
+                          'station is asked for the current step again', 1e-3, 3600.0)
+        declare_parameter(self, 'station_host', '127.0.0.1', 'station address',
+                          read_only=True)
+        declare_parameter(self, 'station_port', 7788, 'station TCP port', 1, 65535,
+                          read_only=True)
+        declare_parameter(self, 'key_file', '', 'pre-shared key file (mode 600, >= 32 bytes); '
+                          'required, there is no default key', read_only=True)
+        declare_parameter(self, 'heartbeat_period', 0.1, 'heartbeat period [s]', 1e-3, 60.0,
+                          read_only=True)
+        declare_parameter(self, 'link_timeout', 0.5, 'nothing from the station for this long '
+                          '[s]: link down', 1e-3, 60.0, read_only=True)
+        declare_parameter(self, 'connect_timeout', 1.0, 'TCP connect timeout [s]', 1e-3, 60.0,
+                          read_only=True)
+        declare_parameter(self, 'reconnect_min', 0.1, 'first reconnect delay [s] (doubles)',
+                          1e-3, 60.0, read_only=True)
+        declare_parameter(self, 'reconnect_max', 2.0, 'longest reconnect delay [s]', 1e-3,
+                          600.0, read_only=True)
+        value = lambda name: self.get_parameter(name).value  # noqa: E731
+        self.mode = value('mode')
+        if self.mode not in MODES:
+            raise ValueError(f'mode must be one of {", ".join(MODES)}, got {self.mode!r}')
+        key = load_key(value('key_file'))
+        self.period_ns = period_nanoseconds(value('control_period'))
+        duration = value('duration')
+        self.total_steps = round(duration * 1e9) // self.period_ns if duration > 0 else None
+        self.counts = collections.Counter()
+        self.step = 0
+        self.started = False
+        self.finished = False
+        self._awaiting_ns: Optional[int] = None
+        self._last_state: Optional[dict] = None
+        self._last_publish_wall = 0.0
+        self._published_at: Dict[int, float] = {}
+        self._station_stamp: Dict[int, int] = {}  # realtime: ROS stamp -> station stamp
+        self._latencies = collections.deque(maxlen=10_000)
+        self._run_started: Optional[float] = None
+        self._run_wall_s: Optional[float] = None
+        self._stopping = False
+
+        self._state_pub = self.publisher(Odometry, contract.STATE)
+        self._thruster_pub = self.publisher(JointState, contract.THRUSTER_STATE)
+        self._diagnostics_pub = self.publisher(DiagnosticArray, contract.DIAGNOSTICS)
+        self._clock_pub = (self.publisher(ClockMessage, contract.CLOCK)
+                           if self.mode == 'lockstep' else None)
+        self._command_sub = self.subscribe(JointState, contract.COMMAND, self._on_command)
+        self.link = StationLink(key, LinkConfig(
+            host=value('station_host'), port=value('station_port'), mode=self.mode,
+            heartbeat_period=value('heartbeat_period'), link_timeout=value('link_timeout'),
+            connect_timeout=value('connect_timeout'), reconnect_min=value('reconnect_min'),
+            reconnect_max=value('reconnect_max')), self._on_frame, self._on_link)
+        if self.mode == 'lockstep':
+            self._start_timer = self.every(0.01, self._try_start, steady=True)
+            self.every(value('step_timeout'), self._resend, steady=True)
+        self.every(1.0, self.report, steady=True)
+        self.link.start()
+
+    # the link (its own thread) -----------------------------------------------------------
+    def _on_link(self, up: bool, reason: str) -> None:
+        if self._stopping:
+            return
+        with self.callback_lock:
+            if up:
+                self.get_logger().info(f'link up: {reason}')
+                if self.started and not self.finished:
+                    self.link.send('sync', {})  # resume where the station is
+            else:
+                self.counts['link_losses'] += 1
+                self.get_logger().error(f'link down: {reason}')
+        self.report()
+
+    def _on_frame(self, frame_type: str, body: dict) -> None:
+        if frame_type == 'state':
+            self._on_state(body)
+        elif frame_type == 'error':
+            self.counts['station_errors'] += 1
+            self.get_logger().error(f'station error {body["code"]}: {body["message"]}')
+
+    @serialized
+    def _on_state(self, body: dict) -> None:
+        if self.finished:
+            return
+        if self.mode == 'lockstep':
+            stamp_ns = body['stamp_ns']
+            self._clock_pub.publish(encode_clock(stamp_ns))
+            self._awaiting_ns = stamp_ns
+        else:
+            stamp_ns = max(0, self.get_clock().now().nanoseconds)
+            self._station_stamp[stamp_ns] = body['stamp_ns']
+            if len(self._station_stamp) > 1000:
+                self._station_stamp.pop(next(iter(self._station_stamp)))
+        self._last_state = body
+        self._last_publish_wall = time.monotonic()
+        self._published_at[stamp_ns] = self._last_publish_wall
+        if len(self._published_at) > 1000:
+            self._published_at.pop(next(iter(self._published_at)))
+        self._state_pub.publish(encode_state(stamp_ns, body['x'], body['xdot']))
+        self._thruster_pub.publish(encode_thruster_state(stamp_ns, body['omega'],
+                                                         body['thrust_force']))
+        self.counts['states'] += 1
+
+    # ROS side ----------------------------------------------------------------------------
+    def participants_matched(self) -> bool:
+        """True when every lockstep participant is matched and the link is up."""
+        return (self.link.up
+                and self._state_pub.get_subscription_count()
+                >= self.get_parameter('min_state_subscribers').value
+                and self._clock_pub.get_subscription_count()
+                >= self.get_parameter('min_clock_subscribers').value
+                and self._command_sub.get_publisher_count() >= 1)
+
+    @serialized
+    def _try_start(self) -> None:
+        if self.participants_matched() and self.link.send('sync', {}):
+            self._start_timer.cancel()
+            self.started = True
+            self._run_started = time.monotonic()
+            self.get_logger().info('lockstep: all participants matched, starting')
+
+    @serialized
+    def _resend(self) -> None:
+        if (self._awaiting_ns is not None and not self.finished and time.monotonic()
+                - self._last_publish_wall >= self.get_parameter('step_timeout').value):
+            if self.link.send('sync', {}):
+                self.counts['resent'] += 1
+
+    @serialized
+    def _on_command(self, message: JointState) -> None:
+        try:
+            command = decode_command(message)
+        except ContractError as error:
+            self.counts['rejected_commands'] += 1
+            self.get_logger().warning(f'command refused: {error}', throttle_duration_sec=1.0)
+            return
+        watchdog = message.header.frame_id == contract.WATCHDOG_FRAME_ID
+        self.counts['watchdog_commands' if watchdog else 'commands'] += 1
+        published = self._published_at.pop(command.stamp_ns, None)
+        if published is not None and not watchdog:
+            self._latencies.append(time.monotonic() - published)
+        if self.mode == 'realtime':  # the station holds it; watchdog zeros go through too
+            stamp = self._station_stamp.get(command.stamp_ns, (self._last_state or {}).get(
+                'stamp_ns', 0))
+            self.link.send('command', {'stamp_ns': stamp, 'omega_ref': command.omega_ref})
+            return
+        if watchdog or self.finished or command.stamp_ns != self._awaiting_ns:
+            if not watchdog:
+                self.counts['unexpected_commands'] += 1
+            return
+        if not self.link.send('command', {'stamp_ns': command.stamp_ns,
+                                          'omega_ref': command.omega_ref}):
+            return  # link down: the step is asked for again once it is back
+        self._awaiting_ns = None
+        self.step += 1
+        if self.total_steps is not None and self.step >= self.total_steps:
+            self.finished = True
+            self._run_wall_s = time.monotonic() - self._run_started
+            self.get_logger().info(f'lockstep: {self.step} steps done in '
+                                   f'{self._run_wall_s:.3f} s')
+            self.report()
+
+    # diagnostics -------------------------------------------------------------------------
+    def latency_percentiles(self) -> dict:
+        """State published -> its command received, p50/p90/p99/max [s] (empty when none)."""
+        if not self._latencies:
+            return {}
+        ordered = sorted(self._latencies)
+        pick = lambda q: ordered[min(len(ordered) - 1, int(q * len(ordered)))]  # noqa: E731
+        return {'latency_p50_s': pick(0.50), 'latency_p90_s': pick(0.90),
+                'latency_p99_s': pick(0.99), 'latency_max_s': ordered[-1]}
+
+    @serialized
+    def report(self) -> None:
+        """Publish link state, counts, rejections, heartbeat round trip and latency."""
+        link = self.link
+        if self._stopping:
+            level, message = 'OK', f'{self.mode}: stopped at step {self.step}'
+        elif not link.up:
+            level, message = 'ERROR', f'link down: {link.last_reason}'
+        else:
+            level, message = 'OK', f'{self.mode}: step {self.step}'
+            if self.finished:
+                message += ' (done)'
+            elif self.mode == 'lockstep' and not self.started:
+                level, message = 'WARN', 'lockstep: waiting for participants'
+        rejected = {key: count for key, count in link.counts.items()
+                    if key.startswith('rejected')}
+        if rejected and level == 'OK':
+            level = 'WARN'
+        values = {'link': 'up' if link.up else 'down', 'step': self.step, **self.counts,
+                  **link.counts, **self.latency_percentiles()}
+        if link.round_trips:
+            ordered = sorted(link.round_trips)
+            values['heartbeat_rtt_p50_s'] = ordered[len(ordered) // 2]
+        if self._run_wall_s:
+            values['steps_per_s'] = self.step / self._run_wall_s
+        self._diagnostics_pub.publish(diagnostic_array(self, DIAGNOSTIC_NAME, level, message,
+                                                       values))
+
+    def destroy_node(self) -> None:
+        """Stop the link, then the node."""
+        self._stopping = True
+        self.link.stop()
+        super().destroy_node()
+
+
+def main(args=None) -> int:
+    """Run uwr_station_bridge."""
+    return run_node(StationBridge, args)

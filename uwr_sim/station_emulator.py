@@ -1,0 +1,352 @@
+"""uwr_station_emulator: the robot side of the station protocol, on the plant model.
+
+It stands in for the Remote Operating Station and the robot behind it: it listens on TCP,
+opens an authenticated session with the bridge, sends state reports from the same plant code
+as uwr_sim_node and applies thruster commands. lockstep: one state per `sync` or per command
+answering the state it sent, advancing exactly one control period per command. realtime: it
+integrates against wall time at the control period, holding the last command.
+
+The fail-safe lives here, on the robot side: when no command and no heartbeat arrived for
+failsafe_timeout, the held thruster command becomes 0 (and stays 0 until a new command).
+"""
+
+import argparse
+from dataclasses import dataclass, field
+import json
+import selectors
+import signal
+import socket
+import sys
+import threading
+import time
+from typing import Dict, List, Optional, Sequence
+
+from uwr_msgs_json import station
+from uwr_msgs_json.station import Endpoint, FrameReader, KeyFileError, ProtocolError, load_key
+from uwr_sim.cli import add_settings_options, run_cli, settings_from_args
+from uwr_sim.closed_loop import PlantConfig, make_plant, make_sensor, period_nanoseconds
+from uwr_sim.parameters import check_ranges, setting
+
+__all__ = ['EmulatorConfig', 'StationEmulator', 'main', 'DEFAULT_PORT']
+
+PROGRAM = 'uwr_station_emulator'
+DEFAULT_PORT = 7788
+MAX_CLIENTS = 4
+MAX_REJECTIONS = 100  # per connection, then it is closed
+SENSORS_OK = {name: 'ok' for name in station.SENSORS}
+
+
+@dataclass(frozen=True)
+class EmulatorConfig:
+    """How the emulator runs (SI units)."""
+
+    mode: str = setting('lockstep', 'lockstep (a state per command) | realtime')
+    control_period: float = setting(0.01, 'control period [s]', 1e-4, 10.0)
+    time_origin: float = setting(-1.0, "realtime: wall time [s] where eq. (29)'s time is 0; "
+                                 '< 0: the first session', -1.0, 1e10)
+    failsafe_timeout: float = setting(0.25, 'no command nor heartbeat for this long [s]: '
+                                      'thrust command 0', 1e-3, 60.0)
+    heartbeat_period: float = setting(0.1, 'heartbeat period [s]', 1e-3, 60.0)
+    frame_timeout: float = setting(1.0, 'a frame (and the hello) must arrive complete '
+                                   'within this [s]', 1e-3, 60.0)
+
+    def __post_init__(self) -> None:
+        """Refuse an unknown mode and values outside their ranges."""
+        check_ranges(self, ValueError)
+        if self.mode not in station.MODES:
+            raise ValueError(f'mode must be one of {", ".join(station.MODES)}, got '
+                             f'{self.mode!r}')
+
+
+@dataclass
+class _Client:
+    sock: socket.socket
+    endpoint: Endpoint
+    reader: FrameReader
+    opened: float
+    outgoing: bytearray = field(default_factory=bytearray)
+    rejections: int = 0
+
+
+class StationEmulator:
+    """The robot side: a TCP server, the plant, the fail-safe."""
+
+    def __init__(self, key: bytes, plant_config: PlantConfig = PlantConfig(),
+                 config: EmulatorConfig = EmulatorConfig(), host: str = '127.0.0.1',
+                 port: int = DEFAULT_PORT) -> None:
+        """Build the plant and bind the listening socket (port 0 picks a free one)."""
+        self.key = key
+        self.config = config
+        self.period_ns = period_nanoseconds(config.control_period)
+        self.plant = make_plant(plant_config)
+        self.sensor = make_sensor(plant_config)
+        self.listener = socket.create_server((host, port), reuse_port=False)
+        self.listener.setblocking(False)
+        self.port = self.listener.getsockname()[1]
+        self.selector = selectors.DefaultSelector()
+        self.selector.register(self.listener, selectors.EVENT_READ)
+        self.clients: Dict[socket.socket, _Client] = {}
+        self.active: Optional[_Client] = None
+        self.command = 0.0
+        self.step = 0
+        self.failsafe_trips = 0
+        self.counts: Dict[str, int] = {}
+        self.latencies: List[float] = []
+        self._last_heard: Optional[float] = None
+        self._sent_at: Dict[int, float] = {}
+        self._next_heartbeat = 0.0
+        self._next_tick: Optional[float] = None
+        self._last_tick_ns: Optional[int] = None
+
+    # bookkeeping ------------------------------------------------------------------------
+    def _count(self, name: str) -> None:
+        self.counts[name] = self.counts.get(name, 0) + 1
+
+    def stats(self) -> dict:
+        """Counters, the fail-safe trips and the state-to-command latency percentiles [s]."""
+        ordered = sorted(self.latencies)
+        pick = (lambda q: ordered[min(len(ordered) - 1, int(q * len(ordered)))]) \
+            if ordered else (lambda q: None)
+        return {'counts': dict(sorted(self.counts.items())), 'step': self.step,
+                'failsafe_trips': self.failsafe_trips, 'latency_p50_s': pick(0.5),
+                'latency_p99_s': pick(0.99), 'latency_max_s': ordered[-1] if ordered else None}
+
+    # the server loop --------------------------------------------------------------------
+    def serve(self, stop: threading.Event) -> None:
+        """Run until stop is set."""
+        while not stop.is_set():
+            for key, _ in self.selector.select(timeout=self._timeout()):
+                if key.fileobj is self.listener:
+                    self._accept()
+                else:
+                    self._readable(self.clients.get(key.fileobj))
+            self._timers(time.monotonic())
+        for client in list(self.clients.values()):
+            self._close(client, 'shutdown')
+        self.selector.close()
+        self.listener.close()
+
+    def _timeout(self) -> float:
+        now = time.monotonic()
+        due = [self._next_heartbeat]
+        if self._next_tick is not None:
+            due.append(self._next_tick)
+        return max(0.0, min(0.01, min(due) - now))
+
+    def _accept(self) -> None:
+        try:
+            sock, _ = self.listener.accept()
+        except BlockingIOError:
+            return
+        if len(self.clients) >= MAX_CLIENTS:
+            self._count('refused_connections')
+            sock.close()
+            return
+        sock.setblocking(False)
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        client = _Client(sock, Endpoint(self.key, 'station', self.config.mode),
+                         FrameReader(self.config.frame_timeout), time.monotonic())
+        self.clients[sock] = client
+        self.selector.register(sock, selectors.EVENT_READ)
+        self._count('connections')
+
+    def _close(self, client: _Client, reason: str) -> None:
+        if client.sock not in self.clients:
+            return
+        self.selector.unregister(client.sock)
+        client.sock.close()
+        del self.clients[client.sock]
+        self._count(f'closed_{reason}')
+        if client is self.active:
+            self.active = None
+
+    def _readable(self, client: Optional[_Client]) -> None:
+        if client is None:
+            return
+        try:
+            data = client.sock.recv(65536)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            data = b''
+        if not data:
+            self._close(client, 'by_peer')
+            return
+        now = time.monotonic()
+        try:
+            payloads = client.reader.feed(data, now)
+        except ProtocolError as error:
+            self._count(f'rejected_{error.reason}')
+            self._close(client, error.reason)
+            return
+        for payload in payloads:
+            try:
+                frame_type, body, frame = client.endpoint.accept(payload)
+            except ProtocolError as error:
+                self._count(f'rejected_{error.reason}')
+                client.rejections += 1
+                if client.rejections > MAX_REJECTIONS or client.endpoint.session is None:
+                    self._close(client, 'rejected')
+                    return
+                continue
+            self._count(f'received_{frame_type}')
+            self._handle(client, frame_type, body, now)
+
+    def _send(self, client: _Client, frame_type: str, body: dict) -> None:
+        data = client.endpoint.frame(frame_type, time.time_ns(), body)
+        try:
+            client.sock.sendall(data)
+        except OSError:
+            self._close(client, 'send_failed')
+            return
+        self._count(f'sent_{frame_type}')
+
+    # frames -----------------------------------------------------------------------------
+    def _handle(self, client: _Client, frame_type: str, body: dict, now: float) -> None:
+        if frame_type == 'hello':
+            try:
+                client.sock.sendall(client.endpoint.hello(time.time_ns()))
+            except OSError:
+                self._close(client, 'send_failed')
+                return
+            if self.active is not None:
+                self._close(self.active, 'replaced')
+            self.active = client  # the newest authenticated session drives the robot
+            self._last_heard = now
+            if self.config.mode == 'realtime' and self._next_tick is None:
+                self._start_realtime()
+            return
+        if client is not self.active:
+            return
+        if frame_type == 'heartbeat':
+            self._last_heard = now
+            if body['echo_ns'] is None:
+                self._send(client, 'heartbeat', {'sent_ns': time.time_ns(),
+                                                 'echo_ns': body['sent_ns']})
+        elif frame_type == 'command':
+            self._last_heard = now
+            self._on_command(client, body, now)
+        elif frame_type == 'sync' and self.config.mode == 'lockstep':
+            self._send_state(client, self.step * self.period_ns)
+
+    def _on_command(self, client: _Client, body: dict, now: float) -> None:
+        sent = self._sent_at.pop(body['stamp_ns'], None)
+        if sent is not None:
+            self.latencies.append(now - sent)
+            if len(self.latencies) > 100_000:
+                del self.latencies[:50_000]
+        if self.config.mode == 'realtime':
+            self.command = body['omega_ref']
+            return
+        if body['stamp_ns'] != self.step * self.period_ns:
+            self._count('unexpected_commands')
+            return
+        self.command = body['omega_ref']
+        self.plant.advance(self.command, self.period_ns * 1e-9)
+        self.step += 1
+        self._send_state(client, self.step * self.period_ns)
+
+    def _send_state(self, client: _Client, stamp_ns: int) -> None:
+        state = self.plant.state
+        x, xdot = self.sensor.measure(state.x, state.xdot)
+        self._sent_at[stamp_ns] = time.monotonic()
+        if len(self._sent_at) > 1000:
+            self._sent_at.pop(next(iter(self._sent_at)))
+        self._send(client, 'state', {'stamp_ns': stamp_ns, 'x': x, 'xdot': xdot,
+                                     'omega': state.omega,
+                                     'thrust_force': self.plant.thrust_force(),
+                                     'sensors': SENSORS_OK})
+
+    # time -------------------------------------------------------------------------------
+    def _start_realtime(self) -> None:
+        now_ns = time.time_ns()
+        origin = self.config.time_origin
+        origin_ns = now_ns if origin < 0 else round(origin * 1e9)
+        self.plant.reset(self.plant.state, (now_ns - origin_ns) * 1e-9)
+        self._last_tick_ns = now_ns
+        self._next_tick = time.monotonic()
+
+    def _timers(self, now: float) -> None:
+        for client in list(self.clients.values()):
+            try:
+                client.reader.check(now)
+            except ProtocolError as error:
+                self._count(f'rejected_{error.reason}')
+                self._close(client, error.reason)
+                continue
+            if client.endpoint.session is None and now - client.opened > \
+                    self.config.frame_timeout:
+                self._count('rejected_no_hello')
+                self._close(client, 'no_hello')
+        if (self._last_heard is not None and self.command != 0.0
+                and now - self._last_heard > self.config.failsafe_timeout):
+            self.command = 0.0
+            self.failsafe_trips += 1
+            print(f'{PROGRAM}: fail-safe: no command or heartbeat for '
+                  f'{self.config.failsafe_timeout} s: thrust zeroed', file=sys.stderr,
+                  flush=True)
+        if self.active is not None and now >= self._next_heartbeat:
+            self._next_heartbeat = now + self.config.heartbeat_period
+            self._send(self.active, 'heartbeat', {'sent_ns': time.time_ns(), 'echo_ns': None})
+        if self._next_tick is not None and now >= self._next_tick:
+            self._tick(now)
+
+    def _tick(self, now: float) -> None:
+        now_ns = time.time_ns()
+        if now_ns > self._last_tick_ns:
+            self.plant.advance(self.command, (now_ns - self._last_tick_ns) * 1e-9)
+        self._last_tick_ns = now_ns
+        self._next_tick += self.period_ns * 1e-9
+        if self._next_tick < now:  # overloaded: do not try to catch up in a burst
+            self._next_tick = now + self.period_ns * 1e-9
+        self.step += 1
+        if self.active is not None:
+            self._send_state(self.active, now_ns)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The uwr_station_emulator argument parser."""
+    parser = argparse.ArgumentParser(
+        prog=PROGRAM, formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        description='The robot side of the station protocol, on the UWR plant model.')
+    parser.add_argument('--key-file', required=True,
+                        help='pre-shared key (hex or raw, >= 32 bytes, mode 600)')
+    parser.add_argument('--host', default='127.0.0.1', help='address to listen on')
+    parser.add_argument('--port', type=int, default=DEFAULT_PORT, help='TCP port; 0: any')
+    parser.add_argument('--stats', help='write counters and latency as JSON here on exit')
+    add_settings_options(parser, EmulatorConfig, choices={'mode': station.MODES})
+    add_settings_options(parser, PlantConfig)
+    return parser
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Entry point: serve until SIGINT/SIGTERM (exit 0); one line and exit 2 on bad input."""
+    args = build_parser().parse_args(argv)
+    stop = threading.Event()
+
+    def body() -> int:
+        try:
+            key = load_key(args.key_file)
+        except KeyFileError as error:
+            raise ValueError(str(error)) from None
+        emulator = StationEmulator(key, settings_from_args(args, PlantConfig),
+                                   settings_from_args(args, EmulatorConfig), args.host,
+                                   args.port)
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, lambda *_: stop.set())
+        print(f'{PROGRAM}: listening on {args.host}:{emulator.port} ({emulator.config.mode})',
+              flush=True)
+        emulator.serve(stop)
+        stats = emulator.stats()
+        if args.stats:
+            with open(args.stats, 'w') as stream:
+                json.dump(stats, stream, indent=2, sort_keys=True)
+        print(f'{PROGRAM}: stopped after {emulator.step} steps; {json.dumps(stats)}',
+              flush=True)
+        return 0
+
+    return run_cli(PROGRAM, body)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
