@@ -85,3 +85,20 @@ uwr_recorder:
     fsync: true               # fsync each closed chunk
     queue_depth: 1000         # messages of subscription history per topic
     discovery_period: 0.5     # s between graph polls (new publishers, new topics)
+
+uwr_station_bridge:
+  ros__parameters:
+    mode: lockstep            # lockstep | realtime, as the station runs
+    control_period: 0.01      # s
+    duration: 0.0             # s of simulated time to run (lockstep); 0 runs for ever
+    min_state_subscribers: 1  # lockstep: matched /uwr/state subscribers needed to start
+    min_clock_subscribers: 0  # lockstep: matched /clock subscribers needed to start
+    step_timeout: 1.0         # s of wall time before the station is asked for the step again
+    station_host: 127.0.0.1   # station address (loopback by default)
+    station_port: 7788        # station TCP port
+    key_file: ''              # pre-shared key file (mode 600, >= 32 bytes); required
+    heartbeat_period: 0.1     # s between heartbeats
+    link_timeout: 0.5         # s without any frame from the station: link down
+    connect_timeout: 1.0      # s, TCP connect timeout
+    reconnect_min: 0.1        # s, first reconnect delay (doubles each failure)
+    reconnect_max: 2.0        # s, longest reconnect delay

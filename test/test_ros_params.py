@@ -19,6 +19,7 @@ from uwr_bag.recorder_node import RecorderNode
 from uwr_control.controller_node import ControllerNode
 from uwr_control.trajectory_node import TrajectoryNode
 from uwr_sim.sim_node import SimNode
+from uwr_sim.station_bridge_node import StationBridge
 
 pytestmark = pytest.mark.ros
 
@@ -34,18 +35,23 @@ def ros():
     context.close()
 
 
-@pytest.mark.parametrize('node_type', [SimNode, TrajectoryNode, ControllerNode, RecorderNode])
+@pytest.mark.parametrize('node_type', [SimNode, TrajectoryNode, ControllerNode, RecorderNode,
+                                       StationBridge])
 def test_config_file_mirrors_every_declared_default(ros, node_type, tmp_path):
-    # the recorder opens its bag at once: give it a folder (its default output is '')
-    overrides = [Parameter('output', value=str(tmp_path / 'bag'))] \
-        if node_type is RecorderNode else []
+    # the recorder opens its bag at once, the bridge needs its key: give them theirs
+    key = tmp_path / 'key'
+    key.write_text('ab' * 32)
+    key.chmod(0o600)
+    required = {RecorderNode: ('output', str(tmp_path / 'bag'), ''),
+                StationBridge: ('key_file', str(key), '')}.get(node_type)
+    overrides = [Parameter(required[0], value=required[1])] if required else []
     node = node_type(context=ros.context, parameter_overrides=overrides)
     node_name = node.get_name()
     try:
         declared = {name: node.get_parameter(name).value
                     for name in node._parameters if name not in ROS_OWN}
-        if overrides:
-            declared['output'] = ''
+        if required:
+            declared[required[0]] = required[2]
         for name in declared:
             assert node.describe_parameter(name).description, name
     finally:

@@ -1,0 +1,177 @@
+"""The sim node swapped for uwr_station_bridge + uwr_station_emulator, over real DDS and TCP."""
+
+import json
+import os
+import signal
+import subprocess
+import time
+
+from conftest import console_script
+import numpy as np
+import pytest
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from ros_helpers import RosContext, SpinningExecutor, next_domain_id
+
+from uwr_bag.analysis import load_loop
+from uwr_msgs_json import contract
+from uwr_msgs_json.codec import encode_command
+from uwr_msgs_json.ros_support import qos_profile
+from uwr_sim.closed_loop import ExperimentConfig, run_experiment
+
+pytestmark = pytest.mark.ros
+
+
+def _env(domain_id: int) -> dict:
+    return {**os.environ, 'ROS_DOMAIN_ID': str(domain_id),
+            'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
+
+
+def closed_loop(out, *arguments):
+    """uwr_closed_loop --plant bridge on a domain of its own; returns run.json."""
+    done = subprocess.run([console_script('uwr_closed_loop'), '--plant', 'bridge', '--out',
+                           str(out), '--quiet', '--domain-id', str(next_domain_id()),
+                           *arguments], capture_output=True, text=True, timeout=300,
+                          env=_env(0))
+    assert done.returncode == 0, done.stderr
+    return json.loads((out / 'run.json').read_text())
+
+
+def test_lockstep_through_the_bridge_equals_the_sim_step_by_step(tmp_path):
+    run = closed_loop(tmp_path, '--duration', '10')
+    config = ExperimentConfig(duration=10.0)
+    offline = run_experiment(config)
+    for key, value in offline.metrics.items():
+        assert run['metrics'][key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
+    record = load_loop(run['bag'])
+    assert record.steps == 1000
+    for column in ('x', 'xdot', 'omega', 'omega_ref'):
+        np.testing.assert_allclose(record.columns[column], offline.trace[column], rtol=0,
+                                   atol=1e-9, err_msg=column)
+    assert run['station']['step'] == 1000 and run['station']['failsafe_trips'] <= 1
+    assert set(run['exit_codes'].values()) == {0}
+
+
+def test_realtime_through_the_bridge_is_within_20_percent(tmp_path):
+    run = closed_loop(tmp_path, '--mode', 'realtime', '--no-record')
+    lockstep = run_experiment(ExperimentConfig()).metrics
+    assert run['metrics']['steps'] > 1900
+    assert run['metrics']['rms_error_m'] == pytest.approx(lockstep['rms_error_m'], rel=0.2)
+
+
+class CommandProbe(Node):
+    """Collects commands and the bridge's diagnostics."""
+
+    def __init__(self, context) -> None:
+        """Subscribe to commands and /diagnostics."""
+        super().__init__('station_probe', context=context)
+        self.commands, self.link = [], []
+        self.create_subscription(type(encode_command(0, 0.0)), contract.COMMAND.name,
+                                 lambda m: self.commands.append((time.monotonic(), m)),
+                                 qos_profile(contract.COMMAND, 'consumer'))
+        from diagnostic_msgs.msg import DiagnosticArray
+        self.create_subscription(DiagnosticArray, contract.DIAGNOSTICS.name, self._on_status,
+                                 qos_profile(contract.DIAGNOSTICS, 'consumer'))
+
+    def _on_status(self, message) -> None:
+        for status in message.status:
+            if status.name == 'uwr_station_bridge: link':
+                self.link.append((time.monotonic(), status.message))
+
+    def answered_since(self, since: float) -> int:
+        """Non-watchdog commands received after since."""
+        return sum(1 for t, m in self.commands if t > since
+                   and m.header.frame_id != contract.WATCHDOG_FRAME_ID)
+
+    def zeros_since(self, since: float) -> int:
+        """Watchdog zero commands received after since."""
+        return sum(1 for t, m in self.commands if t > since and m.velocity[0] == 0.0
+                   and m.header.frame_id == contract.WATCHDOG_FRAME_ID)
+
+
+def test_link_loss_trips_the_watchdog_and_the_loop_resumes(tmp_path):
+    key = tmp_path / 'station.key'
+    key.write_text(os.urandom(32).hex())
+    os.chmod(key, 0o600)
+    port = _free_port()
+    ros = RosContext()
+    env = _env(ros.domain_id)
+    logs = {}
+
+    def start(name, *arguments):
+        logs[name] = open(tmp_path / f'{name}.log', 'a')
+        return subprocess.Popen([console_script(name), *arguments], env=env,
+                                stdout=logs[name], stderr=subprocess.STDOUT)
+
+    emulator_args = ('--key-file', str(key), '--port', str(port), '--mode', 'realtime',
+                     '--failsafe-timeout', '0.25')
+    processes = {
+        'uwr_station_emulator': start('uwr_station_emulator', *emulator_args),
+        'uwr_station_bridge': start('uwr_station_bridge', '--ros-args', '-p', 'mode:=realtime',
+                                    '-p', f'station_port:={port}', '-p', f'key_file:={key}',
+                                    '-p', 'reconnect_max:=0.3'),
+        'uwr_trajectory_node': start('uwr_trajectory_node'),
+        'uwr_controller_node': start('uwr_controller_node'),
+    }
+    probe = CommandProbe(ros.context)
+    executor = SingleThreadedExecutor(context=ros.context)
+    executor.add_node(probe)
+    spinner = SpinningExecutor(executor)
+    try:
+        assert spinner.wait_for(lambda: probe.answered_since(0) > 100, 30), 'no loop'
+        processes['uwr_station_emulator'].send_signal(signal.SIGKILL)
+        killed = time.monotonic()
+        processes['uwr_station_emulator'].wait(timeout=10)
+        # no state any more: the controller's watchdog commands 0 (state_timeout 0.1 s)
+        assert spinner.wait_for(lambda: probe.zeros_since(killed) > 5, 5)
+        assert spinner.wait_for(lambda: any(t > killed and m.startswith('link down')
+                                            for t, m in probe.link), 5)
+        assert probe.answered_since(killed + 0.2) == 0
+        processes['uwr_station_emulator'] = start('uwr_station_emulator', *emulator_args)
+        back = time.monotonic()
+        assert spinner.wait_for(lambda: probe.answered_since(back) > 50, 20), 'no resume'
+        # and the robot side's own fail-safe: the bridge dies, the emulator zeroes the thrust
+        processes['uwr_station_bridge'].send_signal(signal.SIGKILL)
+        processes['uwr_station_bridge'].wait(timeout=10)
+        deadline = time.monotonic() + 5
+        log = tmp_path / 'uwr_station_emulator.log'
+        while 'fail-safe' not in log.read_text() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert 'fail-safe: no command or heartbeat for 0.25 s: thrust zeroed' in log.read_text()
+    finally:
+        spinner.stop()
+        probe.destroy_node()
+        ros.close()
+        for process in processes.values():
+            if process.poll() is None:
+                process.send_signal(signal.SIGINT)
+        for process in processes.values():
+            process.wait(timeout=20)
+        for stream in logs.values():
+            stream.close()
+
+
+def _free_port() -> int:
+    import socket
+    with socket.socket() as probe:
+        probe.bind(('127.0.0.1', 0))
+        return probe.getsockname()[1]
+
+
+@pytest.mark.parametrize('program', ['uwr_station_emulator', 'uwr_station_bridge'])
+@pytest.mark.parametrize('problem', ['none', 'missing', 'readable'])
+def test_no_key_or_an_unsafe_one_refuses_to_start(tmp_path, program, problem):
+    key = tmp_path / 'key'
+    if problem == 'readable':
+        key.write_text(os.urandom(32).hex())
+        os.chmod(key, 0o644)
+    path = '' if problem == 'none' else str(key)
+    if program == 'uwr_station_emulator':
+        arguments = ['--key-file', path, '--port', '0']
+    else:
+        arguments = ['--ros-args', '-p', f'key_file:={path}'] if path else []
+    done = subprocess.run([console_script(program), *arguments], capture_output=True,
+                          text=True, timeout=60, env=_env(next_domain_id()))
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and 'key' in lines[0] and 'Traceback' not in done.stderr, lines
