@@ -52,3 +52,20 @@ def test_bag_benchmark_quick():
     assert figures['baseline_counter']['tried']
     decode = figures['decode']
     assert decode['ratio_fields'] > 3.0  # a ratio in the same run, not a time
+
+
+@pytest.mark.ros
+def test_station_benchmark_quick():
+    from ros_helpers import next_domain_id
+    first = next_domain_id()
+    for _ in range(3):
+        next_domain_id()  # the benchmark takes four consecutive domain ids
+    done = subprocess.run([sys.executable, os.path.join(REPO, 'benchmarks', 'bench_station.py'),
+                           '--quick', '--json', '--domain-id', str(first)],
+                          capture_output=True, text=True, timeout=600, check=True)
+    figures = json.loads(done.stdout)
+    realtime = figures['realtime_100hz']
+    assert realtime['station_latency_p99_s'] >= realtime['station_latency_p50_s'] > 0.0
+    assert realtime['ratio_p50'] > 0.0
+    assert figures['lockstep']['metrics_equal']  # the same trajectory through the bridge
+    assert figures['lockstep']['bridge_steps_per_s'] > 0.0
