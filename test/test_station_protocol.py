@@ -204,3 +204,14 @@ def test_key_file_missing_or_absent_and_a_good_one(tmp_path):
     path.write_text(KEY.hex() + '\n')
     os.chmod(path, 0o600)
     assert load_key(str(path)) == KEY
+
+
+def test_the_published_json_schema_is_the_one_enforced():
+    path = os.path.join(os.path.dirname(__file__), '..', 'docs', 'station_protocol.schema.json')
+    with open(path) as stream:
+        published = json.load(stream)
+    assert published == json.loads(json.dumps(station.json_schema()))
+    by_type = {item['properties']['type']['const']: item for item in published['oneOf']}
+    assert set(by_type) == set(station.BODIES)
+    for frame_type, body in station.BODIES.items():
+        assert by_type[frame_type]['properties']['body']['required'] == list(body)

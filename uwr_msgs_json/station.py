@@ -33,7 +33,7 @@ from uwr_msgs_json.errors import ContractError
 
 __all__ = ['VERSION', 'MAX_FRAME_BYTES', 'SEQ_WINDOW', 'BODIES', 'SENSORS', 'ProtocolError',
            'KeyFileError', 'load_key', 'new_nonce', 'Endpoint', 'FrameReader', 'encode_frame',
-           'parse_frame', 'HEADER_BYTES', 'canonical']
+           'parse_frame', 'HEADER_BYTES', 'canonical', 'json_schema']
 
 VERSION = 1
 MAX_FRAME_BYTES = 4096
@@ -317,3 +317,46 @@ class FrameReader:
         """Raise ProtocolError when a started frame is overdue (a slow-loris sender)."""
         if self.buffer and self.started is not None and now - self.started > self.frame_timeout:
             raise ProtocolError('slow_sender', f'frame incomplete after {self.frame_timeout} s')
+
+
+def _kind_schema(kind: str) -> dict:
+    if kind in LIMITS:
+        return {'type': 'number', 'minimum': -LIMITS[kind], 'maximum': LIMITS[kind]}
+    if kind == 'stamp':
+        return {'type': 'integer', 'minimum': 0, 'maximum': 2 ** 63 - 1}
+    if kind == 'stamp_or_null':
+        return {'type': ['integer', 'null'], 'minimum': 0, 'maximum': 2 ** 63 - 1}
+    if kind == 'role':
+        return {'enum': list(ROLES)}
+    if kind == 'mode':
+        return {'enum': list(MODES)}
+    if kind == 'nonce':
+        return {'type': 'string', 'pattern': f'^[0-9a-f]{{{NONCE_HEX}}}$'}
+    if kind == 'sensors':
+        return {'type': 'object', 'additionalProperties': False, 'required': list(SENSORS),
+                'properties': {name: {'enum': list(SENSOR_STATES)} for name in SENSORS}}
+    return {'type': 'string', 'maxLength': 256}
+
+
+def json_schema() -> dict:
+    """JSON Schema (2020-12) of every frame, as parse_frame enforces it (MAC aside)."""
+    frames = []
+    for frame_type, body in BODIES.items():
+        frames.append({
+            'type': 'object', 'additionalProperties': False, 'required': list(FRAME_KEYS),
+            'properties': {
+                'v': {'const': VERSION}, 'type': {'const': frame_type},
+                'session': {'type': 'string'},
+                'seq': {'type': 'integer', 'minimum': 0},
+                't_ns': {'type': 'integer', 'minimum': 0},
+                'mac': {'type': 'string', 'pattern': '^[0-9a-f]{64}$'},
+                'body': {'type': 'object', 'additionalProperties': False,
+                         'required': list(body),
+                         'properties': {key: _kind_schema(kind) for key, kind in body.items()}},
+            }})
+    return {'$schema': 'https://json-schema.org/draft/2020-12/schema',
+            '$id': 'uwr.station.frame.v1', 'title': 'uwr station protocol frame, version 1',
+            'description': 'One frame: 4-byte big-endian length, then this JSON in canonical '
+                           'form (sorted keys, no spaces); mac = hex HMAC-SHA256 over the '
+                           'canonical JSON of the other keys.',
+            'oneOf': frames}
