@@ -38,7 +38,7 @@ uwr_trajectory_node:
 
 uwr_controller_node:
   ros__parameters:
-    controller: rnpc          # rnpc | npc | smc | pi
+    controller: rnpc          # rnpc | npc | smc | pi | nmpc | rnpc_ct
     h: 1.0                    # s, prediction interval (npc, rnpc)
     lam: 0.0                  # control weight of J, eq. (8) (npc, rnpc)
     s_lim: 0.0001             # boundary layer of s = e^T P b (rnpc)
@@ -57,6 +57,16 @@ uwr_controller_node:
     position_gain: 1.4142     # 1/s, k_x (pi)
     velocity_gain: 83832.0    # rad^2/s^2 per m/s, k_p (pi)
     integral_gain: 83832.0    # rad^2/s^2 per m, k_i (pi)
+    thrust_forward_min: 0.00117   # N/(rad/s)^2, C_T forward range (rnpc_ct; eq. 29)
+    thrust_forward_max: 0.00217
+    thrust_backward_min: 0.00243  # N/(rad/s)^2, C_T backward range (rnpc_ct)
+    thrust_backward_max: 0.00343
+    nmpc_horizon: 1.0         # s, prediction horizon (nmpc)
+    nmpc_steps: 20            # shooting intervals over the horizon
+    nmpc_weight_x: 1000000.0  # 1/m^2, position error weight
+    nmpc_weight_v: 1000.0     # s^2/m^2, velocity error weight
+    nmpc_weight_a: 1.0        # s^4/m^2, thrust acceleration weight
+    nmpc_max_iterations: 50   # IPOPT iterations per solve
     model_mass_kg: 70.0       # kg, M_hat
     model_drag_coefficient: 14.0   # N*s^2/m^2, C_D_hat
     model_thrust_forward: 0.00167  # N/(rad/s)^2, C_T_hat forward

@@ -144,7 +144,9 @@ class ControllerNode(SerializedNode):
             e=sample.x - reference.x_d, edot=sample.xdot - reference.xdot_d,
             omega_ref=output.omega_ref, u=output.u, u_c=output.u_c, u_s=output.u_s,
             s=output.s, bound=output.bound, saturated=output.saturated, x_d=reference.x_d,
-            xdot_d=reference.xdot_d, xddot_d=reference.xddot_d, compute_time_s=elapsed)))
+            xdot_d=reference.xdot_d, xddot_d=reference.xddot_d, compute_time_s=elapsed,
+            solver_status=getattr(self.loop.controller, 'solver_status', ''),
+            solver_failures=getattr(self.loop.controller, 'solver_failures', 0))))
 
     @serialized
     def _watchdog(self) -> None:

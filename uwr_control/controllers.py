@@ -1,6 +1,7 @@
 """One flat set of controller settings and the factory every front end builds from."""
 
 from dataclasses import dataclass, fields
+import math
 
 from uwr_control.base import Controller
 from uwr_control.errors import ConfigError
@@ -13,14 +14,15 @@ from uwr_sim.parameters import check_ranges, setting
 
 __all__ = ['CONTROLLERS', 'ControllerSettings', 'make_controller']
 
-CONTROLLERS = ('rnpc', 'npc', 'smc', 'pi')
+CONTROLLERS = ('rnpc', 'npc', 'smc', 'pi', 'nmpc', 'rnpc_ct')
 
 
 @dataclass(frozen=True)
 class ControllerSettings:
     """Every tunable of the four controllers, flat, in SI units."""
 
-    controller: str = setting('rnpc', 'controller: rnpc | npc | smc | pi')
+    controller: str = setting('rnpc', 'controller: rnpc | npc | smc | pi | nmpc | rnpc_ct '
+                              '(RNPC whose beta also covers the C_T ranges)')
     h: float = setting(1.0, 'prediction interval h [s] (npc, rnpc)', 1e-3, 100.0)
     lam: float = setting(0.0, 'control weight lambda of the cost J, eq. (8) (npc, rnpc)',
                          0.0, 1e12)
@@ -49,6 +51,21 @@ class ControllerSettings:
                                    0.0, 1e12)
     integral_gain: float = setting(83_832.0, 'integral gain k_i [rad^2/s^2 per m] (pi)',
                                    0.0, 1e12)
+    thrust_forward_min: float = setting(0.00117, 'lower bound of the forward C_T '
+                                        '[N/(rad/s)^2] (rnpc_ct; eq. 29 range)', 1e-9, 1.0)
+    thrust_forward_max: float = setting(0.00217, 'upper bound of the forward C_T (rnpc_ct)',
+                                        1e-9, 1.0)
+    thrust_backward_min: float = setting(0.00243, 'lower bound of the backward C_T (rnpc_ct)',
+                                         1e-9, 1.0)
+    thrust_backward_max: float = setting(0.00343, 'upper bound of the backward C_T (rnpc_ct)',
+                                         1e-9, 1.0)
+    nmpc_horizon: float = setting(1.0, 'prediction horizon [s] (nmpc)', 1e-3, 100.0)
+    nmpc_steps: int = setting(20, 'shooting intervals over the horizon (nmpc)', 1, 1000)
+    nmpc_weight_x: float = setting(1e6, 'position error weight [1/m^2] (nmpc)', 1e-9, 1e15)
+    nmpc_weight_v: float = setting(1e3, 'velocity error weight [s^2/m^2] (nmpc)', 0.0, 1e15)
+    nmpc_weight_a: float = setting(1.0, 'thrust acceleration weight [s^4/m^2] (nmpc)', 0.0,
+                                   1e15)
+    nmpc_max_iterations: int = setting(50, 'IPOPT iteration cap per solve (nmpc)', 1, 10_000)
 
     def __post_init__(self) -> None:
         """Reject an unknown controller or bound name and any value outside its range."""
@@ -56,6 +73,11 @@ class ControllerSettings:
         if self.controller not in CONTROLLERS:
             raise ConfigError(f'controller must be one of {", ".join(CONTROLLERS)}, '
                               f'got {self.controller!r}')
+        for low, high in (('thrust_forward_min', 'thrust_forward_max'),
+                          ('thrust_backward_min', 'thrust_backward_max')):
+            if getattr(self, low) > getattr(self, high):
+                raise ConfigError(f'{low} must be <= {high}, got {getattr(self, low)!r} > '
+                                  f'{getattr(self, high)!r}')
         if self.bound not in BOUND_VARIANTS:
             raise ConfigError(f'bound must be one of {", ".join(BOUND_VARIANTS)}, '
                               f'got {self.bound!r}')
@@ -65,11 +87,26 @@ class ControllerSettings:
         """The setting names, in declaration order."""
         return tuple(f.name for f in fields(cls))
 
+    def thrust_beta(self, model: NominalModel) -> float:
+        """beta_C: the worst ratio C_T_hat / C_T (or its inverse) over both C_T ranges."""
+        nominal = model.parameters
+        return max(max(estimate / low, high / estimate) for estimate, low, high in (
+            (nominal.thrust_coefficient_forward, self.thrust_forward_min,
+             self.thrust_forward_max),
+            (nominal.thrust_coefficient_backward, self.thrust_backward_min,
+             self.thrust_backward_max)))
+
     def uncertainty_bounds(self, model: NominalModel) -> UncertaintyBounds:
-        """The bounds: from the ranges, each of beta and drift_gain overridable."""
+        """The bounds: from the ranges, each of beta and drift_gain overridable.
+
+        rnpc_ct multiplies the mass ratio's beta by thrust_beta: then beta^-1 <= g_hat/g <=
+        beta holds for the C_T variation too, which the paper's bounds leave out.
+        """
+        beta = self.beta if self.beta > 0.0 else None
+        if self.controller == 'rnpc_ct':
+            beta = (beta or math.sqrt(self.mass_max / self.mass_min)) * self.thrust_beta(model)
         bounds = UncertaintyBounds.from_ranges(self.mass_max, self.mass_min, self.drag_max,
-                                               model.parameters,
-                                               self.beta if self.beta > 0.0 else None)
+                                               model.parameters, beta)
         if self.drift_gain >= 0.0:
             return UncertaintyBounds(bounds.beta, self.drift_gain)
         return bounds
@@ -86,8 +123,15 @@ def make_controller(settings: ControllerSettings,
     if name == 'smc':
         return SlidingMode(SMCConfig(settings.smc_lambda, settings.eta, settings.phi, bounds),
                            model)
+    if name == 'nmpc':
+        from uwr_control.nmpc import NMPC, NMPCConfig
+        return NMPC(NMPCConfig(settings.nmpc_horizon, settings.nmpc_steps,
+                               settings.nmpc_weight_x, settings.nmpc_weight_v,
+                               settings.nmpc_weight_a, settings.nmpc_max_iterations), model)
     npc = NPCConfig(settings.h, settings.lam)
     if name == 'npc':
         return NPC(npc, model)
     q = ((settings.q11, settings.q12), (settings.q12, settings.q22))
-    return RNPC(RNPCConfig(npc, settings.s_lim, q, bounds, settings.bound), model)
+    controller = RNPC(RNPCConfig(npc, settings.s_lim, q, bounds, settings.bound), model)
+    controller.name = name  # rnpc or rnpc_ct
+    return controller

@@ -9,14 +9,14 @@ from uwr_msgs_json.errors import ContractError
 __all__ = ['SCHEMA', 'VERSION', 'FIELDS', 'encode_status', 'decode_status']
 
 SCHEMA = 'uwr.controller_status'
-VERSION = 1
+VERSION = 2  # 2 added solver_status and solver_failures
 
 #: Every field and its type; numbers in SI units (u-like fields in rad^2/s^2).
 FIELDS: Dict[str, type] = {
     'schema': str,
     'version': int,
     'stamp_ns': int,  # stamp of the state sample answered
-    'controller': str,  # rnpc | npc | smc | pi
+    'controller': str,  # rnpc | npc | smc | pi | nmpc | rnpc_ct
     'e': float,  # x - x_d [m]
     'edot': float,  # xdot - xdot_d [m/s]
     'omega_ref': float,  # command [rad/s]
@@ -30,6 +30,8 @@ FIELDS: Dict[str, type] = {
     'xdot_d': float,  # [m/s]
     'xddot_d': float,  # [m/s^2]
     'compute_time_s': float,  # wall time of the control law [s]
+    'solver_status': str,  # nmpc: 'ok' or 'failed: <IPOPT status>'; '' for the others
+    'solver_failures': int,  # nmpc: failed solves so far; 0 for the others
 }
 
 

@@ -6,7 +6,7 @@ timing (`sample_time`), so a lockstep ROS run reproduces this loop step for step
 
 from dataclasses import dataclass, field
 import time as _time
-from typing import Dict, List
+from typing import Dict, List, Optional
 
 from uwr_control.controllers import ControllerSettings, make_controller
 from uwr_control.metrics import tracking_metrics
@@ -31,7 +31,8 @@ from uwr_sim.plant import (
 from uwr_sim.sensors import SensorNoise
 
 __all__ = ['TRACE_COLUMNS', 'PlantConfig', 'ExperimentConfig', 'ExperimentResult',
-           'make_plant', 'make_sensor', 'period_nanoseconds', 'sample_time', 'run_experiment']
+           'make_plant', 'make_sensor', 'period_nanoseconds', 'sample_time', 'run_experiment',
+           'run_closed_loop']
 
 TRACE_COLUMNS = ('t', 'x', 'xdot', 'omega', 'thrust_force', 'x_d', 'xdot_d', 'xddot_d',
                  'omega_ref', 'u', 'u_c', 'u_s', 's', 'bound', 'saturated')
@@ -138,7 +139,7 @@ class ExperimentConfig:
 class ExperimentResult:
     """The trace (one row a control step, TRACE_COLUMNS) and the metrics of a run."""
 
-    config: ExperimentConfig
+    config: Optional[ExperimentConfig]
     trace: Dict[str, List[float]] = field(default_factory=dict)
     metrics: dict = field(default_factory=dict)
     wall_time: float = 0.0
@@ -150,13 +151,19 @@ class ExperimentResult:
 
 def run_experiment(config: ExperimentConfig) -> ExperimentResult:
     """Run the closed loop offline and return its trace and metrics."""
-    steps = config.steps
-    period_ns = period_nanoseconds(config.control_period)
-    period = period_ns * 1e-9
     plant = make_plant(config.plant)
     sensor = make_sensor(config.plant)
     controller = make_controller(config.controller, config.model)
-    path = config.path
+    result = run_closed_loop(plant, sensor, controller, config.path, config.steps,
+                             period_nanoseconds(config.control_period))
+    result.config = config
+    return result
+
+
+def run_closed_loop(plant: UWRPlant, sensor: SensorNoise, controller, path: CosinePath,
+                    steps: int, period_ns: int) -> ExperimentResult:
+    """The closed loop on given plant, sensor and controller objects (result.config None)."""
+    period = period_ns * 1e-9
     columns = {name: [] for name in TRACE_COLUMNS}
     append = [columns[name].append for name in TRACE_COLUMNS]
     errors = []
@@ -176,4 +183,4 @@ def run_experiment(config: ExperimentConfig) -> ExperimentResult:
         plant.advance(output.omega_ref, period)
     wall_time = _time.perf_counter() - started
     metrics = tracking_metrics(errors, columns['omega_ref'], columns['saturated'])
-    return ExperimentResult(config, columns, metrics, wall_time)
+    return ExperimentResult(None, columns, metrics, wall_time)

@@ -10,14 +10,17 @@ from typing import Optional, Sequence
 from uwr_control.controllers import CONTROLLERS, ControllerSettings
 from uwr_control.rnpc import BOUND_VARIANTS
 from uwr_control.trajectory import CosinePath
+from uwr_sim.batch import BATCH_CONTROLLERS
 from uwr_sim.cli import add_settings_options, run_cli, settings_from_args
 from uwr_sim.closed_loop import (
     TRACE_COLUMNS,
     ExperimentConfig,
     ExperimentResult,
     PlantConfig,
+    period_nanoseconds,
     run_experiment,
 )
+from uwr_sim.montecarlo import UncertaintyModel
 from uwr_sim.plant import SCENARIOS, THRUSTER_MODELS
 
 __all__ = ['build_parser', 'config_from_args', 'write_trace', 'main']
@@ -44,6 +47,20 @@ def build_parser() -> argparse.ArgumentParser:
     add_settings_options(parser, PlantConfig, choices={
         'scenario': SCENARIOS, 'thruster_model': THRUSTER_MODELS})
     add_settings_options(parser, CosinePath, prefix='path_')
+    robustness = parser.add_argument_group('Monte Carlo and sweeps (the batch path)')
+    robustness.add_argument('--monte-carlo', type=int, metavar='N',
+                            help='run N plants drawn from the uncertainty model (mc_ options) '
+                            'for every controller of --mc-controllers')
+    robustness.add_argument('--seed', type=int, default=0, help='seed of the draws')
+    robustness.add_argument('--mc-controllers', default=','.join(BATCH_CONTROLLERS),
+                            help='comma-separated controllers (nmpc runs the scalar loop, '
+                            'about 3 ms a step)')
+    robustness.add_argument('--sweep', nargs='+', metavar='NAME=V1,V2',
+                            help='robustness map over one or two controller settings for '
+                            '--controller, each point over the same --monte-carlo draws')
+    robustness.add_argument('--sweep-out', default='results/sweep',
+                            help='folder for sweep.csv and sweep.png')
+    add_settings_options(parser, UncertaintyModel, prefix='mc_')
     return parser
 
 
@@ -75,12 +92,57 @@ def _check_writable(path: Optional[str], option: str) -> None:
         raise OSError(f'{option}: folder {folder} does not exist')
 
 
+def _robustness(args: argparse.Namespace, config: ExperimentConfig) -> int:
+    from uwr_sim import montecarlo
+    uncertainty = settings_from_args(args, UncertaintyModel, 'mc_')
+    runs = args.monte_carlo or 100
+    common = dict(uncertainty=uncertainty, settings=config.controller, plant=config.plant,
+                  model=config.model, path=config.path, steps=config.steps,
+                  period_ns=period_nanoseconds(config.control_period))
+    if args.sweep:
+        grid = montecarlo.parse_sweep(args.sweep)
+        rows = montecarlo.sweep(grid, config.controller.controller, runs, args.seed, **common)
+        files = montecarlo.write_sweep(rows, grid, args.sweep_out,
+                                       f'{config.controller.controller}: median RMS over '
+                                       f'{runs} drawn plants')
+        print(json.dumps({'sweep': rows, 'files': files}, sort_keys=True) if args.json
+              else '\n'.join([f'{row}' for row in rows] + [f'wrote {", ".join(files)}']))
+        return 0
+    controllers = [name for name in args.mc_controllers.split(',') if name]
+    unknown = sorted(set(controllers) - set(CONTROLLERS))
+    if unknown:
+        raise ValueError(f'--mc-controllers: unknown {", ".join(unknown)}')
+    report = montecarlo.monte_carlo(controllers, runs, args.seed, **common)
+    if args.json:
+        print(json.dumps({key: report[key] for key in ('runs', 'seed', 'summary', 'regions',
+                                                       'steps_per_s')}, sort_keys=True))
+        return 0
+    print(f'{runs} plants (seed {args.seed}); median / p95 / worst')
+    for row in report['summary']:
+        rms, peak = row['rms_error_m'], row['max_abs_error_m']
+        tv, sat = row['control_total_variation'], row['saturated_fraction']
+        if rms is None:
+            print(f'{row["controller"]:8s} every run failed')
+            continue
+        print(f'{row["controller"]:8s} RMS {rms["median"] * 1e3:.3f} / {rms["p95"] * 1e3:.3f} /'
+              f' {rms["worst"] * 1e3:.3f} mm, max |e| {peak["median"] * 1e3:.3f} / '
+              f'{peak["worst"] * 1e3:.3f} mm, TV {tv["median"]:.0f} rad/s, saturated '
+              f'{sat["median"]:.1%}, failures {row["failures"]}')
+    for region in report['regions']:
+        print(f'{region["mass"]:6s} {region["thrust"]:13s} ({region["runs"]} runs): best '
+              f'{region["best"]}; ' + ', '.join(f'{name} {value * 1e3:.2f} mm' for name, value
+                                                in region['median_rms_m'].items()))
+    return 0
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of uwr_experiment."""
     args = build_parser().parse_args(argv)
 
     def body() -> int:
         config = config_from_args(args)
+        if args.sweep or args.monte_carlo:
+            return _robustness(args, config)
         _check_writable(args.trace, '--trace')
         _check_writable(args.plot, '--plot')
         result = run_experiment(config)

@@ -20,6 +20,7 @@ __all__ = [
     'Scenario',
     'ConstantScenario',
     'PaperVariation',
+    'VaryingScenario',
     'make_scenario',
     'VelocityThruster',
     'TorqueThruster',
@@ -98,6 +99,41 @@ class PaperVariation:
         ct = (0.00167 if omega >= 0.0 else 0.00293) + 0.0005 * math.cos(t)
         force = ct * omega * abs(omega) - (25.0 + 15.0 * wave) * xdot * abs(xdot)
         return force / (85.0 + 35.0 * wave)
+
+
+@dataclass(frozen=True)
+class VaryingScenario:
+    """Eq. (29)'s shape around any centre, plus a constant current force (Monte Carlo draws).
+
+    M = mass + mass_wave sin(|xdot| t), C_D = drag + drag_wave sin(|xdot| t),
+    C_T = C_T,dir + thrust_wave cos t, and F_c [N] (a water current along the wall) adds to
+    the thrust. Eq. (29) is VaryingScenario(85, 25, 0.00167, 0.00293, 35, 15, 0.0005).
+    """
+
+    mass: float
+    drag: float
+    thrust_forward: float
+    thrust_backward: float
+    mass_wave: float = 0.0
+    drag_wave: float = 0.0
+    thrust_wave: float = 0.0
+    current_force: float = 0.0
+    name: str = 'varying'
+
+    def thrust(self, t: float, xdot: float, omega: float) -> float:
+        """Return F_T with C_T(t)."""
+        ct = (self.thrust_forward if omega >= 0.0 else self.thrust_backward) \
+            + self.thrust_wave * math.cos(t)
+        return ct * omega * abs(omega)
+
+    def acceleration(self, t: float, xdot: float, omega: float) -> float:
+        """Return xddot = (F_T + F_c - C_D(t) xdot|xdot|) / M(t)."""
+        wave = math.sin(abs(xdot) * t)
+        ct = (self.thrust_forward if omega >= 0.0 else self.thrust_backward) \
+            + self.thrust_wave * math.cos(t)
+        force = (ct * omega * abs(omega) + self.current_force
+                 - (self.drag + self.drag_wave * wave) * xdot * abs(xdot))
+        return force / (self.mass + self.mass_wave * wave)
 
 
 def make_scenario(name: str,

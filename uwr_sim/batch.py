@@ -1,0 +1,328 @@
+"""Many closed loops at once: the plant and the controllers vectorized with numpy over runs.
+
+Each run has its own VaryingScenario (constant draws are the ones with zero waves); the
+arithmetic is that of the scalar code (`UWRPlant.advance`, the controllers' `compute`,
+`tracking_metrics`) applied to arrays, so a test proves the batch equal to
+`run_closed_loop` run by run. Metrics are accumulated step by step: memory stays
+O(runs). A run that diverges is marked failed and frozen.
+"""
+
+from dataclasses import dataclass, field
+import math
+from typing import Dict, List, Optional, Sequence
+
+import numpy as np
+
+from uwr_control.controllers import ControllerSettings
+from uwr_control.model import NominalModel
+from uwr_control.trajectory import CosinePath
+from uwr_sim.closed_loop import sample_time
+from uwr_sim.parameters import MOTOR_SPEED_LIMIT
+from uwr_sim.plant import VaryingScenario
+
+__all__ = ['BATCH_CONTROLLERS', 'PlantBatch', 'BatchResult', 'run_batch']
+
+BATCH_CONTROLLERS = ('rnpc', 'rnpc_ct', 'npc', 'smc', 'pi')
+
+
+@dataclass(frozen=True)
+class PlantBatch:
+    """Per-run plant parameters (arrays of one length) and the shared plant options."""
+
+    mass: np.ndarray
+    drag: np.ndarray
+    thrust_forward: np.ndarray
+    thrust_backward: np.ndarray
+    mass_wave: np.ndarray
+    drag_wave: np.ndarray
+    thrust_wave: np.ndarray
+    current_force: np.ndarray
+    thruster_tau: float = 0.05  # s (velocity thruster, eq. 3); 0: ideal
+    substeps: int = 10
+
+    @property
+    def runs(self) -> int:
+        """Number of runs."""
+        return len(self.mass)
+
+    def scenario(self, run: int) -> VaryingScenario:
+        """The scalar scenario of one run."""
+        return VaryingScenario(*(float(getattr(self, name)[run]) for name in (
+            'mass', 'drag', 'thrust_forward', 'thrust_backward', 'mass_wave', 'drag_wave',
+            'thrust_wave', 'current_force')))
+
+    @classmethod
+    def of(cls, scenarios: Sequence[VaryingScenario], **options) -> 'PlantBatch':
+        """A batch from scalar scenarios."""
+        names = ('mass', 'drag', 'thrust_forward', 'thrust_backward', 'mass_wave',
+                 'drag_wave', 'thrust_wave', 'current_force')
+        return cls(**{name: np.array([getattr(s, name) for s in scenarios], dtype=float)
+                      for name in names}, **options)
+
+
+@dataclass
+class BatchResult:
+    """Per-run metrics (arrays over runs) of one controller."""
+
+    controller: str
+    rms_error_m: np.ndarray
+    max_abs_error_m: np.ndarray
+    control_total_variation: np.ndarray
+    saturated_fraction: np.ndarray
+    failed: np.ndarray
+    steps: int
+    wall_time_s: float = 0.0
+    extra: Dict[str, float] = field(default_factory=dict)
+
+    def metrics(self, run: int) -> dict:
+        """The metrics dict of one run (the keys of uwr_experiment --json)."""
+        return {'rms_error_m': float(self.rms_error_m[run]),
+                'max_abs_error_m': float(self.max_abs_error_m[run]),
+                'control_total_variation': float(self.control_total_variation[run]),
+                'saturated_fraction': float(self.saturated_fraction[run]),
+                'steps': self.steps}
+
+
+class _Plant:
+    """UWRPlant.advance over arrays."""
+
+    def __init__(self, batch: PlantBatch) -> None:
+        self.b = batch
+        n = batch.runs
+        self.x, self.v, self.w = np.zeros(n), np.zeros(n), np.zeros(n)
+        self.t = 0.0
+        self._scratch = [np.empty(n) for _ in range(4)]
+        self._forward = batch.thrust_forward >= 0.0  # reused as the direction mask
+
+    def _accel(self, t: float, v, w, cos_t: float):
+        # In place, in the scalar code's order of operations (so the result is the same):
+        # ((ct w |w| + F_c) - ((C_D + C_Dw wave) v) |v|) / (M + Mw wave)
+        b = self.b
+        speed, wave, drag, thrust_wave = self._scratch
+        out = np.empty_like(v)
+        np.abs(v, out=speed)
+        np.multiply(speed, t, out=wave)
+        np.sin(wave, out=wave)
+        np.multiply(b.drag_wave, wave, out=drag)
+        drag += b.drag
+        drag *= v
+        drag *= speed
+        np.multiply(b.thrust_wave, cos_t, out=thrust_wave)
+        np.greater_equal(w, 0.0, out=self._forward)
+        np.copyto(out, b.thrust_backward)
+        np.copyto(out, b.thrust_forward, where=self._forward)
+        out += thrust_wave
+        out *= w
+        np.abs(w, out=speed)
+        out *= speed
+        out += b.current_force
+        out -= drag
+        np.multiply(b.mass_wave, wave, out=wave)
+        wave += b.mass
+        out /= wave
+        return out
+
+    def thrust(self):
+        b = self.b
+        ct = (np.where(self.w >= 0.0, b.thrust_forward, b.thrust_backward)
+              + b.thrust_wave * math.cos(self.t))
+        return ct * self.w * np.abs(self.w)
+
+    def advance(self, omega_ref, duration: float) -> None:
+        omega_ref = np.clip(omega_ref, -MOTOR_SPEED_LIMIT, MOTOR_SPEED_LIMIT)
+        n = self.b.substeps
+        dt = duration / n
+        half, sixth = 0.5 * dt, dt / 6.0
+        tau = self.b.thruster_tau
+        x, v, w = self.x, self.v, self.w
+        if tau == 0.0:
+            w = omega_ref
+        for i in range(n):
+            t0 = self.t + i * dt
+            c0, c1, c2 = math.cos(t0), math.cos(t0 + half), math.cos(t0 + dt)
+            if tau == 0.0:
+                a1 = self._accel(t0, v, w, c0)
+                v2 = v + half * a1
+                a2 = self._accel(t0 + half, v2, w, c1)
+                v3 = v + half * a2
+                a3 = self._accel(t0 + half, v3, w, c1)
+                v4 = v + dt * a3
+                a4 = self._accel(t0 + dt, v4, w, c2)
+            else:
+                a1 = self._accel(t0, v, w, c0)
+                r1 = (omega_ref - w) / tau
+                v2 = v + half * a1
+                w2 = w + half * r1
+                a2 = self._accel(t0 + half, v2, w2, c1)
+                r2 = (omega_ref - w2) / tau
+                v3 = v + half * a2
+                w3 = w + half * r2
+                a3 = self._accel(t0 + half, v3, w3, c1)
+                r3 = (omega_ref - w3) / tau
+                v4 = v + dt * a3
+                w4 = w + dt * r3
+                a4 = self._accel(t0 + dt, v4, w4, c2)
+                r4 = (omega_ref - w4) / tau
+                w = w + sixth * (r1 + 2.0 * (r2 + r3) + r4)
+            x = x + sixth * (v + 2.0 * (v2 + v3) + v4)
+            v = v + sixth * (a1 + 2.0 * (a2 + a3) + a4)
+        self.t += duration
+        self.x, self.v, self.w = x, v, w
+
+
+def _saturate(u, limit: float):
+    saturated = np.abs(u) > limit
+    u = np.where(saturated, np.copysign(limit, u), u)
+    return u, np.copysign(np.sqrt(np.abs(u)), u), saturated
+
+
+def _g_hat(model: NominalModel, acceleration):
+    return np.where(acceleration >= 0.0, model.g_forward, model.g_backward)
+
+
+class _Controller:
+    """One of BATCH_CONTROLLERS over arrays, with the scalar classes' arithmetic."""
+
+    def __init__(self, settings: ControllerSettings, model: NominalModel, runs: int) -> None:
+        from uwr_control.lyapunov import npc_lyapunov_matrix
+        self.s, self.model = settings, model
+        self.name = settings.controller
+        self.bounds = settings.uncertainty_bounds(model)
+        if self.name in ('rnpc', 'rnpc_ct'):
+            q = ((settings.q11, settings.q12), (settings.q12, settings.q22))
+            p = npc_lyapunov_matrix(settings.h, q)
+            self.p12, self.p22 = float(p[0, 1]), float(p[1, 1])
+            beta = self.bounds.beta
+            self.gain_factor = (beta - 1.0) if settings.bound == 'rigorous' else \
+                (1.0 - 1.0 / beta)
+        self.integral = np.zeros(runs)
+        self.last_error = np.zeros(runs)
+        self.last_sign = np.zeros(runs)
+        self.started = False
+        self.last_t = 0.0
+
+    def _predictive(self, bracket, supervisory):
+        h, lam = self.s.h, self.s.lam
+        half_h2 = 0.5 * h * h
+        acceleration = supervisory - bracket / half_h2
+        g = _g_hat(self.model, acceleration)
+        if lam == 0.0:
+            u_c = -bracket / (half_h2 * g)
+        else:
+            scaled = half_h2 * g
+            u_c = -scaled / (scaled * scaled + lam) * bracket
+        return u_c, supervisory / g
+
+    def compute(self, t: float, x, xdot, reference):
+        x_d, xdot_d, xddot_d = reference
+        e, edot = x - x_d, xdot - xdot_d
+        s, model, name = self.s, self.model, self.name
+        f_hat = -model.drag_per_mass * xdot * np.abs(xdot)
+        if name == 'npc':
+            h = s.h
+            bracket = e + h * edot + 0.5 * h ** 2 * (f_hat - xddot_d)
+            u_c, _ = self._predictive(bracket, 0.0)
+            return _saturate(u_c, model.input_limit)
+        if name in ('rnpc', 'rnpc_ct'):
+            h = s.h
+            half_h2 = 0.5 * h * h
+            bracket = e + h * edot + half_h2 * (f_hat - xddot_d)
+            sliding = self.p12 * e + self.p22 * edot
+            mismatch = (self.gain_factor * (np.abs((2.0 / (h * h)) * (e + h * edot) - xddot_d)
+                                            + np.abs(f_hat))
+                        + self.bounds.beta * self.bounds.drift_gain * xdot * xdot)
+            sat = np.clip(sliding * (1.0 / s.s_lim), -1.0, 1.0)
+            u_c, u_s = self._predictive(bracket, -sat * mismatch)
+            return _saturate(u_c + u_s, model.input_limit)
+        if name == 'smc':
+            lam = s.smc_lambda
+            sliding = edot + lam * e
+            u_hat = -f_hat + xddot_d - lam * edot
+            beta = self.bounds.beta
+            gain = beta * (self.bounds.drift_gain * xdot * xdot + s.eta) \
+                + (beta - 1.0) * np.abs(u_hat)
+            sat = np.clip(sliding / s.phi, -1.0, 1.0)
+            switching = -gain * sat
+            g = _g_hat(model, u_hat + switching)
+            return _saturate(u_hat / g + switching / g, model.input_limit)
+        # pi: conditional integration, as PIController
+        if self.started:
+            dt = t - self.last_t
+            hold = self.last_sign * self.last_error <= 0.0
+            self.integral = np.where(hold, self.integral + dt * self.last_error, self.integral)
+        self.started, self.last_t = True, t
+        velocity_error = xdot - (xdot_d - s.position_gain * e)
+        u_p = -s.velocity_gain * velocity_error
+        u_i = -s.integral_gain * self.integral
+        u, omega_ref, saturated = _saturate(u_p + u_i, model.input_limit)
+        self.last_error = velocity_error
+        self.last_sign = np.where(saturated, np.where(u < 0.0, 1.0, -1.0), 0.0)
+        return u, omega_ref, saturated
+
+
+def run_batch(batch: PlantBatch, settings: ControllerSettings,
+              model: NominalModel = NominalModel(), path: Optional[CosinePath] = None,
+              steps: int = 2000, period_ns: int = 10_000_000,
+              noise_std: Sequence[float] = (0.0, 0.0),
+              rng: Optional[np.random.Generator] = None) -> BatchResult:
+    """Run every plant of batch against the controller settings name; per-run metrics."""
+    import time
+    if settings.controller not in BATCH_CONTROLLERS:
+        raise ValueError(f'the batch path runs {", ".join(BATCH_CONTROLLERS)}, not '
+                         f'{settings.controller!r}')
+    path = path or CosinePath()
+    runs = batch.runs
+    plant = _Plant(batch)
+    controller = _Controller(settings, model, runs)
+    period = period_ns * 1e-9
+    square_sum = np.zeros(runs)
+    max_error = np.zeros(runs)
+    variation = np.zeros(runs)
+    saturated_count = np.zeros(runs)
+    failed = np.zeros(runs, dtype=bool)
+    previous: Optional[np.ndarray] = None
+    noisy = any(noise_std)
+    rng = rng or np.random.default_rng(0)
+    started = time.perf_counter()
+    for step in range(steps):
+        t = sample_time(step, period_ns)
+        x, xdot = plant.x, plant.v
+        if noisy:
+            x = x + rng.normal(0.0, noise_std[0], runs) if noise_std[0] else x
+            xdot = xdot + rng.normal(0.0, noise_std[1], runs) if noise_std[1] else xdot
+        reference = path.sample(t)
+        _, omega_ref, saturated = controller.compute(t, x, xdot, reference)
+        error = plant.x - reference[0]
+        square_sum += error * error
+        np.maximum(max_error, np.abs(error), out=max_error)
+        if previous is not None:
+            variation += np.abs(omega_ref - previous)
+        previous = omega_ref
+        saturated_count += saturated
+        plant.advance(omega_ref, period)
+        bad = ~(np.isfinite(plant.x) & np.isfinite(plant.v) & np.isfinite(plant.w))
+        if bad.any():
+            failed |= bad
+            for array in (plant.x, plant.v, plant.w):
+                array[bad] = 0.0
+    wall = time.perf_counter() - started
+    nan = np.where(failed, np.nan, 1.0)
+    return BatchResult(settings.controller, np.sqrt(square_sum / steps) * nan,
+                       max_error * nan, variation * nan, saturated_count / steps * nan,
+                       failed, steps, wall)
+
+
+def summary(results: List[BatchResult]) -> List[dict]:
+    """Median, p95 and worst of each metric per controller, and the failures."""
+    rows = []
+    for result in results:
+        row = {'controller': result.controller, 'runs': len(result.failed),
+               'failures': int(result.failed.sum())}
+        for name in ('rms_error_m', 'max_abs_error_m', 'control_total_variation',
+                     'saturated_fraction'):
+            values = getattr(result, name)[~result.failed]
+            row[name] = ({'median': float(np.median(values)),
+                          'p95': float(np.percentile(values, 95)), 'worst': float(values.max())}
+                         if len(values) else None)
+        rows.append(row)
+    return rows
