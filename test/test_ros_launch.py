@@ -8,6 +8,7 @@ from conftest import REPO, console_script
 import pytest
 from ros_helpers import next_domain_id
 
+from uwr_control.controllers import ControllerSettings
 from uwr_sim.closed_loop import ExperimentConfig, run_experiment
 
 pytestmark = pytest.mark.ros
@@ -65,3 +66,22 @@ def test_launch_script_is_the_readme_main_command():
     first_block = readme.split('```bash\n', 1)[1].split('```', 1)[0]
     assert first_block.splitlines()[0].startswith('./launch_scripts/closed_loop')
     assert os.access(os.path.join(REPO, 'launch_scripts', 'closed_loop'), os.X_OK)
+
+
+def test_nmpc_runs_in_the_ros_loop_like_offline(tmp_path):
+    done, metrics, out = closed_loop(tmp_path, '--controller', 'nmpc', '--duration', '1')
+    assert done.returncode == 0, done.stderr
+    offline = run_experiment(ExperimentConfig(
+        duration=1.0, controller=ControllerSettings(controller='nmpc'))).metrics
+    for key, value in offline.items():
+        assert metrics[key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
+    run = json.loads((out / 'run.json').read_text())
+    from uwr_bag.msgdefs import typestore
+    from uwr_bag.reader import BagReader
+    from uwr_msgs_json.status import decode_status
+    store = typestore()
+    statuses = [decode_status(store.deserialize_cdr(m.data, m.type).data)
+                for m in BagReader(run['bag']).messages(['/uwr/controller/status'])]
+    assert len(statuses) == 100 and {s['controller'] for s in statuses} == {'nmpc'}
+    assert {s['solver_status'] for s in statuses} == {'ok'}
+    assert all(s['compute_time_s'] > 0 for s in statuses)

@@ -44,10 +44,11 @@ def test_shrinking_s_lim_keeps_the_error_and_raises_the_control_variation(bound)
 
 
 def test_study_writes_plots_tables_and_json(tmp_path):
-    results = run_study(str(tmp_path), duration=20.0, plots=True)
+    results = run_study(str(tmp_path), duration=20.0, plots=True, monte_carlo_runs=60,
+                        nmpc_runs=2, sweep_runs=10)
     names = sorted(os.listdir(tmp_path))
     for stem in ('fig3_pi_nominal', 'fig4_pi_paper', 'fig5_smc_paper', 'fig6_npc_paper',
-                 'fig7_rnpc_paper', 'slim_sweep'):
+                 'fig7_rnpc_paper', 'slim_sweep', 'sweep'):
         with open(tmp_path / f'{stem}.png', 'rb') as stream:
             assert stream.read(8) == b'\x89PNG\r\n\x1a\n'
     assert 'results.md' in names
@@ -56,4 +57,9 @@ def test_study_writes_plots_tables_and_json(tmp_path):
     assert [row['s_lim'] for row in stored['s_lim_sweep']['rigorous']] == list(S_LIM_SWEEP)
     table = (tmp_path / 'results.md').read_text()
     assert '| RNPC rigorous bound, eq. 29 |' in table
+    assert '| NMPC (IPOPT, 1 s horizon), eq. 29 |' in table
+    assert 'Monte Carlo, 60 time-varying plants' in table and '| heavy |' in table
+    assert [row['controller'] for row in stored['monte_carlo']['summary']] == [
+        'rnpc', 'rnpc_ct', 'smc', 'npc', 'pi']
+    assert len(stored['sweep']) == 20 and (tmp_path / 'sweep.csv').exists()
     assert len(TRACE_COLUMNS) == 15

@@ -280,10 +280,23 @@ def run_batch(batch: PlantBatch, settings: ControllerSettings,
     variation = np.zeros(runs)
     saturated_count = np.zeros(runs)
     failed = np.zeros(runs, dtype=bool)
-    previous: Optional[np.ndarray] = None
-    noisy = any(noise_std)
     rng = rng or np.random.default_rng(0)
     started = time.perf_counter()
+    with np.errstate(over='ignore', invalid='ignore'):  # divergence is caught below
+        _loop(plant, controller, path, steps, period_ns, period, noise_std, rng, square_sum,
+              max_error, variation, saturated_count, failed)
+    wall = time.perf_counter() - started
+    nan = np.where(failed, np.nan, 1.0)
+    return BatchResult(settings.controller, np.sqrt(square_sum / steps) * nan,
+                       max_error * nan, variation * nan, saturated_count / steps * nan,
+                       failed, steps, wall)
+
+
+def _loop(plant, controller, path, steps, period_ns, period, noise_std, rng, square_sum,
+          max_error, variation, saturated_count, failed) -> None:
+    runs = len(failed)
+    noisy = any(noise_std)
+    previous = None
     for step in range(steps):
         t = sample_time(step, period_ns)
         x, xdot = plant.x, plant.v
@@ -305,11 +318,6 @@ def run_batch(batch: PlantBatch, settings: ControllerSettings,
             failed |= bad
             for array in (plant.x, plant.v, plant.w):
                 array[bad] = 0.0
-    wall = time.perf_counter() - started
-    nan = np.where(failed, np.nan, 1.0)
-    return BatchResult(settings.controller, np.sqrt(square_sum / steps) * nan,
-                       max_error * nan, variation * nan, saturated_count / steps * nan,
-                       failed, steps, wall)
 
 
 def summary(results: List[BatchResult]) -> List[dict]:

@@ -37,18 +37,26 @@ def run_case(controller: str, scenario: str, duration: float = 20.0,
 
 def markdown_table(rows: List[dict]) -> str:
     """Render metric rows (case, controller, scenario and metrics) as a markdown table."""
-    lines = ['| case | RMS error [mm] | max error [mm] | control TV [rad/s] | saturated |',
-             '|---|---:|---:|---:|---:|']
+    lines = ['| case | RMS error [mm] | max error [mm] | control TV [rad/s] | saturated | '
+             'loop µs/step |', '|---|---:|---:|---:|---:|---:|']
     for row in rows:
         lines.append(f'| {row["case"]} | {row["rms_error_m"] * 1000:.3f} | '
                      f'{row["max_abs_error_m"] * 1000:.3f} | '
                      f'{row["control_total_variation"]:.1f} | '
-                     f'{row["saturated_fraction"]:.1%} |')
+                     f'{row["saturated_fraction"]:.1%} | '
+                     f'{row.get("loop_us_per_step", float("nan")):.0f} |')
     return '\n'.join(lines)
 
 
-def run_study(out: str, duration: float = 20.0, plots: bool = True) -> dict:
-    """Run every case, write plots, results.md and results.json under out; return results."""
+def run_study(out: str, duration: float = 20.0, plots: bool = True,
+              monte_carlo_runs: int = 1000, nmpc_runs: int = 20,
+              sweep_runs: int = 200) -> dict:
+    """Run every case, write plots, results.md and results.json under out; return results.
+
+    Beyond the paper: NMPC and the C_T-covering RNPC on eq. (29); a Monte Carlo of
+    monte_carlo_runs drawn time-varying plants (NMPC on the first nmpc_runs of them, its
+    solves being slow); an h x s_lim robustness map over sweep_runs plants.
+    """
     os.makedirs(out, exist_ok=True)
     cases = {}
 
@@ -64,11 +72,15 @@ def run_study(out: str, duration: float = 20.0, plots: bool = True) -> dict:
               ('sliding mode, eq. 29 (Fig. 5)', 'smc', 'paper', {}),
               ('NPC, eq. 29 (Fig. 6)', 'npc', 'paper', {}),
               ('RNPC paper bound, eq. 29 (Fig. 7)', 'rnpc', 'paper', {}),
-              ('RNPC rigorous bound, eq. 29', 'rnpc', 'paper', {'bound': 'rigorous'})]
+              ('RNPC rigorous bound, eq. 29', 'rnpc', 'paper', {'bound': 'rigorous'}),
+              ('RNPC covering C_T (rnpc_ct), eq. 29', 'rnpc_ct', 'paper', {}),
+              ('RNPC, h = 0.1 s, eq. 29', 'rnpc', 'paper', {'h': 0.1}),
+              ('NMPC (IPOPT, 1 s horizon), eq. 29', 'nmpc', 'paper', {})]
     for label, controller, scenario, settings in labels:
-        metrics = case(controller, scenario, **settings).metrics
+        result = case(controller, scenario, **settings)
         rows.append({'case': label, 'controller': controller, 'scenario': scenario,
-                     **settings, **metrics})
+                     **settings, **result.metrics,
+                     'loop_us_per_step': 1e6 * result.wall_time / result.metrics['steps']})
     sweep = {}
     for bound in ('paper', 'rigorous'):
         sweep[bound] = [dict(s_lim=s_lim, **case('rnpc', 'paper', s_lim=s_lim,
@@ -85,14 +97,49 @@ def run_study(out: str, duration: float = 20.0, plots: bool = True) -> dict:
                                      [m['control_total_variation'] for m in sweep[bound]])
                   for bound in sweep}
         files.append(plot_sweep(S_LIM_SWEEP, series, os.path.join(out, 'slim_sweep.png')))
+    robustness = _robustness(out, monte_carlo_runs, nmpc_runs, sweep_runs, plots)
+    files += robustness.pop('files')
     results = {'duration_s': duration, 'control_period_s': 0.01, 'h_s': 1.0,
-               'cases': rows, 's_lim_sweep': sweep, 'files': [os.path.basename(f)
-                                                            for f in files]}
+               'cases': rows, 's_lim_sweep': sweep, **robustness,
+               'files': [os.path.basename(f) for f in files]}
     with open(os.path.join(out, 'results.json'), 'w') as stream:
         json.dump(results, stream, indent=2, sort_keys=True)
     with open(os.path.join(out, 'results.md'), 'w') as stream:
         stream.write(render_markdown(results) + '\n')
     return results
+
+
+MC_CONTROLLERS = ('rnpc', 'rnpc_ct', 'smc', 'npc', 'pi')
+SWEEP_GRID = {'h': [0.1, 0.2, 0.5, 1.0, 2.0], 's_lim': [1e-6, 1e-5, 1e-4, 1e-3]}
+
+
+def _robustness(out: str, runs: int, nmpc_runs: int, sweep_runs: int, plots: bool) -> dict:
+    from uwr_sim import montecarlo
+    uncertainty = montecarlo.UncertaintyModel(time_varying=1)
+    report = montecarlo.monte_carlo(MC_CONTROLLERS, runs, 0, uncertainty)
+    nmpc = montecarlo.monte_carlo(('rnpc', 'nmpc'), nmpc_runs, 0, uncertainty) \
+        if nmpc_runs else None
+    rows = montecarlo.sweep(SWEEP_GRID, 'rnpc', sweep_runs, 0, uncertainty)
+    files = (montecarlo.write_sweep(rows, SWEEP_GRID, out, f'RNPC: median RMS over '
+                                    f'{sweep_runs} drawn time-varying plants')
+             if plots else [])
+    return {'monte_carlo': {'runs': runs, 'seed': 0, 'uncertainty': 'time-varying draws',
+                            'summary': report['summary'], 'regions': report['regions'],
+                            'nmpc_subset': nmpc and {'runs': nmpc_runs,
+                                                     'summary': nmpc['summary']}},
+            'sweep': rows, 'files': files}
+
+
+def _mc_rows(summary: List[dict]) -> List[str]:
+    lines = []
+    for row in summary:
+        rms, peak = row['rms_error_m'], row['max_abs_error_m']
+        lines.append(f'| {row["controller"]} | {rms["median"] * 1e3:.2f} | '
+                     f'{rms["p95"] * 1e3:.2f} | {rms["worst"] * 1e3:.2f} | '
+                     f'{peak["median"] * 1e3:.2f} | '
+                     f'{row["control_total_variation"]["median"]:.0f} | '
+                     f'{row["saturated_fraction"]["median"]:.1%} | {row["failures"]} |')
+    return lines
 
 
 def render_markdown(results: dict) -> str:
@@ -107,6 +154,27 @@ def render_markdown(results: dict) -> str:
                      f'{paper["control_total_variation"]:.1f} | '
                      f'{rigorous["rms_error_m"] * 1000:.3f} | '
                      f'{rigorous["control_total_variation"]:.1f} |')
+    mc = results.get('monte_carlo')
+    if mc:
+        header = ('| controller | RMS median [mm] | RMS p95 [mm] | RMS worst [mm] | '
+                  'max abs e median [mm] | TV median [rad/s] | saturated | failures |')
+        lines += ['', f'Monte Carlo, {mc["runs"]} time-varying plants (seed {mc["seed"]}):',
+                  '', header, '|---|---:|---:|---:|---:|---:|---:|---:|',
+                  *_mc_rows(mc['summary'])]
+        if mc.get('nmpc_subset'):
+            subset = mc['nmpc_subset']
+            lines += ['', f'The first {subset["runs"]} of those plants, with NMPC:', '',
+                      header, '|---|---:|---:|---:|---:|---:|---:|---:|',
+                      *_mc_rows(subset['summary'])]
+        names = list(mc['regions'][0]['median_rms_m'])
+        lines += ['', 'Median RMS [mm] by region of the draws (mass tercile; forward C_T '
+                  'below or above the nominal 0.00167):', '',
+                  '| mass | thrust | runs | ' + ' | '.join(names) + ' | best |',
+                  '|---|---|---:|' + '---:|' * len(names) + '---|']
+        for region in mc['regions']:
+            lines.append(f'| {region["mass"]} | {region["thrust"]} | {region["runs"]} | '
+                         + ' | '.join(f'{region["median_rms_m"][name] * 1e3:.2f}'
+                                      for name in names) + f' | {region["best"]} |')
     return '\n'.join(lines)
 
 
@@ -117,10 +185,17 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser.add_argument('--out', default='results/paper', help='output folder')
     parser.add_argument('--duration', type=float, default=20.0, help='simulated time [s]')
     parser.add_argument('--no-plots', action='store_true', help='skip the PNG plots')
+    parser.add_argument('--monte-carlo', type=int, default=1000,
+                        help='drawn plants of the Monte Carlo')
+    parser.add_argument('--nmpc-runs', type=int, default=20,
+                        help='plants NMPC runs on (about 7 s each)')
+    parser.add_argument('--sweep-runs', type=int, default=200,
+                        help='plants per point of the h x s_lim map')
     args = parser.parse_args(argv)
 
     def body() -> int:
-        results = run_study(args.out, args.duration, not args.no_plots)
+        results = run_study(args.out, args.duration, not args.no_plots, args.monte_carlo,
+                            args.nmpc_runs, args.sweep_runs)
         print(render_markdown(results))
         print(f'\nwrote {os.path.join(args.out, "results.md")} and '
               f'{len(results["files"])} plots to {args.out}/')
