@@ -1,7 +1,9 @@
 """Benchmark: microseconds per control step of each controller and offline closed-loop speed.
 
 Each figure is printed next to a baseline measured in the same run (a no-op method call with
-the controller's signature), since absolute times on a shared 2-core machine are noisy.
+the controller's signature; for the batch Monte Carlo, the scalar closed loop), since
+absolute times on a shared 2-core machine are noisy. NMPC is timed over fewer calls (its
+solve takes milliseconds) from states along the path, warm-started as in a run.
 Usage: python benchmarks/bench_offline.py [--quick] [--json]
 """
 
@@ -12,8 +14,10 @@ import time
 import timeit
 
 from uwr_control.controllers import CONTROLLERS, ControllerSettings, make_controller
-from uwr_control.trajectory import Reference
+from uwr_control.trajectory import CosinePath, Reference
+from uwr_sim.batch import run_batch
 from uwr_sim.closed_loop import ExperimentConfig, PlantConfig, run_experiment
+from uwr_sim.montecarlo import UncertaintyModel, draw
 
 
 class _NoOp:
@@ -32,6 +36,7 @@ def measure(quick: bool = False) -> dict:
     noop = _NoOp()
     baseline = _per_call_us(lambda: noop.compute(1.0, 0.11, 0.04, reference), calls, repeats)
     controllers = {}
+    path = CosinePath()
     for name in CONTROLLERS:
         controller = make_controller(ControllerSettings(controller=name))
         clock = [0.0]
@@ -40,8 +45,16 @@ def measure(quick: bool = False) -> dict:
             clock[0] += 0.01
             controller.compute(clock[0], 0.11, 0.04, reference)
 
-        cost = _per_call_us(step, calls, repeats)
+        def step_along_path(controller=controller, clock=clock):
+            clock[0] += 0.01
+            sample = path.sample(clock[0])
+            controller.compute(clock[0], sample.x_d + 0.001, sample.xdot_d, sample)
+
+        count = (20 if quick else 300) if name == 'nmpc' else calls
+        cost = (_per_call_us(step_along_path, count, 1) if name == 'nmpc'
+                else _per_call_us(step, count, repeats))
         controllers[name] = {'us_per_step': cost, 'ratio_to_call': cost / baseline}
+    nmpc_over_rnpc = controllers['nmpc']['us_per_step'] / controllers['rnpc']['us_per_step']
     config = ExperimentConfig(plant=PlantConfig(scenario='paper', substeps=10))
     runs = []
     for _ in range(2 if quick else 5):
@@ -49,13 +62,24 @@ def measure(quick: bool = False) -> dict:
         result = run_experiment(config)
         runs.append(time.perf_counter() - started)
     wall = min(runs)
+    batch_runs = 1000 if quick else 10_000
+    plants = draw(UncertaintyModel(time_varying=1), batch_runs, 0)
+    started = time.perf_counter()
+    run_batch(plants, ControllerSettings(), steps=200)
+    batch_wall = time.perf_counter() - started
+    batch_rate = batch_runs * 200 / batch_wall
+    scalar_rate = result.metrics['steps'] / wall
     return {
         'machine': f'{platform.machine()} {platform.python_implementation()} '
                    f'{platform.python_version()}',
         'baseline_noop_call_us': baseline,
         'controllers': controllers,
         'closed_loop_20s_100hz_10_substeps_s': wall,
-        'closed_loop_steps_per_s': result.metrics['steps'] / wall,
+        'closed_loop_steps_per_s': scalar_rate,
+        'nmpc_over_rnpc': nmpc_over_rnpc,
+        'batch': {'runs': batch_runs, 'steps': 200, 'controller': 'rnpc',
+                  'plants': 'time-varying draws', 'steps_per_s': batch_rate,
+                  'ratio_to_scalar_loop': batch_rate / scalar_rate},
     }
 
 
@@ -78,6 +102,11 @@ def main() -> None:
     print(f'closed loop, RNPC, eq. 29, 20 s at 100 Hz, 10 RK4 sub-steps: '
           f'{figures["closed_loop_20s_100hz_10_substeps_s"]:.3f} s '
           f'({figures["closed_loop_steps_per_s"]:.0f} steps/s)')
+    print(f'NMPC solve / RNPC step: {figures["nmpc_over_rnpc"]:.0f}x')
+    batch = figures['batch']
+    print(f'batch Monte Carlo, {batch["runs"]} runs x {batch["steps"]} steps: '
+          f'{batch["steps_per_s"]:.0f} control steps/s '
+          f'({batch["ratio_to_scalar_loop"]:.0f}x the scalar loop)')
 
 
 if __name__ == '__main__':

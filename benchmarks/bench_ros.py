@@ -101,7 +101,7 @@ def closed_loop(domain_id: int, mode: str, duration: float, period: float) -> di
     out = tempfile.mkdtemp(prefix='uwr_bench_')
     command = [os.path.join(os.path.dirname(sys.executable), 'uwr_closed_loop'), '--quiet',
                '--mode', mode, '--duration', str(duration), '--control-period', str(period),
-               '--out', out, '--domain-id', str(domain_id)]
+               '--out', out, '--domain-id', str(domain_id), '--no-record']
     done = subprocess.run(command, capture_output=True, text=True, timeout=600)
     if done.returncode != 0:
         raise RuntimeError(f'uwr_closed_loop {mode} exited {done.returncode}: '

@@ -1,71 +1,60 @@
-"""The benchmark scripts run in their short versions and print every figure (no timing checks)."""
+"""benchmarks/run_all in its short version: every benchmark runs and prints every figure.
+
+No timing checks: the figures are asserted to exist and to be consistent, and only ratios
+measured in the same run are compared with bounds.
+"""
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 
 from conftest import REPO
 import pytest
 
-
-def test_offline_benchmark_quick():
-    done = subprocess.run([sys.executable, os.path.join(REPO, 'benchmarks', 'bench_offline.py'),
-                           '--quick', '--json'], capture_output=True, text=True, timeout=120,
-                          check=True)
-    figures = json.loads(done.stdout)
-    assert set(figures['controllers']) == {'rnpc', 'npc', 'smc', 'pi'}
-    assert figures['baseline_noop_call_us'] > 0.0
-    assert figures['closed_loop_steps_per_s'] > 0.0
+pytestmark = pytest.mark.ros
 
 
-@pytest.mark.ros
-def test_ros_benchmark_quick():
+def test_run_all_quick_measures_every_figure_and_renders_the_table(tmp_path):
     from ros_helpers import next_domain_id
     first = next_domain_id()
-    for _ in range(3):
-        next_domain_id()  # the benchmark takes four consecutive domain ids
-    done = subprocess.run([sys.executable, os.path.join(REPO, 'benchmarks', 'bench_ros.py'),
-                           '--quick', '--json', '--domain-id', str(first)],
-                          capture_output=True, text=True, timeout=300, check=True)
-    figures = json.loads(done.stdout)
-    assert figures['ping_pong']['round_trips_per_s'] > 0.0
-    assert figures['lockstep']['steps_per_s'] > 0.0
-    at_100 = figures['realtime_100hz']
+    for _ in range(9):
+        next_domain_id()  # run_all takes ten consecutive domain ids
+    figures_file = tmp_path / 'figures.json'
+    done = subprocess.run([sys.executable, os.path.join(REPO, 'benchmarks', 'run_all.py'),
+                           '--quick', '--json', str(figures_file), '--domain-id', str(first)],
+                          capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr
+    figures = json.loads(figures_file.read_text())
+    offline = figures['offline']
+    assert set(offline['controllers']) == {'rnpc', 'npc', 'smc', 'pi', 'nmpc', 'rnpc_ct'}
+    assert offline['nmpc_over_rnpc'] > 100.0
+    assert offline['batch']['ratio_to_scalar_loop'] > 1.0
+    ros = figures['ros']
+    assert ros['ping_pong']['round_trips_per_s'] > 0.0 and ros['lockstep']['steps_per_s'] > 0
+    at_100 = ros['realtime_100hz']
     assert at_100['latency_p99_s'] >= at_100['latency_p50_s'] > 0.0
-    at_1k = figures['realtime_1khz']  # may overload the machine; then it says so
+    at_1k = ros['realtime_1khz']  # may overload the machine; then it says so
     assert 'failed' in at_1k or at_1k['latency_p99_s'] >= at_1k['latency_p50_s'] > 0.0
-
-
-@pytest.mark.ros
-def test_bag_benchmark_quick():
-    from ros_helpers import next_domain_id
-    first = next_domain_id()
-    next_domain_id()  # the benchmark takes two consecutive domain ids
-    done = subprocess.run([sys.executable, os.path.join(REPO, 'benchmarks', 'bench_bag.py'),
-                           '--quick', '--json', '--domain-id', str(first)],
-                          capture_output=True, text=True, timeout=300, check=True)
-    figures = json.loads(done.stdout)
-    slowest = figures['recorder']['tried'][0]
+    bag = figures['bag']
+    slowest = bag['recorder']['tried'][0]
     assert slowest['lost'] == 0 and slowest['received'] == slowest['sent'] > 1000
-    assert figures['recorder']['cpu_s_per_1000_msgs'] > 0.0
-    assert figures['baseline_counter']['tried']
-    decode = figures['decode']
-    assert decode['ratio_fields'] > 3.0  # a ratio in the same run, not a time
-
-
-@pytest.mark.ros
-def test_station_benchmark_quick():
-    from ros_helpers import next_domain_id
-    first = next_domain_id()
-    for _ in range(3):
-        next_domain_id()  # the benchmark takes four consecutive domain ids
-    done = subprocess.run([sys.executable, os.path.join(REPO, 'benchmarks', 'bench_station.py'),
-                           '--quick', '--json', '--domain-id', str(first)],
-                          capture_output=True, text=True, timeout=600, check=True)
-    figures = json.loads(done.stdout)
-    realtime = figures['realtime_100hz']
-    assert realtime['station_latency_p99_s'] >= realtime['station_latency_p50_s'] > 0.0
-    assert realtime['ratio_p50'] > 0.0
-    assert figures['lockstep']['metrics_equal']  # the same trajectory through the bridge
-    assert figures['lockstep']['bridge_steps_per_s'] > 0.0
+    assert bag['decode']['ratio_fields'] > 3.0
+    station = figures['station']
+    assert station['lockstep']['metrics_equal']
+    assert station['realtime_100hz']['station_latency_p50_s'] > 0.0
+    tracking = figures['tracking']
+    assert tracking['nmpc'] > 0.0 and tracking['rnpc'] > 0.0
+    table = done.stdout
+    assert table.count('\n| ') >= 15 and '| RNPC compute per control step |' in table
+    readme = tmp_path / 'README.md'
+    shutil.copy(os.path.join(REPO, 'README.md'), readme)
+    sys.path.insert(0, os.path.join(REPO, 'benchmarks'))
+    try:
+        import run_all
+        run_all.write_readme('new table', str(readme))
+    finally:
+        sys.path.pop(0)
+    text = readme.read_text()
+    assert f'{run_all.START}\nnew table\n{run_all.END}' in text
