@@ -1,9 +1,11 @@
 """Tracking metrics of a closed-loop run, shared by the offline experiment and bag analysis."""
 
+import collections
 import math
-from typing import Sequence
+import time
+from typing import Dict, Optional, Sequence
 
-__all__ = ['METRIC_KEYS', 'tracking_metrics']
+__all__ = ['METRIC_KEYS', 'tracking_metrics', 'latency_percentiles', 'LatencyTracker']
 
 METRIC_KEYS = ('rms_error_m', 'max_abs_error_m', 'control_total_variation',
                'saturated_fraction', 'steps')
@@ -23,3 +25,44 @@ def tracking_metrics(errors: Sequence[float], omega_refs: Sequence[float],
         'saturated_fraction': sum(1 for flag in saturated if flag) / steps,
         'steps': steps,
     }
+
+
+def latency_percentiles(samples: Sequence[float]) -> dict:
+    """p50, p90, p99 and max of latency samples [s] as latency_*_s keys ({} when none)."""
+    if not samples:
+        return {}
+    ordered = sorted(samples)
+
+    def pick(q: float) -> float:
+        return ordered[min(len(ordered) - 1, int(q * len(ordered)))]
+    return {'latency_p50_s': pick(0.50), 'latency_p90_s': pick(0.90),
+            'latency_p99_s': pick(0.99), 'latency_max_s': ordered[-1]}
+
+
+class LatencyTracker:
+    """State sent at (stamp) -> its command received: the loop's round trip, by stamp."""
+
+    def __init__(self, pending: int = 1000, kept: int = 10_000) -> None:
+        """Remember the send times of the last `pending` stamps and the last `kept` trips."""
+        self._sent: Dict[int, float] = {}
+        self._pending = pending
+        self.samples = collections.deque(maxlen=kept)
+
+    def sent(self, stamp_ns: int, now: Optional[float] = None) -> None:
+        """A state stamped stamp_ns went out (monotonic time now)."""
+        self._sent[stamp_ns] = time.monotonic() if now is None else now
+        if len(self._sent) > self._pending:
+            self._sent.pop(next(iter(self._sent)))
+
+    def answered(self, stamp_ns: int, now: Optional[float] = None) -> Optional[float]:
+        """The command for stamp_ns came in: its latency [s], or None if unknown."""
+        sent = self._sent.pop(stamp_ns, None)
+        if sent is None:
+            return None
+        latency = (time.monotonic() if now is None else now) - sent
+        self.samples.append(latency)
+        return latency
+
+    def percentiles(self) -> dict:
+        """latency_percentiles of the trips so far."""
+        return latency_percentiles(self.samples)

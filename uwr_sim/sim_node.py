@@ -2,15 +2,22 @@
 
 import collections
 import time
-from typing import Optional
+from typing import Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock as ClockMessage
 from sensor_msgs.msg import JointState
 
+from uwr_control.metrics import LatencyTracker
 from uwr_msgs_json import contract
-from uwr_msgs_json.codec import decode_command, encode_clock, encode_state, encode_thruster_state
+from uwr_msgs_json.codec import (
+    CommandSample,
+    decode_command,
+    encode_clock,
+    encode_state,
+    encode_thruster_state,
+)
 from uwr_msgs_json.errors import ContractError
 from uwr_msgs_json.ros_support import (
     SerializedNode,
@@ -23,9 +30,52 @@ from uwr_msgs_json.ros_support import (
 )
 from uwr_sim.closed_loop import PlantConfig, make_plant, make_sensor, period_nanoseconds
 
-__all__ = ['MODES', 'SimNode', 'main']
+__all__ = ['MODES', 'SimNode', 'declare_loop_parameters', 'accept_command', 'main']
 
 MODES = ('lockstep', 'realtime')
+
+
+def declare_loop_parameters(node) -> Tuple[str, int, Optional[int]]:
+    """Declare what every plant-side node shares (the sim node, the station bridge).
+
+    Returns (mode, control period [ns], lockstep steps to run or None).
+    """
+    declare_parameter(node, 'mode', 'lockstep', 'lockstep | realtime', read_only=True)
+    declare_parameter(node, 'control_period', 0.01, 'control period [s]', 1e-4, 10.0,
+                      read_only=True)
+    declare_parameter(node, 'duration', 0.0, 'simulated time to run [s]; 0 runs for ever',
+                      0.0, 1e9, read_only=True)
+    declare_parameter(node, 'min_state_subscribers', 1,
+                      'lockstep: matched /uwr/state subscribers needed to start', 0, 100)
+    declare_parameter(node, 'min_clock_subscribers', 0,
+                      'lockstep: matched /clock subscribers needed to start', 0, 100)
+    declare_parameter(node, 'step_timeout', 1.0,
+                      'lockstep: wall time [s] before the current step is sent again',
+                      1e-3, 3600.0)
+    mode = node.get_parameter('mode').value
+    if mode not in MODES:
+        raise ValueError(f'mode must be one of {", ".join(MODES)}, got {mode!r}')
+    period_ns = period_nanoseconds(node.get_parameter('control_period').value)
+    duration = node.get_parameter('duration').value
+    return mode, period_ns, (round(duration * 1e9) // period_ns if duration > 0 else None)
+
+
+def accept_command(node, message: JointState) -> Optional[Tuple[CommandSample, bool]]:
+    """(command, is a watchdog zero) of a valid command; None (counted, logged) if refused.
+
+    For the plant-side nodes (node.counts, node.latency): the round trip is recorded too.
+    """
+    try:
+        command = decode_command(message)
+    except ContractError as error:
+        node.counts['rejected_commands'] += 1
+        node.get_logger().warning(f'command refused: {error}', throttle_duration_sec=1.0)
+        return None
+    watchdog = message.header.frame_id == contract.WATCHDOG_FRAME_ID
+    node.counts['watchdog_commands' if watchdog else 'commands'] += 1
+    if not watchdog:
+        node.latency.answered(command.stamp_ns)
+    return command, watchdog
 
 
 class SimNode(SerializedNode):
@@ -40,28 +90,11 @@ class SimNode(SerializedNode):
         """Declare parameters, build the plant once, create publishers, subscription, timers."""
         super().__init__('uwr_sim_node', **kwargs)
         declare_settings(self, PlantConfig, read_only=True)
-        declare_parameter(self, 'mode', 'lockstep', 'lockstep | realtime', read_only=True)
-        declare_parameter(self, 'control_period', 0.01, 'control period [s]', 1e-4, 10.0,
-                          read_only=True)
-        declare_parameter(self, 'duration', 0.0, 'simulated time to run [s]; 0 runs for ever',
-                          0.0, 1e9, read_only=True)
-        declare_parameter(self, 'min_state_subscribers', 1,
-                          'lockstep: matched /uwr/state subscribers needed to start', 0, 100)
-        declare_parameter(self, 'min_clock_subscribers', 0,
-                          'lockstep: matched /clock subscribers needed to start', 0, 100)
+        self.mode, self.period_ns, self.total_steps = declare_loop_parameters(self)
         declare_parameter(self, 'time_origin', -1.0,
                           'realtime: ROS time [s] where the scenario time of eq. (29) is 0; '
                           '< 0: the first tick', -1.0, 1e10, read_only=True)
-        declare_parameter(self, 'step_timeout', 1.0,
-                          'lockstep: wall time [s] before the current step is published again',
-                          1e-3, 3600.0)
-        self.mode = self.get_parameter('mode').value
-        if self.mode not in MODES:
-            raise ValueError(f'mode must be one of {", ".join(MODES)}, got {self.mode!r}')
         self.config = settings_from_node(self, PlantConfig)
-        self.period_ns = period_nanoseconds(self.get_parameter('control_period').value)
-        duration = self.get_parameter('duration').value
-        self.total_steps = round(duration * 1e9) // self.period_ns if duration > 0 else None
         self.plant = make_plant(self.config)
         self.sensor = make_sensor(self.config)
 
@@ -75,8 +108,7 @@ class SimNode(SerializedNode):
         self.counts = collections.Counter()
         self._command = 0.0
         self._awaiting_ns: Optional[int] = None
-        self._published_at = {}
-        self._latencies = collections.deque(maxlen=10_000)
+        self.latency = LatencyTracker()
         self._last_publish_wall = 0.0
         self._answered_since_tick = True
         self._loop_closed = False
@@ -131,9 +163,7 @@ class SimNode(SerializedNode):
         state = self.plant.state
         x, xdot = self.sensor.measure(state.x, state.xdot)
         self._last_publish_wall = time.monotonic()
-        self._published_at[stamp_ns] = self._last_publish_wall
-        if len(self._published_at) > 1000:
-            self._published_at.pop(next(iter(self._published_at)))
+        self.latency.sent(stamp_ns, self._last_publish_wall)
         self._state_pub.publish(encode_state(stamp_ns, x, xdot))
         self._thruster_pub.publish(encode_thruster_state(stamp_ns, state.omega,
                                                          self.plant.thrust_force()))
@@ -141,18 +171,10 @@ class SimNode(SerializedNode):
 
     @serialized
     def _on_command(self, message: JointState) -> None:
-        try:
-            command = decode_command(message)
-        except ContractError as error:
-            self.counts['rejected_commands'] += 1
-            self.get_logger().warning(f'command refused: {error}',
-                                      throttle_duration_sec=1.0)
+        accepted = accept_command(self, message)
+        if accepted is None:
             return
-        watchdog = message.header.frame_id == contract.WATCHDOG_FRAME_ID
-        self.counts['watchdog_commands' if watchdog else 'commands'] += 1
-        published = self._published_at.pop(command.stamp_ns, None)
-        if published is not None and not watchdog:
-            self._latencies.append(time.monotonic() - published)
+        command, watchdog = accepted
         if self.mode == 'realtime':
             self._command = command.omega_ref
             if not watchdog:
@@ -201,15 +223,6 @@ class SimNode(SerializedNode):
         self.step += 1
 
     # diagnostics ---------------------------------------------------------------------
-    def latency_percentiles(self) -> dict:
-        """p50, p90, p99 and max of the state-to-command latency [s] (empty when none)."""
-        if not self._latencies:
-            return {}
-        ordered = sorted(self._latencies)
-        pick = lambda q: ordered[min(len(ordered) - 1, int(q * len(ordered)))]  # noqa: E731
-        return {'latency_p50_s': pick(0.50), 'latency_p90_s': pick(0.90),
-                'latency_p99_s': pick(0.99), 'latency_max_s': ordered[-1]}
-
     @serialized
     def report(self) -> None:
         level, message = 'OK', f'{self.mode}: step {self.step}'
@@ -219,7 +232,7 @@ class SimNode(SerializedNode):
             level, message = 'WARN', 'lockstep: waiting for participants'
         if self.counts['rejected_commands']:
             level = 'WARN'
-        values = {'step': self.step, **self.counts, **self.latency_percentiles()}
+        values = {'step': self.step, **self.counts, **self.latency.percentiles()}
         if self._run_wall_s:
             values['steps_per_s'] = self.step / self._run_wall_s
         self._diagnostics_pub.publish(diagnostic_array(self, 'uwr_sim_node: plant', level,

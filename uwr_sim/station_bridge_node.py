@@ -16,9 +16,9 @@ from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock as ClockMessage
 from sensor_msgs.msg import JointState
 
+from uwr_control.metrics import LatencyTracker
 from uwr_msgs_json import contract
-from uwr_msgs_json.codec import decode_command, encode_clock, encode_state, encode_thruster_state
-from uwr_msgs_json.errors import ContractError
+from uwr_msgs_json.codec import encode_clock, encode_state, encode_thruster_state
 from uwr_msgs_json.ros_support import (
     SerializedNode,
     declare_parameter,
@@ -26,9 +26,9 @@ from uwr_msgs_json.ros_support import (
     run_node,
     serialized,
 )
-from uwr_msgs_json.station import MODES, load_key
+from uwr_msgs_json.station import load_key
 from uwr_msgs_json.station_link import LinkConfig, StationLink
-from uwr_sim.closed_loop import period_nanoseconds
+from uwr_sim.sim_node import accept_command, declare_loop_parameters
 
 __all__ = ['StationBridge', 'main', 'DIAGNOSTIC_NAME']
 
@@ -41,18 +41,7 @@ class StationBridge(SerializedNode):
     def __init__(self, **kwargs) -> None:
         """Declare parameters, read the key, start the link, wire topics and timers."""
         super().__init__('uwr_station_bridge', **kwargs)
-        declare_parameter(self, 'mode', 'lockstep', 'lockstep | realtime (as the station)',
-                          read_only=True)
-        declare_parameter(self, 'control_period', 0.01, 'control period [s]', 1e-4, 10.0,
-                          read_only=True)
-        declare_parameter(self, 'duration', 0.0, 'lockstep: simulated time to run [s]; 0 runs '
-                          'for ever', 0.0, 1e9, read_only=True)
-        declare_parameter(self, 'min_state_subscribers', 1,
-                          'lockstep: matched /uwr/state subscribers needed to start', 0, 100)
-        declare_parameter(self, 'min_clock_subscribers', 0,
-                          'lockstep: matched /clock subscribers needed to start', 0, 100)
-        declare_parameter(self, 'step_timeout', 1.0, 'lockstep: wall time [s] before the '
-                          'station is asked for the current step again', 1e-3, 3600.0)
+        self.mode, self.period_ns, self.total_steps = declare_loop_parameters(self)
         declare_parameter(self, 'station_host', '127.0.0.1', 'station address',
                           read_only=True)
         declare_parameter(self, 'station_port', 7788, 'station TCP port', 1, 65535,
@@ -70,13 +59,7 @@ class StationBridge(SerializedNode):
         declare_parameter(self, 'reconnect_max', 2.0, 'longest reconnect delay [s]', 1e-3,
                           600.0, read_only=True)
         value = lambda name: self.get_parameter(name).value  # noqa: E731
-        self.mode = value('mode')
-        if self.mode not in MODES:
-            raise ValueError(f'mode must be one of {", ".join(MODES)}, got {self.mode!r}')
         key = load_key(value('key_file'))
-        self.period_ns = period_nanoseconds(value('control_period'))
-        duration = value('duration')
-        self.total_steps = round(duration * 1e9) // self.period_ns if duration > 0 else None
         self.counts = collections.Counter()
         self.step = 0
         self.started = False
@@ -84,9 +67,8 @@ class StationBridge(SerializedNode):
         self._awaiting_ns: Optional[int] = None
         self._last_state: Optional[dict] = None
         self._last_publish_wall = 0.0
-        self._published_at: Dict[int, float] = {}
         self._station_stamp: Dict[int, int] = {}  # realtime: ROS stamp -> station stamp
-        self._latencies = collections.deque(maxlen=10_000)
+        self.latency = LatencyTracker()
         self._run_started: Optional[float] = None
         self._run_wall_s: Optional[float] = None
         self._stopping = False
@@ -144,9 +126,7 @@ class StationBridge(SerializedNode):
                 self._station_stamp.pop(next(iter(self._station_stamp)))
         self._last_state = body
         self._last_publish_wall = time.monotonic()
-        self._published_at[stamp_ns] = self._last_publish_wall
-        if len(self._published_at) > 1000:
-            self._published_at.pop(next(iter(self._published_at)))
+        self.latency.sent(stamp_ns, self._last_publish_wall)
         self._state_pub.publish(encode_state(stamp_ns, body['x'], body['xdot']))
         self._thruster_pub.publish(encode_thruster_state(stamp_ns, body['omega'],
                                                          body['thrust_force']))
@@ -179,17 +159,10 @@ class StationBridge(SerializedNode):
 
     @serialized
     def _on_command(self, message: JointState) -> None:
-        try:
-            command = decode_command(message)
-        except ContractError as error:
-            self.counts['rejected_commands'] += 1
-            self.get_logger().warning(f'command refused: {error}', throttle_duration_sec=1.0)
+        accepted = accept_command(self, message)
+        if accepted is None:
             return
-        watchdog = message.header.frame_id == contract.WATCHDOG_FRAME_ID
-        self.counts['watchdog_commands' if watchdog else 'commands'] += 1
-        published = self._published_at.pop(command.stamp_ns, None)
-        if published is not None and not watchdog:
-            self._latencies.append(time.monotonic() - published)
+        command, watchdog = accepted
         if self.mode == 'realtime':  # the station holds it; watchdog zeros go through too
             stamp = self._station_stamp.get(command.stamp_ns, (self._last_state or {}).get(
                 'stamp_ns', 0))
@@ -212,15 +185,6 @@ class StationBridge(SerializedNode):
             self.report()
 
     # diagnostics -------------------------------------------------------------------------
-    def latency_percentiles(self) -> dict:
-        """State published -> its command received, p50/p90/p99/max [s] (empty when none)."""
-        if not self._latencies:
-            return {}
-        ordered = sorted(self._latencies)
-        pick = lambda q: ordered[min(len(ordered) - 1, int(q * len(ordered)))]  # noqa: E731
-        return {'latency_p50_s': pick(0.50), 'latency_p90_s': pick(0.90),
-                'latency_p99_s': pick(0.99), 'latency_max_s': ordered[-1]}
-
     @serialized
     def report(self) -> None:
         """Publish link state, counts, rejections, heartbeat round trip and latency."""
@@ -240,7 +204,7 @@ class StationBridge(SerializedNode):
         if rejected and level == 'OK':
             level = 'WARN'
         values = {'link': 'up' if link.up else 'down', 'step': self.step, **self.counts,
-                  **link.counts, **self.latency_percentiles()}
+                  **link.counts, **self.latency.percentiles()}
         if link.round_trips:
             ordered = sorted(link.round_trips)
             values['heartbeat_rtt_p50_s'] = ordered[len(ordered) // 2]

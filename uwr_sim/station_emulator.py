@@ -19,8 +19,9 @@ import socket
 import sys
 import threading
 import time
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, Optional, Sequence
 
+from uwr_control.metrics import LatencyTracker
 from uwr_msgs_json import station
 from uwr_msgs_json.station import Endpoint, FrameReader, KeyFileError, ProtocolError, load_key
 from uwr_sim.cli import add_settings_options, run_cli, settings_from_args
@@ -91,9 +92,8 @@ class StationEmulator:
         self.step = 0
         self.failsafe_trips = 0
         self.counts: Dict[str, int] = {}
-        self.latencies: List[float] = []
+        self.latency = LatencyTracker(kept=100_000)
         self._last_heard: Optional[float] = None
-        self._sent_at: Dict[int, float] = {}
         self._next_heartbeat = 0.0
         self._next_tick: Optional[float] = None
         self._last_tick_ns: Optional[int] = None
@@ -104,12 +104,8 @@ class StationEmulator:
 
     def stats(self) -> dict:
         """Counters, the fail-safe trips and the state-to-command latency percentiles [s]."""
-        ordered = sorted(self.latencies)
-        pick = (lambda q: ordered[min(len(ordered) - 1, int(q * len(ordered)))]) \
-            if ordered else (lambda q: None)
         return {'counts': dict(sorted(self.counts.items())), 'step': self.step,
-                'failsafe_trips': self.failsafe_trips, 'latency_p50_s': pick(0.5),
-                'latency_p99_s': pick(0.99), 'latency_max_s': ordered[-1] if ordered else None}
+                'failsafe_trips': self.failsafe_trips, **self.latency.percentiles()}
 
     # the server loop --------------------------------------------------------------------
     def serve(self, stop: threading.Event) -> None:
@@ -230,11 +226,7 @@ class StationEmulator:
             self._send_state(client, self.step * self.period_ns)
 
     def _on_command(self, client: _Client, body: dict, now: float) -> None:
-        sent = self._sent_at.pop(body['stamp_ns'], None)
-        if sent is not None:
-            self.latencies.append(now - sent)
-            if len(self.latencies) > 100_000:
-                del self.latencies[:50_000]
+        self.latency.answered(body['stamp_ns'], now)
         if self.config.mode == 'realtime':
             self.command = body['omega_ref']
             return
@@ -249,9 +241,7 @@ class StationEmulator:
     def _send_state(self, client: _Client, stamp_ns: int) -> None:
         state = self.plant.state
         x, xdot = self.sensor.measure(state.x, state.xdot)
-        self._sent_at[stamp_ns] = time.monotonic()
-        if len(self._sent_at) > 1000:
-            self._sent_at.pop(next(iter(self._sent_at)))
+        self.latency.sent(stamp_ns)
         self._send(client, 'state', {'stamp_ns': stamp_ns, 'x': x, 'xdot': xdot,
                                      'omega': state.omega,
                                      'thrust_force': self.plant.thrust_force(),
