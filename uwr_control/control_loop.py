@@ -69,6 +69,13 @@ class ControlLoop:
         self.last_stamp_ns: Optional[int] = None
         self._next_controller: Optional[Controller] = None
 
+    def reset(self) -> None:
+        """Start afresh (time went backwards): no references, no pending or last sample."""
+        self.references = ReferenceBuffer()
+        self.pending = None
+        self.last_stamp_ns = None
+        self.controller.reset()
+
     def replace_controller(self, controller: Controller) -> None:
         """Answer with controller from the next sample on."""
         self._next_controller = controller

@@ -6,6 +6,8 @@ from typing import Optional
 
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
+from rclpy.clock import JumpThreshold
+from rclpy.duration import Duration
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
@@ -39,8 +41,10 @@ __all__ = ['ControllerNode', 'main']
 class ControllerNode(SerializedNode):
     """One command per state sample, with the reference for the sample's stamp.
 
-    A state with no reference yet waits for it; a state older than state_timeout, or none
-    for state_timeout of wall time, gives zero commands (frame_id 'watchdog') and ERROR.
+    A state with no reference yet waits for it; a state older than state_timeout is dropped;
+    no state answered for state_timeout of wall time (no state, or no reference for them)
+    gives zero commands (frame_id 'watchdog') and ERROR. Time going backwards (a restarted
+    sim, a bag replayed in a loop) drops the references and resets the controller.
     """
 
     def __init__(self, **kwargs) -> None:
@@ -64,7 +68,13 @@ class ControllerNode(SerializedNode):
         self.counts = collections.Counter()
         self._last_command: Optional[JointState] = None
         self._last_state_wall: Optional[float] = None
+        self._last_answer_wall: Optional[float] = None
         self.tripped = False
+        self.trip_reason = ''
+        # a bag replayed in a loop or a restarted sim sends time back: start afresh
+        self._jump_handle = self.get_clock().create_jump_callback(
+            JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1),
+                          on_clock_change=False), post_callback=self._on_time_jump)
         self._command_pub = self.publisher(JointState, contract.COMMAND)
         self._status_pub = self.publisher(String, contract.CONTROLLER_STATUS)
         self._diagnostics_pub = self.publisher(DiagnosticArray, contract.DIAGNOSTICS)
@@ -101,6 +111,7 @@ class ControllerNode(SerializedNode):
         if sample.stamp_ns == last_stamp_ns and self._last_command is not None:
             self.counts['duplicate_states'] += 1  # a lockstep resend: answer it again
             self._command_pub.publish(self._last_command)
+            self._last_answer_wall = time.monotonic()
             return
         if last_stamp_ns is not None and sample.stamp_ns < last_stamp_ns:
             self._refuse('out_of_order_states', 'state older than the last one: dropped')
@@ -135,10 +146,11 @@ class ControllerNode(SerializedNode):
         command = encode_command(sample.stamp_ns, output.omega_ref)
         self._command_pub.publish(command)
         self._last_command = command
+        self._last_answer_wall = time.monotonic()
         self.counts['commands'] += 1
         if self.tripped:
             self.tripped = False
-            self.get_logger().info('states are back: control resumed')
+            self.get_logger().info('states and references are back: control resumed')
         self._status_pub.publish(String(data=encode_status(
             stamp_ns=sample.stamp_ns, controller=self.loop.controller.name,
             e=sample.x - reference.x_d, edot=sample.xdot - reference.xdot_d,
@@ -150,24 +162,37 @@ class ControllerNode(SerializedNode):
 
     @serialized
     def _watchdog(self) -> None:
+        # Command 0 unless a state was answered within state_timeout: no state at all, only
+        # stale ones, or fresh states without a reference to track (trajectory lost).
         timeout = self.get_parameter('state_timeout').value
-        last = self._last_state_wall
-        if last is not None and time.monotonic() - last <= timeout:
+        now = time.monotonic()
+        if self._last_answer_wall is not None and now - self._last_answer_wall <= timeout:
             return
-        if not self.tripped:
-            self.tripped = True
-            self.get_logger().error('no fresh state: commanding 0')
+        fresh = self._last_state_wall is not None and now - self._last_state_wall <= timeout
+        reason = ('states but no reference for them: commanding 0' if fresh
+                  else 'no fresh state: commanding 0')
+        if not self.tripped or reason != self.trip_reason:
+            self.get_logger().error(reason)
+        self.tripped, self.trip_reason = True, reason
         command = encode_command(max(0, self.get_clock().now().nanoseconds), 0.0)
         command.header.frame_id = contract.WATCHDOG_FRAME_ID
         self._command_pub.publish(command)
         self.counts['watchdog_commands'] += 1
 
     @serialized
+    def _on_time_jump(self, jump) -> None:
+        self.counts['clock_jumps_back'] += 1
+        self.loop.reset()
+        self._last_command = None
+        self.get_logger().warning(f'time went back {-jump.delta.nanoseconds * 1e-9:.3f} s: '
+                                  'references dropped, controller reset')
+
+    @serialized
     def report(self) -> None:
         rejected = sum(value for key, value in self.counts.items()
                        if key.startswith(('rejected', 'stale', 'out_of_order')))
         if self.tripped:
-            level, message = 'ERROR', 'no fresh state: commanding 0'
+            level, message = 'ERROR', self.trip_reason
         elif rejected:
             level, message = 'WARN', f'{self.loop.controller.name}: {rejected} inputs refused'
         else:

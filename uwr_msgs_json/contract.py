@@ -17,13 +17,16 @@ class QosSpec:
 
     Publishers offer transient_local when it is set, so an observer (recorder, monitor) that
     joins late still gets the last `depth` samples; a consumer that acts on the data (sim,
-    controller, bridge) asks for it only with consumer_history: it never acts on stale data.
+    controller, bridge) asks for it only with consumer_history: it never acts on stale data,
+    and with consumer_depth it keeps only the newest samples, so one that falls behind (an
+    overloaded machine) works on fresh data instead of a backlog.
     """
 
     depth: int = 10
     reliable: bool = True
     transient_local: bool = False
     consumer_history: bool = False
+    consumer_depth: int = 0  # > 0: a consumer keeps only this many (a lagging one skips ahead)
 
 
 @dataclass(frozen=True)
@@ -37,7 +40,8 @@ class TopicSpec:
 
 
 STATE = TopicSpec(
-    '/uwr/state', 'nav_msgs/msg/Odometry', QosSpec(depth=1000, transient_local=True),
+    '/uwr/state', 'nav_msgs/msg/Odometry',
+    QosSpec(depth=1000, transient_local=True, consumer_depth=10),
     'pose.pose.position.x = x [m] along the wall path, twist.twist.linear.x = xdot [m/s]; '
     'header.stamp = sample time; frame_id odom, child_frame_id base_link')
 THRUSTER_STATE = TopicSpec(
@@ -45,12 +49,12 @@ THRUSTER_STATE = TopicSpec(
     'name [main_thruster], velocity = motor speed Omega [rad/s], effort = thrust F_T [N]')
 REFERENCE = TopicSpec(
     '/uwr/reference', 'trajectory_msgs/msg/JointTrajectory',
-    QosSpec(depth=20, transient_local=True, consumer_history=True),
+    QosSpec(depth=1000, transient_local=True, consumer_history=True, consumer_depth=20),
     'joint_names [x]; point j holds x_d [m], xdot_d [m/s], xddot_d [m/s^2] for '
     'header.stamp + time_from_start; point 0 is at header.stamp, later points preview')
 COMMAND = TopicSpec(
     '/uwr/thruster/command', 'sensor_msgs/msg/JointState',
-    QosSpec(depth=1000, transient_local=True),
+    QosSpec(depth=1000, transient_local=True, consumer_depth=10),
     'name [main_thruster], velocity = Omega_ref [rad/s]; header.stamp = stamp of the '
     "state sample it answers (watchdog zero commands: the node's current time)")
 CONTROLLER_STATUS = TopicSpec(

@@ -126,8 +126,9 @@ def qos_profile(spec, role: str = 'publisher') -> QoSProfile:
         spec = spec.qos
     assert isinstance(spec, QosSpec) and role in ROLES
     history = spec.transient_local and (role != 'consumer' or spec.consumer_history)
+    depth = spec.consumer_depth if role == 'consumer' and spec.consumer_depth else spec.depth
     return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=spec.depth,
+        history=HistoryPolicy.KEEP_LAST, depth=depth,
         reliability=ReliabilityPolicy.RELIABLE if spec.reliable
         else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if history else DurabilityPolicy.VOLATILE)

@@ -235,7 +235,12 @@ def _emulator_arguments(sim_params: dict, mode: str, period_s: float, origin_ns:
 
 
 def _die_with_parent() -> None:
-    """In the child: get SIGTERM when the launcher dies, however it dies (Linux)."""
+    """In the child: get SIGTERM when the launcher dies, however it dies (Linux).
+
+    SIGINT starts ignored, so one that lands while the child is still importing (before
+    its handlers exist) is not a KeyboardInterrupt traceback; _stop sends it again.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         libc = ctypes.CDLL('libc.so.6', use_errno=True)
         libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
@@ -244,22 +249,31 @@ def _die_with_parent() -> None:
 
 
 def _stop(processes: Dict[str, subprocess.Popen], timeout: float = 10.0) -> Dict[str, int]:
-    for process in processes.values():
-        if process.poll() is None:
-            process.send_signal(signal.SIGINT)
+    """SIGINT every process (again every 0.5 s: one still starting ignores it) until it exits."""
     codes = {}
     deadline = time.monotonic() + timeout
-    for name, process in processes.items():
-        try:
-            codes[name] = process.wait(timeout=max(0.1, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            process.send_signal(signal.SIGABRT)  # with PYTHONFAULTHANDLER: a traceback
+    while len(codes) < len(processes) and time.monotonic() < deadline:
+        for name, process in processes.items():
+            if name not in codes and process.poll() is None:
+                process.send_signal(signal.SIGINT)
+        resend = time.monotonic() + 0.5
+        for name, process in processes.items():
+            if name in codes:
+                continue
             try:
-                process.wait(timeout=2.0)
+                codes[name] = process.wait(timeout=max(0.0, resend - time.monotonic()))
             except subprocess.TimeoutExpired:
                 pass
-            process.kill()
-            codes[name] = process.wait()
+    for name, process in processes.items():
+        if name in codes:
+            continue
+        process.send_signal(signal.SIGABRT)  # with PYTHONFAULTHANDLER: a traceback
+        try:
+            process.wait(timeout=2.0)
+        except subprocess.TimeoutExpired:
+            pass
+        process.kill()
+        codes[name] = process.wait()
     return codes
 
 
@@ -460,9 +474,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     signal.signal(signal.SIGTERM, _interrupt)
     try:
         result = run(args)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:  # SIGINT or SIGTERM: the nodes were stopped, the bag closed
         print(f'{PROGRAM}: interrupted; nodes stopped', file=sys.stderr)
-        return 130
+        return 0
     except (ValueError, OSError, RuntimeError) as error:
         print(f'{PROGRAM}: error: {error}', file=sys.stderr)
         return 2

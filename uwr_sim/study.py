@@ -97,7 +97,8 @@ def run_study(out: str, duration: float = 20.0, plots: bool = True,
                                      [m['control_total_variation'] for m in sweep[bound]])
                   for bound in sweep}
         files.append(plot_sweep(S_LIM_SWEEP, series, os.path.join(out, 'slim_sweep.png')))
-    robustness = _robustness(out, monte_carlo_runs, nmpc_runs, sweep_runs, plots)
+    robustness = _robustness(out, monte_carlo_runs, nmpc_runs, sweep_runs, plots,
+                             round(duration / 0.01))
     files += robustness.pop('files')
     results = {'duration_s': duration, 'control_period_s': 0.01, 'h_s': 1.0,
                'cases': rows, 's_lim_sweep': sweep, **robustness,
@@ -113,13 +114,14 @@ MC_CONTROLLERS = ('rnpc', 'rnpc_ct', 'smc', 'npc', 'pi')
 SWEEP_GRID = {'h': [0.1, 0.2, 0.5, 1.0, 2.0], 's_lim': [1e-6, 1e-5, 1e-4, 1e-3]}
 
 
-def _robustness(out: str, runs: int, nmpc_runs: int, sweep_runs: int, plots: bool) -> dict:
+def _robustness(out: str, runs: int, nmpc_runs: int, sweep_runs: int, plots: bool,
+                steps: int) -> dict:
     from uwr_sim import montecarlo
     uncertainty = montecarlo.UncertaintyModel(time_varying=1)
-    report = montecarlo.monte_carlo(MC_CONTROLLERS, runs, 0, uncertainty)
-    nmpc = montecarlo.monte_carlo(('rnpc', 'nmpc'), nmpc_runs, 0, uncertainty) \
-        if nmpc_runs else None
-    rows = montecarlo.sweep(SWEEP_GRID, 'rnpc', sweep_runs, 0, uncertainty)
+    report = montecarlo.monte_carlo(MC_CONTROLLERS, runs, 0, uncertainty, steps=steps)
+    nmpc = montecarlo.monte_carlo(('rnpc', 'nmpc'), nmpc_runs, 0, uncertainty,
+                                  steps=steps) if nmpc_runs else None
+    rows = montecarlo.sweep(SWEEP_GRID, 'rnpc', sweep_runs, 0, uncertainty, steps=steps)
     files = (montecarlo.write_sweep(rows, SWEEP_GRID, out, f'RNPC: median RMS over '
                                     f'{sweep_runs} drawn time-varying plants')
              if plots else [])

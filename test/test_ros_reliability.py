@@ -1,0 +1,232 @@
+"""Faults over real DDS: time going back, a lost trajectory, nodes killed and restarted,
+signals at random moments. (Part of the reliability suite of issue 6.)"""
+
+import os
+import random
+import signal
+import subprocess
+import time
+
+from conftest import console_script
+import pytest
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from ros_helpers import LoopProbe, RosContext, SpinningExecutor, next_domain_id
+from rosgraph_msgs.msg import Clock
+from test_ros_safety import Injector
+
+from uwr_bag.reader import BagReader
+from uwr_control.controller_node import ControllerNode
+from uwr_control.trajectory import CosinePath
+from uwr_msgs_json import contract
+from uwr_msgs_json.codec import encode_clock, encode_reference, encode_state
+from uwr_msgs_json.ros_support import qos_profile
+
+pytestmark = [pytest.mark.ros, pytest.mark.reliability]
+PERIOD_NS = 10_000_000
+
+
+@pytest.fixture
+def ros():
+    """An rclpy context on a domain of its own."""
+    context = RosContext()
+    yield context
+    context.close()
+
+
+class ClockInjector(Injector):
+    """The Injector, plus /clock."""
+
+    def __init__(self, context) -> None:
+        """Add a /clock publisher."""
+        super().__init__(context)
+        self.clock = self.create_publisher(Clock, contract.CLOCK.name,
+                                           qos_profile(contract.CLOCK))
+
+    def step(self, stamp_ns: int, path: CosinePath, reference: bool = True) -> None:
+        """Publish one lockstep step: clock, reference, state."""
+        self.clock.publish(encode_clock(stamp_ns))
+        if reference:
+            self.reference.publish(encode_reference(stamp_ns, [0], [path.sample(
+                stamp_ns * 1e-9)]))
+        self.state.publish(encode_state(stamp_ns, 0.0, 0.0))
+
+
+def _loop(ros, **parameters):
+    control = ControllerNode(context=ros.context, parameter_overrides=[
+        Parameter('use_sim_time', value=True),
+        *(Parameter(name, value=value) for name, value in parameters.items())])
+    injector = ClockInjector(ros.context)
+    probe = LoopProbe(ros.context)
+    executor = SingleThreadedExecutor(context=ros.context)
+    for node in (control, injector, probe):
+        executor.add_node(node)
+    spinner = SpinningExecutor(executor)
+    assert spinner.wait_for(lambda: injector.state.get_subscription_count() >= 2
+                            and injector.clock.get_subscription_count() >= 1
+                            and injector.reference.get_subscription_count() >= 1
+                            and control.count_publishers(contract.COMMAND.name) >= 1
+                            and probe._commands.get_publisher_count() >= 1, 10.0)
+    return control, injector, probe, spinner, (control, injector, probe)
+
+
+def _stop(spinner, nodes) -> None:
+    spinner.stop()
+    for node in nodes:
+        node.destroy_node()
+
+
+def test_time_going_back_resets_the_controller_without_a_burst(ros):
+    control, injector, probe, spinner, nodes = _loop(ros)
+    path = CosinePath()
+    try:
+        for k in range(1, 51):  # 0.5 s of sim time
+            injector.step(k * PERIOD_NS, path)
+            assert spinner.wait_for(lambda k=k: k * PERIOD_NS in probe.commands, 5.0)
+        answered_before = control.counts['commands']
+        for k in range(1, 21):  # the sim restarts: time is back near 0
+            injector.step(k * PERIOD_NS + 1, path)
+            assert spinner.wait_for(lambda k=k: k * PERIOD_NS + 1 in probe.commands, 5.0)
+        time.sleep(0.2)
+    finally:
+        _stop(spinner, nodes)
+    assert control.counts['clock_jumps_back'] == 1
+    assert control.counts['out_of_order_states'] == 0  # none refused after the reset
+    assert control.counts['commands'] - answered_before == 20  # one per state: no burst
+
+
+def test_a_lost_trajectory_gives_zero_commands_then_control_resumes(ros):
+    control, injector, probe, spinner, nodes = _loop(ros, state_timeout=0.2)
+    path = CosinePath()
+    k = 0
+    try:
+        def run(seconds: float, reference: bool) -> None:
+            nonlocal k
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                k += 1
+                injector.step(k * PERIOD_NS, path, reference)
+                time.sleep(0.01)
+        run(0.5, True)
+        assert not control.tripped
+        lost_at = time.monotonic()
+        run(0.6, False)  # states keep coming, references do not
+        assert control.tripped and 'no reference' in control.trip_reason
+        zeros = [t for t, _ in probe.watchdog_commands if t > lost_at]
+        assert zeros and zeros[0] - lost_at <= 0.2 + 0.1
+        back_from = k
+        run(0.5, True)
+        assert not control.tripped
+        assert any(stamp > back_from * PERIOD_NS for stamp in probe.commands)
+    finally:
+        _stop(spinner, nodes)
+
+
+def _env(domain_id: int) -> dict:
+    return {**os.environ, 'ROS_DOMAIN_ID': str(domain_id),
+            'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
+
+
+class Commands(Node):
+    """Commands as they arrive (wall time, watchdog or not)."""
+
+    def __init__(self, context) -> None:
+        """Subscribe to the command."""
+        super().__init__('reliability_probe', context=context)
+        self.received = []
+        from sensor_msgs.msg import JointState
+        self.create_subscription(
+            JointState, contract.COMMAND.name, lambda m: self.received.append(
+                (time.monotonic(), m.header.frame_id == contract.WATCHDOG_FRAME_ID)),
+            qos_profile(contract.COMMAND, 'consumer'))
+
+    def answers_since(self, since: float) -> int:
+        """Commands answering a state since since."""
+        return sum(1 for t, zero in self.received if t > since and not zero)
+
+    def zeros_since(self, since: float) -> int:
+        """Watchdog zero commands since since."""
+        return sum(1 for t, zero in self.received if t > since and zero)
+
+
+NODE_ARGUMENTS = {
+    'uwr_sim_node': ['-p', 'mode:=realtime'],
+    'uwr_trajectory_node': [],
+    'uwr_controller_node': ['-p', 'state_timeout:=0.2'],
+}
+
+
+def test_each_node_killed_and_restarted_the_loop_resumes(ros, tmp_path):
+    env = _env(ros.domain_id)
+    bags = iter(range(100))
+
+    def start(name):
+        arguments = list(NODE_ARGUMENTS.get(name, []))
+        if name == 'uwr_recorder':
+            arguments += ['-p', f'output:={tmp_path / f"bag{next(bags)}"}']
+        log = open(tmp_path / f'{name}.log', 'a')
+        return subprocess.Popen([console_script(name), '--ros-args', *arguments], env=env,
+                                stdout=log, stderr=subprocess.STDOUT)
+
+    names = ['uwr_recorder', 'uwr_sim_node', 'uwr_trajectory_node', 'uwr_controller_node']
+    processes = {name: start(name) for name in names}
+    probe = Commands(ros.context)
+    executor = SingleThreadedExecutor(context=ros.context)
+    executor.add_node(probe)
+    spinner = SpinningExecutor(executor)
+    safe_after = {}
+    try:
+        assert spinner.wait_for(lambda: probe.answers_since(0) > 100, 30), 'no loop'
+        for victim in names:
+            processes[victim].send_signal(signal.SIGKILL)
+            killed = time.monotonic()
+            processes[victim].wait(timeout=10)
+            others = [n for n in names if n != victim]
+            if victim in ('uwr_sim_node', 'uwr_trajectory_node'):
+                # the controller goes to zero within its watchdog time
+                assert spinner.wait_for(lambda k=killed: probe.zeros_since(k) > 0, 5), victim
+                first = next(t for t, zero in probe.received if t > killed and zero)
+                safe_after[victim] = first - killed
+                assert safe_after[victim] <= 0.2 + 0.15, (victim, safe_after[victim])
+            assert all(processes[n].poll() is None for n in others), victim
+            processes[victim] = start(victim)
+            back = time.monotonic()
+            assert spinner.wait_for(lambda b=back: probe.answers_since(b) > 50, 30), victim
+    finally:
+        spinner.stop()
+        probe.destroy_node()
+        for process in processes.values():
+            if process.poll() is None:
+                process.send_signal(signal.SIGINT)
+        codes = {name: process.wait(timeout=20) for name, process in processes.items()}
+    assert codes == {name: 0 for name in names}
+    recordings = sorted(tmp_path.glob('bag*'))
+    assert len(recordings) == 2  # the killed recorder's bag and the restarted one's
+    killed_bag = BagReader(str(recordings[0]))
+    assert sum(1 for _ in killed_bag.messages()) > 0 and not killed_bag.complete
+    assert BagReader(str(recordings[1])).scan().problems == []
+    for name in names:
+        assert 'Traceback' not in (tmp_path / f'{name}.log').read_text(), name
+
+
+@pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM])
+def test_signals_at_random_moments_stop_the_launcher_cleanly(tmp_path, signum):
+    rng = random.Random(signum)
+    for attempt in range(3):
+        out = tmp_path / f'run{attempt}'
+        process = subprocess.Popen(
+            [console_script('uwr_closed_loop'), '--out', str(out), '--quiet', '--duration',
+             '60', '--domain-id', str(next_domain_id())], env=_env(0),
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        time.sleep(rng.uniform(0.5, 6.0))
+        process.send_signal(signum)
+        stdout, stderr = process.communicate(timeout=60)
+        assert process.returncode == 0, stderr
+        assert 'Traceback' not in stderr and 'interrupted' in stderr
+        for log in (out / 'logs').iterdir():
+            assert 'Traceback' not in log.read_text(), log
+        bags = list(out.glob('bag-*'))
+        if bags:  # the recorder had started: its bag is closed
+            assert (bags[0] / 'metadata.yaml').exists()
+            assert BagReader(str(bags[0])).scan().problems == []
