@@ -78,10 +78,19 @@ class BagReader:
                                      'bag; `uwr_bag reindex` rebuilds it)')
         else:
             self.files = [path]
-        for name in self.files:
+        for name in list(self.files):
             with open(name, 'rb') as stream:
-                if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
-                    raise BagError(f'{name}: not an MCAP file (bad magic)')
+                magic = stream.read(len(MCAP_MAGIC))
+            if magic == MCAP_MAGIC:
+                continue
+            if self.metadata is None and MCAP_MAGIC.startswith(magic):
+                self.files.remove(name)  # a crash before the header reached the disk
+                self._open_problems.append(f'{os.path.basename(name)}: empty (the recorder '
+                                           'died before writing it)')
+                continue
+            raise BagError(f'{name}: not an MCAP file (bad magic)')
+        if not self.files:
+            raise BagError(f'{path}: holds no readable .mcap file')
         self.topics: Dict[str, TopicInfo] = {}
         self.file_summaries: List[FileInfo] = []
         self.complete = True

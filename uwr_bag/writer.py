@@ -69,6 +69,7 @@ class _File:
         self.writer = Writer(self.stream, chunk_size=options.chunk_size,
                              compression=COMPRESSIONS[options.compression])
         self.writer.start(profile='ros2', library=LIBRARY)
+        self.stream.flush()  # the header is on disk at once: even a bag killed early is MCAP
         self.channels: Dict[str, int] = {}
         self.count = 0
         self.start_ns: Optional[int] = None

@@ -176,7 +176,7 @@ class Monitor(SerializedNode):
 def _wait_for(predicate, timeout: float) -> bool:
     deadline = time.monotonic() + timeout
     while not predicate():
-        if time.monotonic() > deadline:
+        if time.monotonic() > deadline or STOP.is_set():
             return False
         time.sleep(0.01)
     return True
@@ -395,6 +395,8 @@ def run(args: argparse.Namespace) -> dict:
         deadline = time.monotonic() + args.timeout
         shown = -1
         while True:
+            if STOP.is_set():
+                raise KeyboardInterrupt
             done = monitor.count_answered(origin_ns, end_ns)
             if not args.quiet and done * 10 // steps > shown:
                 shown = done * 10 // steps
@@ -464,14 +466,17 @@ def _analyze_bag(bag: str, plot: str) -> dict:
         return {'bag': bag, 'bag_error': str(error)}
 
 
-def _interrupt(signum, frame) -> None:
-    raise KeyboardInterrupt
+#: Set by SIGINT and SIGTERM; the run loop checks it (a KeyboardInterrupt raised inside an
+#: rclpy call would surface as an unrelated pybind11 error).
+STOP = threading.Event()
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of uwr_closed_loop (launch_scripts/closed_loop)."""
     args = build_parser().parse_args(argv)
-    signal.signal(signal.SIGTERM, _interrupt)
+    STOP.clear()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: STOP.set())
     try:
         result = run(args)
     except KeyboardInterrupt:  # SIGINT or SIGTERM: the nodes were stopped, the bag closed
