@@ -13,7 +13,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from ros_helpers import RosContext, next_domain_id
 
-from uwr_bag.analysis import load_loop, loop_metrics
+from uwr_bag.analysis import load_loop, loop_metrics, published_and_recorded
 from uwr_bag.decode import decode_columns
 from uwr_bag.msgdefs import typestore
 from uwr_bag.reader import BagReader
@@ -25,6 +25,7 @@ from uwr_sim.closed_loop import ExperimentConfig, run_experiment
 pytestmark = pytest.mark.ros
 
 RUNS = {'100Hz': (0.01, 10.0), '1kHz': (0.001, 2.0)}
+NODES = ('uwr_sim_node', 'uwr_trajectory_node', 'uwr_controller_node')
 
 
 def _env(domain_id: int) -> dict:
@@ -57,25 +58,11 @@ def _messages(bag):
 
 def test_every_published_message_is_in_the_bag(recorded_run):
     bag, run, _, _ = recorded_run
+    counts = published_and_recorded(bag, NODES)
+    assert {topic for topic in counts} >= set(contract.TOPICS)
+    for topic, (published, recorded) in counts.items():
+        assert recorded == published > 0, topic
     by_topic = _messages(bag)
-    store = typestore()
-    published, reports = {}, {}
-    for message in by_topic[contract.DIAGNOSTICS.name]:
-        for status in store.deserialize_cdr(message.data, message.type).status:
-            reports[status.hardware_id] = reports.get(status.hardware_id, 0) + 1
-            values = {pair.key: pair.value for pair in status.values}
-            counts = {key[len('published '):]: int(value) for key, value in values.items()
-                      if key.startswith('published ')}
-            published[status.hardware_id] = counts  # the last report, sent at shutdown
-    nodes = ('uwr_sim_node', 'uwr_trajectory_node', 'uwr_controller_node')
-    assert set(nodes) <= set(published)
-    expected = {}
-    for node in nodes:
-        for topic, count in published[node].items():
-            expected[topic] = expected.get(topic, 0) + count
-        assert published[node].get(contract.DIAGNOSTICS.name, 0) + 1 == reports[node], node
-    expected.pop(contract.DIAGNOSTICS.name)
-    assert {topic: len(by_topic[topic]) for topic in expected} == expected
     assert run['bag_messages'] == {topic: len(items) for topic, items in by_topic.items()}
 
 

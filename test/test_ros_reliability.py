@@ -1,13 +1,15 @@
 """Faults over real DDS: time going back, a lost trajectory, nodes killed and restarted,
 signals at random moments. (Part of the reliability suite of issue 6.)"""
 
+import json
 import os
 import random
 import signal
 import subprocess
+import sys
 import time
 
-from conftest import console_script
+from conftest import REPO, console_script
 import pytest
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -200,6 +202,7 @@ def test_each_node_killed_and_restarted_the_loop_resumes(ros, tmp_path):
             if process.poll() is None:
                 process.send_signal(signal.SIGINT)
         codes = {name: process.wait(timeout=20) for name, process in processes.items()}
+    print(f'time to a safe command after a kill: {safe_after}')
     assert codes == {name: 0 for name in names}
     recordings = sorted(tmp_path.glob('bag*'))
     assert len(recordings) == 2  # the killed recorder's bag and the restarted one's
@@ -230,3 +233,13 @@ def test_signals_at_random_moments_stop_the_launcher_cleanly(tmp_path, signum):
         if bags:  # the recorder had started: its bag is closed
             assert (bags[0] / 'metadata.yaml').exists()
             assert BagReader(str(bags[0])).scan().problems == []
+
+
+def test_soak_short_version_loses_nothing_and_equals_offline():
+    done = subprocess.run([sys.executable, os.path.join(REPO, 'benchmarks', 'soak.py'),
+                           '--duration', '20', '--sample', '0.5', '--json', '--domain-id',
+                           str(next_domain_id())], capture_output=True, text=True, timeout=600)
+    figures = json.loads(done.stdout)
+    assert figures['metrics_equal_offline'] and figures['steps'] == 2000
+    assert sum(figures['lost'].values()) == 0 and sum(figures['messages'].values()) > 12_000
+    assert all(row['samples'] > 5 for row in figures['rss_mb'].values())  # memory was sampled

@@ -9,7 +9,7 @@ the one the controller status says it used).
 
 from dataclasses import dataclass, field
 import json
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
@@ -21,7 +21,7 @@ from uwr_msgs_json import contract
 from uwr_sim.closed_loop import TRACE_COLUMNS
 
 __all__ = ['LoopRecord', 'load_loop', 'loop_metrics', 'write_csv', 'plot_loop',
-           'ANALYSIS_FIELDS']
+           'ANALYSIS_FIELDS', 'published_and_recorded']
 
 #: Fields decoded per topic (header stamps always).
 ANALYSIS_FIELDS = {
@@ -245,3 +245,41 @@ def summary(record: LoopRecord, metrics: dict) -> str:
                        'messages': record.counts, 'complete': record.complete,
                        'problems': record.problems, 'unanswered_states': record.unanswered},
                       sort_keys=True)
+
+
+def published_and_recorded(path: str, nodes: Sequence[str]) -> Dict[str, tuple]:
+    """Per topic, (messages the nodes say they published, messages in the bag).
+
+    Each node's last /diagnostics report (sent at its shutdown) carries `published <topic>`;
+    /diagnostics itself counts each node's reports in the bag against its count plus the
+    report carrying it.
+    """
+    from uwr_bag.msgdefs import typestore
+    store = typestore()
+    recorded: Dict[str, int] = {}
+    published: Dict[str, Dict[str, int]] = {}
+    reports: Dict[str, int] = {}
+    for message in BagReader(path).messages():
+        recorded[message.topic] = recorded.get(message.topic, 0) + 1
+        if message.topic != contract.DIAGNOSTICS.name:
+            continue
+        for status in store.deserialize_cdr(message.data, message.type).status:
+            if status.hardware_id not in nodes:
+                continue
+            reports[status.hardware_id] = reports.get(status.hardware_id, 0) + 1
+            published[status.hardware_id] = {
+                pair.key[len('published '):]: int(pair.value) for pair in status.values
+                if pair.key.startswith('published ')}
+    missing = sorted(set(nodes) - set(published))
+    if missing:
+        raise BagError(f'{path}: no report from {", ".join(missing)}')
+    totals: Dict[str, int] = {}
+    for node in nodes:
+        for topic, count in published[node].items():
+            totals[topic] = totals.get(topic, 0) + count
+    diagnostics = sum(published[node].get(contract.DIAGNOSTICS.name, 0) + 1 for node in nodes)
+    ours = sum(reports.values())
+    result = {topic: (count, recorded.get(topic, 0)) for topic, count in totals.items()
+              if topic != contract.DIAGNOSTICS.name}
+    result[contract.DIAGNOSTICS.name] = (diagnostics, ours)
+    return result

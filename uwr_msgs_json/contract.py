@@ -61,7 +61,8 @@ CONTROLLER_STATUS = TopicSpec(
     '/uwr/controller/status', 'std_msgs/msg/String', QosSpec(depth=1000, transient_local=True),
     'JSON document uwr.controller_status (see uwr_msgs_json.status)')
 DIAGNOSTICS = TopicSpec(
-    '/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', QosSpec(depth=10),
+    '/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray',
+    QosSpec(depth=10, transient_local=True),
     'one DiagnosticStatus per node, about once a second')
 CLOCK = TopicSpec(
     '/clock', 'rosgraph_msgs/msg/Clock', QosSpec(depth=1000, transient_local=True),

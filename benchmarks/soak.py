@@ -1,0 +1,138 @@
+"""Soak: a long lockstep run with recording; memory of every node, loss, metrics.
+
+Runs uwr_closed_loop (sim, trajectory, controller and recorder processes) for --duration s
+of simulated time (3600 s = 360 000 steps at 100 Hz for the full soak), samples the RSS of
+every node every --sample s, then checks: RSS growth after warm-up (the first fifth of the
+samples) below 5 % for every node; every message the nodes published is in the bag; the
+metrics equal the offline run. Prints the figures (or JSON); exit code 1 if one fails.
+Usage: python benchmarks/soak.py [--duration S] [--json] [--domain-id N]
+"""
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from typing import Dict, List
+
+NODES = ('uwr_sim_node', 'uwr_trajectory_node', 'uwr_controller_node', 'uwr_recorder')
+GROWTH_LIMIT = 0.05
+
+
+def _children(pid: int) -> Dict[str, int]:
+    """name -> pid of the launcher's node processes."""
+    found = {}
+    for entry in os.listdir('/proc'):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f'/proc/{entry}/stat') as stream:
+                parent = int(stream.read().rsplit(')', 1)[1].split()[1])
+            with open(f'/proc/{entry}/cmdline', 'rb') as stream:
+                command = stream.read().split(b'\0')
+        except OSError:
+            continue
+        if parent != pid:
+            continue
+        for name in NODES:
+            if any(part.endswith(name.encode()) for part in command[:2]):
+                found[name] = int(entry)
+    return found
+
+
+def _rss_bytes(pid: int) -> int:
+    with open(f'/proc/{pid}/status') as stream:
+        for line in stream:
+            if line.startswith('VmRSS:'):
+                return int(line.split()[1]) * 1024
+    return 0
+
+
+def growth(samples: List[int]) -> float:
+    """Relative RSS growth after warm-up: mean of the last tenth over the first tenth."""
+    kept = samples[len(samples) // 5:]
+    if len(kept) < 10:
+        return 0.0
+    tenth = max(1, len(kept) // 10)
+    first = sum(kept[:tenth]) / tenth
+    last = sum(kept[-tenth:]) / tenth
+    return last / first - 1.0
+
+
+def soak(duration: float, domain_id: int, sample_s: float) -> dict:
+    """Run and measure."""
+    from uwr_bag.analysis import published_and_recorded
+    from uwr_sim.closed_loop import ExperimentConfig, run_experiment
+    out = tempfile.mkdtemp(prefix='uwr_soak_')
+    launcher = os.path.join(os.path.dirname(sys.executable), 'uwr_closed_loop')
+    started = time.monotonic()
+    process = subprocess.Popen([launcher, '--duration', str(duration), '--out', out,
+                                '--quiet', '--domain-id', str(domain_id),
+                                '--timeout', str(max(600.0, duration * 2))],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    rss: Dict[str, List[int]] = {name: [] for name in NODES}
+    while process.poll() is None:
+        for name, pid in _children(process.pid).items():
+            try:
+                rss[name].append(_rss_bytes(pid))
+            except OSError:
+                pass
+        time.sleep(sample_s)
+    stdout, stderr = process.communicate()
+    wall = time.monotonic() - started
+    if process.returncode != 0:
+        raise RuntimeError(f'uwr_closed_loop exited {process.returncode}: {stderr[-800:]}')
+    with open(os.path.join(out, 'run.json')) as stream:
+        run = json.load(stream)
+    counts = published_and_recorded(run['bag'], NODES[:3])
+    lost = {topic: published - recorded for topic, (published, recorded) in counts.items()}
+    offline = run_experiment(ExperimentConfig(duration=duration)).metrics
+    equal = all(abs(run['metrics'][key] - value) <= 1e-9 * max(1.0, abs(value))
+                for key, value in offline.items())
+    growths = {name: growth(samples) for name, samples in rss.items()}
+    figures = {
+        'machine': f'{platform.machine()}, {os.cpu_count()} cores, Python '
+                   f'{platform.python_version()}',
+        'duration_s': duration, 'steps': run['metrics']['steps'], 'wall_s': wall,
+        'rss_mb': {name: {'first': samples[len(samples) // 5] / 2**20 if samples else None,
+                          'last': samples[-1] / 2**20 if samples else None,
+                          'samples': len(samples)} for name, samples in rss.items()},
+        'rss_growth': growths, 'lost': lost, 'messages': {t: c[1] for t, c in counts.items()},
+        'metrics': run['metrics'], 'metrics_equal_offline': equal,
+        'bag': run['bag'],
+    }
+    figures['passed'] = (equal and not any(lost.values())
+                         and all(value < GROWTH_LIMIT for value in growths.values()))
+    return figures
+
+
+def main() -> int:
+    """Run the soak and print its figures."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--duration', type=float, default=3600.0,
+                        help='simulated time [s] (3600: the full soak)')
+    parser.add_argument('--sample', type=float, default=2.0, help='RSS sampling period [s]')
+    parser.add_argument('--json', action='store_true', help='print JSON')
+    parser.add_argument('--domain-id', type=int, default=90)
+    args = parser.parse_args()
+    figures = soak(args.duration, args.domain_id, args.sample)
+    if args.json:
+        print(json.dumps(figures, indent=2, sort_keys=True))
+    else:
+        print(f'{figures["steps"]} lockstep steps ({figures["duration_s"]:.0f} s simulated) in '
+              f'{figures["wall_s"]:.0f} s; metrics equal offline: '
+              f'{figures["metrics_equal_offline"]}; lost: {sum(figures["lost"].values())} of '
+              f'{sum(figures["messages"].values())} messages')
+        for name, growth_value in figures['rss_growth'].items():
+            row = figures['rss_mb'][name]
+            print(f'  {name}: RSS {row["first"]:.1f} -> {row["last"]:.1f} MB after warm-up, '
+                  f'growth {growth_value:+.1%} ({row["samples"]} samples)')
+        print('passed' if figures['passed'] else 'FAILED')
+    return 0 if figures['passed'] else 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())
