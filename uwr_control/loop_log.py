@@ -16,14 +16,20 @@ __all__ = ['LoopLog']
 class LoopLog:
     """States, commands and saturation flags keyed by stamp [ns]; the first of each wins."""
 
-    def __init__(self, path: CosinePath, origin_ns: int = 0) -> None:
-        """Errors are measured against path, whose time 0 is origin_ns of ROS time."""
+    def __init__(self, path: CosinePath, origin_ns: int = 0,
+                 end_ns: Optional[int] = None) -> None:
+        """Errors are measured against path, whose time 0 is origin_ns of ROS time.
+
+        answered_count counts the answered stamps in [origin_ns, end_ns) as they come.
+        """
         self.path = path
         self.origin_ns = origin_ns
+        self.end_ns = end_ns
         self.states: Dict[int, StateSample] = {}
         self.commands: Dict[int, CommandSample] = {}
         self.saturated: Dict[int, bool] = {}
         self.duplicates = 0
+        self.answered_count = 0
 
     def add_state(self, sample: StateSample) -> None:
         """Record a state sample."""
@@ -31,6 +37,8 @@ class LoopLog:
             self.duplicates += 1
             return
         self.states[sample.stamp_ns] = sample
+        if sample.stamp_ns in self.commands:
+            self._count(sample.stamp_ns)
 
     def add_command(self, sample: CommandSample) -> None:
         """Record a command (watchdog zero commands should not be given here)."""
@@ -38,6 +46,12 @@ class LoopLog:
             self.duplicates += 1
             return
         self.commands[sample.stamp_ns] = sample
+        if sample.stamp_ns in self.states:
+            self._count(sample.stamp_ns)
+
+    def _count(self, stamp_ns: int) -> None:
+        if stamp_ns >= self.origin_ns and (self.end_ns is None or stamp_ns < self.end_ns):
+            self.answered_count += 1
 
     def add_saturated(self, stamp_ns: int, saturated: bool) -> None:
         """Record the controller's saturation flag for the sample at stamp_ns."""

@@ -167,10 +167,10 @@ class Monitor(SerializedNode):
         self.drain()
         return '(done)' in self.diagnostics.get(self.plant_diagnostic, {}).get('message', '')
 
-    def count_answered(self, start_ns: int = 0, end_ns: Optional[int] = None) -> int:
-        """Drain, then count the samples answered so far in the window."""
+    def count_answered(self) -> int:
+        """Drain, then count the samples answered so far (kept up as they come: O(1))."""
         self.drain()
-        return len(self.log.answered(start_ns, end_ns))
+        return self.log.answered_count
 
 
 def _wait_for(predicate, timeout: float) -> bool:
@@ -377,7 +377,7 @@ def run(args: argparse.Namespace) -> dict:
     context = Context()
     rclpy.init(context=context, domain_id=args.domain_id,
                signal_handler_options=SignalHandlerOptions.NO)
-    log = LoopLog(path, origin_ns)
+    log = LoopLog(path, origin_ns, end_ns)
     monitor = Monitor(log, context, wait_for_recorder=record and lockstep,
                       plant_diagnostic=DONE_DIAGNOSTIC[args.plant])
     executor = SingleThreadedExecutor(context=context)
@@ -397,7 +397,7 @@ def run(args: argparse.Namespace) -> dict:
         while True:
             if STOP.is_set():
                 raise KeyboardInterrupt
-            done = monitor.count_answered(origin_ns, end_ns)
+            done = monitor.count_answered()
             if not args.quiet and done * 10 // steps > shown:
                 shown = done * 10 // steps
                 print(f'{PROGRAM}: {args.mode} {args.controller}: {done}/{steps} steps',
