@@ -190,7 +190,8 @@ def test_each_node_killed_and_restarted_the_loop_resumes(ros, tmp_path):
                 assert spinner.wait_for(lambda k=killed: probe.zeros_since(k) > 0, 5), victim
                 first = next(t for t, zero in probe.received if t > killed and zero)
                 safe_after[victim] = first - killed
-                assert safe_after[victim] <= 0.2 + 0.15, (victim, safe_after[victim])
+                # state_timeout 0.2 s (+ 0.1 s of preview points when the trajectory dies)
+                assert safe_after[victim] <= 0.2 + 0.1 + 0.15, (victim, safe_after[victim])
             assert all(processes[n].poll() is None for n in others), victim
             processes[victim] = start(victim)
             back = time.monotonic()
