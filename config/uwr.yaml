@@ -23,6 +23,7 @@ uwr_sim_node:
     min_state_subscribers: 1  # lockstep: matched /uwr/state subscribers needed to start
     min_clock_subscribers: 0  # lockstep: matched /clock subscribers needed to start
     step_timeout: 1.0         # s of wall time before an unanswered step is published again
+    command_timeout: 0.25     # s: realtime, no command for this long gives thrust command 0
     time_origin: -1.0         # realtime: ROS time [s] where eq. (29)'s time is 0; < 0: first tick
 
 uwr_trajectory_node:

@@ -192,6 +192,10 @@ def test_each_node_killed_and_restarted_the_loop_resumes(ros, tmp_path):
                 safe_after[victim] = first - killed
                 # state_timeout 0.2 s (+ 0.1 s of preview points when the trajectory dies)
                 assert safe_after[victim] <= 0.2 + 0.1 + 0.15, (victim, safe_after[victim])
+            if victim == 'uwr_controller_node':  # the sim's own fail-safe zeroes the thrust
+                sim_log = tmp_path / 'uwr_sim_node.log'
+                assert spinner.wait_for(
+                    lambda path=sim_log: 'thrust command 0' in path.read_text(), 5)
             assert all(processes[n].poll() is None for n in others), victim
             processes[victim] = start(victim)
             back = time.monotonic()

@@ -91,6 +91,9 @@ class SimNode(SerializedNode):
         super().__init__('uwr_sim_node', **kwargs)
         declare_settings(self, PlantConfig, read_only=True)
         self.mode, self.period_ns, self.total_steps = declare_loop_parameters(self)
+        declare_parameter(self, 'command_timeout', 0.25,
+                          'realtime: no command for this long [s] of wall time: thrust '
+                          'command 0 (the plant-side fail-safe, as on the robot)', 1e-3, 60.0)
         declare_parameter(self, 'time_origin', -1.0,
                           'realtime: ROS time [s] where the scenario time of eq. (29) is 0; '
                           '< 0: the first tick', -1.0, 1e10, read_only=True)
@@ -107,6 +110,7 @@ class SimNode(SerializedNode):
         self.finished = False
         self.counts = collections.Counter()
         self._command = 0.0
+        self._last_command_wall: Optional[float] = None
         self._awaiting_ns: Optional[int] = None
         self.latency = LatencyTracker()
         self._last_publish_wall = 0.0
@@ -177,6 +181,7 @@ class SimNode(SerializedNode):
         command, watchdog = accepted
         if self.mode == 'realtime':
             self._command = command.omega_ref
+            self._last_command_wall = time.monotonic()
             if not watchdog:
                 self._answered_since_tick = True
                 self._loop_closed = True
@@ -209,6 +214,12 @@ class SimNode(SerializedNode):
         else:
             if self._loop_closed and not self._answered_since_tick:
                 self.counts['missed_commands'] += 1  # counted once the loop has closed
+            if (self._command != 0.0 and self._last_command_wall is not None
+                    and time.monotonic() - self._last_command_wall
+                    > self.get_parameter('command_timeout').value):
+                self._command = 0.0
+                self.counts['command_timeouts'] += 1
+                self.get_logger().error('no command for command_timeout: thrust command 0')
             if now_ns > self._last_tick_ns:
                 self.plant.advance(self._command, (now_ns - self._last_tick_ns) * 1e-9)
         self._last_tick_ns = now_ns
