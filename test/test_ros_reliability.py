@@ -248,3 +248,68 @@ def test_soak_short_version_loses_nothing_and_equals_offline():
     assert figures['metrics_equal_offline'] and figures['steps'] == 2000
     assert sum(figures['lost'].values()) == 0 and sum(figures['messages'].values()) > 12_000
     assert all(row['samples'] > 5 for row in figures['rss_mb'].values())  # memory was sampled
+
+
+def _file_size_limit(limit: int):
+    def apply() -> None:
+        import resource
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # writes fail with EFBIG instead
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+    return apply
+
+
+def test_a_full_disk_is_reported_and_what_was_written_stays_readable(ros, tmp_path):
+    bag = tmp_path / 'full'
+    recorder = subprocess.Popen(
+        [console_script('uwr_recorder'), '--ros-args', '-p', f'output:={bag}', '-p',
+         'chunk_duration:=0.1', '-p', 'compression:=none'], env=_env(ros.domain_id),
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        preexec_fn=_file_size_limit(200_000))
+    node = Node('filler', context=ros.context)
+    reports = []
+    node.create_subscription(
+        __import__('diagnostic_msgs.msg', fromlist=['DiagnosticArray']).DiagnosticArray,
+        contract.DIAGNOSTICS.name, lambda m: reports.extend(
+            s for s in m.status if s.name == 'uwr_recorder: bag'),
+        qos_profile(contract.DIAGNOSTICS, 'consumer'))
+    executor = SingleThreadedExecutor(context=ros.context)
+    executor.add_node(node)
+    spinner = SpinningExecutor(executor)
+    try:
+        publisher = node.create_publisher(type(encode_state(0, 0, 0)), contract.STATE.name,
+                                          qos_profile(contract.STATE))
+        assert spinner.wait_for(lambda: publisher.get_subscription_count() >= 1, 20)
+        for index in range(3000):  # ~2 MB of states: ten times what the disk takes
+            publisher.publish(encode_state(index * 1_000_000, 0.0, 0.0))
+            time.sleep(0.0005)
+        assert spinner.wait_for(lambda: any(s.level == b'\x02' for s in reports), 10)
+    finally:
+        recorder.send_signal(signal.SIGINT)
+        output = recorder.communicate(timeout=30)[0]
+        spinner.stop()
+        node.destroy_node()
+    assert recorder.returncode == 0 and 'Traceback' not in output
+    assert 'writing' in output and 'failed' in output
+    reader = BagReader(str(bag))
+    kept = sum(1 for _ in reader.messages([contract.STATE.name]))
+    assert 0 < kept < 3000 and reader.problems  # a readable prefix, and it says what is wrong
+
+
+def test_the_bag_folder_removed_mid_run_is_reported(ros, tmp_path):
+    import shutil
+    bag = tmp_path / 'gone'
+    recorder = subprocess.Popen(
+        [console_script('uwr_recorder'), '--ros-args', '-p', f'output:={bag}'],
+        env=_env(ros.domain_id), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.monotonic() + 20
+        while not bag.exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(1.0)
+        shutil.rmtree(bag)
+        time.sleep(1.5)
+    finally:
+        recorder.send_signal(signal.SIGINT)
+        output = recorder.communicate(timeout=30)[0]
+    assert recorder.returncode == 0 and 'Traceback' not in output
+    assert f'the bag folder {bag} was removed' in output

@@ -156,6 +156,10 @@ class RecorderNode(SerializedNode):
     @serialized
     def _flush(self) -> None:
         if self.writer is not None and self.failure is None:
+            if not os.path.isdir(self.path):  # someone removed it: say so, write no more
+                self.failure = f'the bag folder {self.path} was removed'
+                self.get_logger().error(f'writing {self.path} failed: {self.failure}')
+                return
             try:
                 self.writer.flush_if_due()
             except OSError as error:
