@@ -2,6 +2,7 @@
 
 import os
 import sys
+import time
 
 import pytest
 
@@ -18,3 +19,22 @@ def repo_root() -> str:
 def console_script(name: str) -> str:
     """Path of an installed console script of the venv running the tests."""
     return os.path.join(BIN, name)
+
+
+def wait_for(predicate, timeout: float) -> bool:
+    """Poll predicate until it holds or timeout [s] passes; return whether it holds."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.005)
+    return predicate()
+
+
+@pytest.fixture
+def ros():
+    """An rclpy context on a domain of its own (rclpy is imported only by tests using it)."""
+    from ros_helpers import RosContext
+    context = RosContext()
+    yield context
+    context.close()

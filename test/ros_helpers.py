@@ -5,6 +5,7 @@ import os
 import threading
 import time
 
+from conftest import wait_for
 from nav_msgs.msg import Odometry
 import rclpy
 from rclpy.context import Context
@@ -60,12 +61,7 @@ class SpinningExecutor:
 
     def wait_for(self, predicate, timeout: float) -> bool:
         """Wait until predicate() holds or timeout [s] passes; return whether it holds."""
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if predicate():
-                return True
-            time.sleep(0.005)
-        return predicate()
+        return wait_for(predicate, timeout)
 
     def stop(self) -> None:
         """Shut the executor down and join its thread."""

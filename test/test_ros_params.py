@@ -12,7 +12,7 @@ from rcl_interfaces.srv import SetParameters
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from ros_helpers import RosContext, SpinningExecutor, next_domain_id
+from ros_helpers import SpinningExecutor, next_domain_id
 import yaml
 
 from uwr_bag.recorder_node import RecorderNode
@@ -25,14 +25,6 @@ pytestmark = pytest.mark.ros
 
 CONFIG = os.path.join(REPO, 'config', 'uwr.yaml')
 ROS_OWN = {'use_sim_time', 'start_type_description_service'}
-
-
-@pytest.fixture
-def ros():
-    """An rclpy context on a domain of its own."""
-    context = RosContext()
-    yield context
-    context.close()
 
 
 @pytest.mark.parametrize('node_type', [SimNode, TrajectoryNode, ControllerNode, RecorderNode,

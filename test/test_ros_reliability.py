@@ -14,7 +14,7 @@ import pytest
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from ros_helpers import LoopProbe, RosContext, SpinningExecutor, next_domain_id
+from ros_helpers import LoopProbe, SpinningExecutor, next_domain_id
 from rosgraph_msgs.msg import Clock
 from test_ros_safety import Injector
 
@@ -27,14 +27,6 @@ from uwr_msgs_json.ros_support import qos_profile
 
 pytestmark = [pytest.mark.ros, pytest.mark.reliability]
 PERIOD_NS = 10_000_000
-
-
-@pytest.fixture
-def ros():
-    """An rclpy context on a domain of its own."""
-    context = RosContext()
-    yield context
-    context.close()
 
 
 class ClockInjector(Injector):

@@ -15,7 +15,6 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from ros_helpers import (
     LoopProbe,
-    RosContext,
     SpinningExecutor,
     next_domain_id,
     publishers_matched,
@@ -31,14 +30,6 @@ from uwr_msgs_json.ros_support import qos_profile
 from uwr_sim.sim_node import SimNode
 
 pytestmark = pytest.mark.ros
-
-
-@pytest.fixture
-def ros():
-    """An rclpy context on a domain of its own."""
-    context = RosContext()
-    yield context
-    context.close()
 
 
 def test_watchdog_commands_zero_within_two_periods_after_the_timeout(ros):

@@ -5,6 +5,7 @@ import socket
 import threading
 import time
 
+from conftest import wait_for as _wait_for
 import pytest
 
 from uwr_msgs_json import station
@@ -47,14 +48,9 @@ def lockstep():
     running.close()
 
 
-def wait_for(predicate, timeout=5.0) -> bool:
-    """Poll predicate until it holds or timeout [s] passes."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.005)
-    return predicate()
+def wait_for(predicate, timeout: float = 5.0) -> bool:
+    """conftest.wait_for with a 5 s default."""
+    return _wait_for(predicate, timeout)
 
 
 class Client:
