@@ -93,6 +93,7 @@ class BagReader:
             raise BagError(f'{path}: holds no readable .mcap file')
         self.topics: Dict[str, TopicInfo] = {}
         self.file_summaries: List[FileInfo] = []
+        self.topic_counts: Dict[str, int] = {}  # per topic, as the first full pass found
         self.complete = True
         self._scanned = False
 
@@ -102,6 +103,7 @@ class BagReader:
         fresh = not self._scanned
         if fresh:  # (again, if an earlier pass was not read to the end)
             self._scan_problems, self.file_summaries, self.complete = [], [], True
+            self.topic_counts = {}
         for name in self.files:
             yield from self._scan(name, wanted, fresh)
         if fresh:
@@ -153,6 +155,9 @@ class BagReader:
                             raise BagError(f'{name}: message on unknown channel '
                                            f'{record.channel_id}')
                         count += 1
+                        if fresh:
+                            self.topic_counts[channel.topic] = \
+                                self.topic_counts.get(channel.topic, 0) + 1
                         start = record.log_time if start is None else min(start,
                                                                           record.log_time)
                         end = max(end, record.log_time)
@@ -209,9 +214,8 @@ class BagReader:
 
     def info(self) -> BagInfo:
         """Metadata as found by scanning the files (counts per topic included)."""
-        counts: Dict[str, int] = {}
-        for message in self.messages():
-            counts[message.topic] = counts.get(message.topic, 0) + 1
+        self.scan()
+        counts = self.topic_counts
         files = tuple(self.file_summaries)
         with_counts = [item for item in files if item.message_count]
         start = min((item.starting_time_ns for item in with_counts), default=0)

@@ -51,8 +51,9 @@ class RecorderNode(SerializedNode):
         super().__init__('uwr_recorder', **kwargs)
         declare_parameter(self, 'output', '', 'bag directory to create; empty: '
                           'uwr_bag_<UTC date-time> in the working directory', read_only=True)
-        self.declare_parameter('topics', list(contract.TOPICS), _descriptor(
-            'topics to record (default: every topic of the uwr contract)'))
+        declare_parameter(self, 'topics', list(contract.TOPICS),
+                          'topics to record (default: every topic of the uwr contract)',
+                          read_only=True)
         declare_parameter(self, 'all_topics', False, 'record every topic found in the graph',
                           read_only=True)
         declare_parameter(self, 'compression', 'zstd',
@@ -84,6 +85,7 @@ class RecorderNode(SerializedNode):
         self.dropped = 0
         self.lost_in_transport = 0
         self.failure: Optional[str] = None
+        self.closed_count = 0  # messages in the bag once it is closed
         self._recorded: Dict[str, object] = {}
         self._matched: Dict[str, int] = {}
         self._diagnostics_pub = self.publisher(DiagnosticArray, contract.DIAGNOSTICS)
@@ -186,8 +188,6 @@ class RecorderNode(SerializedNode):
         self._diagnostics_pub.publish(diagnostic_array(self, DIAGNOSTIC_NAME, level, message,
                                                        values))
 
-    closed_count = 0
-
     def close_bag(self) -> None:
         """Write what the subscriptions still hold, then close the bag (summary, metadata)."""
         with self.callback_lock:
@@ -227,11 +227,6 @@ def _drain(subscription):
                 yield taken
     except InvalidHandle:
         return
-
-
-def _descriptor(description: str):
-    from rcl_interfaces.msg import ParameterDescriptor
-    return ParameterDescriptor(description=description, read_only=True)
 
 
 def main(args=None) -> int:
