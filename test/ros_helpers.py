@@ -2,7 +2,6 @@
 
 import itertools
 import os
-import threading
 import time
 
 from conftest import wait_for
@@ -15,7 +14,7 @@ from sensor_msgs.msg import JointState
 from uwr_msgs_json import contract
 from uwr_msgs_json.codec import decode_command, decode_state
 from uwr_msgs_json.errors import ContractError
-from uwr_msgs_json.ros_support import qos_profile
+from uwr_msgs_json.ros_support import BackgroundSpinner, qos_profile
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
@@ -42,33 +41,12 @@ class RosContext:
         rclpy.try_shutdown(context=self.context)
 
 
-class SpinningExecutor:
-    """An executor spinning in a thread of its own until stop()."""
-
-    def __init__(self, executor) -> None:
-        """Start spinning executor."""
-        self.executor = executor
-        self.error = None
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        try:
-            self.executor.spin()
-        except Exception as error:  # noqa: BLE001 (reported by stop())
-            if self.executor.context.ok():
-                self.error = error
+class SpinningExecutor(BackgroundSpinner):
+    """The package's BackgroundSpinner, with the suite's wait_for."""
 
     def wait_for(self, predicate, timeout: float) -> bool:
         """Wait until predicate() holds or timeout [s] passes; return whether it holds."""
         return wait_for(predicate, timeout)
-
-    def stop(self) -> None:
-        """Shut the executor down and join its thread."""
-        self.executor.shutdown(timeout_sec=5.0)
-        self._thread.join(timeout=5.0)
-        if self.error is not None:
-            raise self.error
 
 
 def spin_until(executor, predicate, timeout: float) -> bool:

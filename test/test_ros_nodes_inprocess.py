@@ -2,6 +2,7 @@
 
 import pytest
 from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter
 from ros_helpers import LoopProbe, RosContext, spin_until
 
@@ -31,6 +32,7 @@ def build_loop(context, duration, controller='rnpc', extra_sim=(), extra_control
 @pytest.mark.parametrize('executor_type, controller, duration', [
     (SingleThreadedExecutor, 'rnpc', 3.0),
     (SingleThreadedExecutor, 'pi', 3.0),
+    (EventsExecutor, 'rnpc', 3.0),  # what run_node spins the nodes with
     # rclpy's MultiThreadedExecutor costs ~0.1 s a step here (see README): a shorter run.
     (MultiThreadedExecutor, 'rnpc', 0.5),
 ])

@@ -231,4 +231,4 @@ def _drain(subscription):
 
 def main(args=None) -> int:
     """Run uwr_recorder."""
-    return run_node(RecorderNode, args)
+    return run_node(RecorderNode, args, executor_choice='single')  # its callbacks take info

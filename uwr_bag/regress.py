@@ -137,7 +137,7 @@ def replay(path: str, parameters: Dict[str, object]) -> RegressionReport:
                 recorded[command.stamp_ns] = float(command.omega_ref)
                 answer = answer_if_due(command.stamp_ns)
             elif message.topic == contract.REFERENCE.name:
-                answer = loop.add_reference(_as_floats_window(decode_reference(decoded)))
+                _, answer = loop.add_reference(_as_floats_window(decode_reference(decoded)))
             else:
                 sample = _as_floats_state(decode_state(decoded))
                 states.setdefault(sample.stamp_ns, sample)

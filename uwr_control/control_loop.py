@@ -6,7 +6,7 @@ parameter change swaps in, and the command: the node decodes and encodes around 
 """
 
 import time
-from typing import Mapping, NamedTuple, Optional
+from typing import Mapping, NamedTuple, Optional, Tuple
 
 from uwr_control.base import Controller, ControlOutput
 from uwr_control.controllers import ControllerSettings, make_controller
@@ -80,10 +80,11 @@ class ControlLoop:
         """Answer with controller from the next sample on."""
         self._next_controller = controller
 
-    def add_reference(self, window: ReferenceWindow) -> Optional[Answer]:
-        """Keep a reference message; answer the pending sample if it was waiting for it."""
-        self.references.add(window)
-        return self.try_answer()
+    def add_reference(self, window: ReferenceWindow) -> Tuple[str, Optional[Answer]]:
+        """Keep a reference message; (what the buffer found it to be, see ReferenceBuffer.add;
+        the answer to the pending sample if it was waiting for it)."""
+        kind = self.references.add(window)
+        return kind, self.try_answer()
 
     def offer(self, sample: StateSample) -> Optional[Answer]:
         """Make sample the pending one and answer it if its reference is here."""

@@ -20,8 +20,8 @@ from uwr_control.control_loop import (
     controller_from_values,
 )
 from uwr_control.controllers import ControllerSettings
-from uwr_msgs_json import contract
-from uwr_msgs_json.codec import decode_reference, decode_state, encode_command
+from uwr_control.reference_buffer import NEW
+from uwr_msgs_json import cdr, contract
 from uwr_msgs_json.errors import ContractError
 from uwr_msgs_json.ros_support import (
     SerializedNode,
@@ -66,7 +66,7 @@ class ControllerNode(SerializedNode):
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.counts = collections.Counter()
-        self._last_command: Optional[JointState] = None
+        self._last_command: Optional[bytes] = None  # CDR, sent again for a resent state
         self._last_state_wall: Optional[float] = None
         self._last_answer_wall: Optional[float] = None
         self.tripped = False
@@ -78,8 +78,8 @@ class ControllerNode(SerializedNode):
         self._command_pub = self.publisher(JointState, contract.COMMAND)
         self._status_pub = self.publisher(String, contract.CONTROLLER_STATUS)
         self._diagnostics_pub = self.publisher(DiagnosticArray, contract.DIAGNOSTICS)
-        self.subscribe(Odometry, contract.STATE, self._on_state)
-        self.subscribe(JointTrajectory, contract.REFERENCE, self._on_reference)
+        self.subscribe(Odometry, contract.STATE, self._on_state, raw=True)
+        self.subscribe(JointTrajectory, contract.REFERENCE, self._on_reference, raw=True)
         self.every(self.get_parameter('watchdog_period').value, self._watchdog, steady=True)
         self.every(1.0, self.report, steady=True)
 
@@ -101,9 +101,9 @@ class ControllerNode(SerializedNode):
 
     # inputs --------------------------------------------------------------------------
     @serialized
-    def _on_state(self, message: Odometry) -> None:
+    def _on_state(self, data: bytes) -> None:
         try:
-            sample = decode_state(message)
+            sample = cdr.decode_state(data)
         except ContractError as error:
             self._refuse('rejected_states', f'state refused: {error}')
             return
@@ -124,13 +124,16 @@ class ControllerNode(SerializedNode):
         self._publish(self.loop.offer(sample))
 
     @serialized
-    def _on_reference(self, message: JointTrajectory) -> None:
+    def _on_reference(self, data: bytes) -> None:
         try:
-            window = decode_reference(message)
+            window = cdr.decode_reference(data)
         except ContractError as error:
             self._refuse('rejected_references', f'reference refused: {error}')
             return
-        self._publish(self.loop.add_reference(window))
+        kind, answer = self.loop.add_reference(window)
+        if kind != NEW:  # a copy, or older than one already here (delayed, reordered)
+            self.counts[f'{kind}_references'] += 1
+        self._publish(answer)
 
     def _refuse(self, counter: str, text: str) -> None:
         self.counts[counter] += 1
@@ -143,7 +146,7 @@ class ControllerNode(SerializedNode):
                 self.counts['waits_for_reference'] += 1
             return
         sample, reference, output, elapsed = answer
-        command = encode_command(sample.stamp_ns, output.omega_ref)
+        command = cdr.encode_command(sample.stamp_ns, output.omega_ref)
         self._command_pub.publish(command)
         self._last_command = command
         self._last_answer_wall = time.monotonic()
@@ -151,7 +154,7 @@ class ControllerNode(SerializedNode):
         if self.tripped:
             self.tripped = False
             self.get_logger().info('states and references are back: control resumed')
-        self._status_pub.publish(String(data=encode_status(
+        self._status_pub.publish(cdr.encode_string(encode_status(
             stamp_ns=sample.stamp_ns, controller=self.loop.controller.name,
             e=sample.x - reference.x_d, edot=sample.xdot - reference.xdot_d,
             omega_ref=output.omega_ref, u=output.u, u_c=output.u_c, u_s=output.u_s,
@@ -174,9 +177,8 @@ class ControllerNode(SerializedNode):
         if not self.tripped or reason != self.trip_reason:
             self.get_logger().error(reason)
         self.tripped, self.trip_reason = True, reason
-        command = encode_command(max(0, self.get_clock().now().nanoseconds), 0.0)
-        command.header.frame_id = contract.WATCHDOG_FRAME_ID
-        self._command_pub.publish(command)
+        self._command_pub.publish(cdr.encode_command(max(0, self.get_clock().now().nanoseconds),
+                                                     0.0, contract.WATCHDOG_FRAME_ID))
         self.counts['watchdog_commands'] += 1
 
     @serialized

@@ -7,8 +7,8 @@ from rosgraph_msgs.msg import Clock as ClockMessage
 from trajectory_msgs.msg import JointTrajectory
 
 from uwr_control.trajectory import CosinePath
-from uwr_msgs_json import contract
-from uwr_msgs_json.codec import encode_reference, time_to_ns
+from uwr_msgs_json import cdr, contract
+from uwr_msgs_json.errors import ContractError
 from uwr_msgs_json.ros_support import (
     SerializedNode,
     declare_parameter,
@@ -57,16 +57,16 @@ class TrajectoryNode(SerializedNode):
         self._publisher = self.publisher(JointTrajectory, contract.REFERENCE)
         self._diagnostics_pub = self.publisher(DiagnosticArray, contract.DIAGNOSTICS)
         if self.get_parameter('use_sim_time').value:
-            self.subscribe(ClockMessage, contract.CLOCK, self._on_clock)
+            self.subscribe(ClockMessage, contract.CLOCK, self._on_clock, raw=True)
         else:
             self.every(1.0 / self.get_parameter('rate_hz').value, self._on_timer)
         self.every(1.0, self.report, steady=True)
 
-    def reference_message(self, stamp_ns: int) -> JointTrajectory:
-        """The reference message for stamp_ns [ns of ROS time]."""
+    def reference_message(self, stamp_ns: int) -> bytes:
+        """The reference message for stamp_ns [ns of ROS time], as CDR."""
         points = [self.path.sample((stamp_ns + offset - self.origin_ns) * 1e-9)
                   for offset in self.offsets_ns]
-        return encode_reference(stamp_ns, self.offsets_ns, points)
+        return cdr.encode_reference(stamp_ns, self.offsets_ns, points)
 
     def _publish(self, stamp_ns: int) -> None:
         if stamp_ns == self._last_stamp_ns:
@@ -79,8 +79,14 @@ class TrajectoryNode(SerializedNode):
         self.counts['references'] += 1
 
     @serialized
-    def _on_clock(self, message: ClockMessage) -> None:
-        self._publish(time_to_ns(message.clock))
+    def _on_clock(self, data: bytes) -> None:
+        try:
+            stamp_ns = cdr.decode_clock(data)
+        except ContractError as error:
+            self.counts['rejected_clocks'] += 1
+            self.get_logger().warning(f'clock refused: {error}', throttle_duration_sec=1.0)
+            return
+        self._publish(stamp_ns)
 
     @serialized
     def _on_timer(self) -> None:

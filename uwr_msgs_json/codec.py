@@ -25,7 +25,8 @@ __all__ = [
     'StateSample', 'ThrusterSample', 'CommandSample', 'ReferenceWindow',
     'time_to_ns', 'ns_to_time', 'encode_state', 'decode_state', 'encode_thruster_state',
     'decode_thruster_state', 'encode_command', 'decode_command', 'encode_reference',
-    'decode_reference', 'encode_clock', 'check_value',
+    'decode_reference', 'encode_clock', 'check_value', 'state_sample', 'thruster_sample',
+    'command_sample', 'reference_window',
 ]
 
 
@@ -99,11 +100,15 @@ def encode_state(stamp_ns: int, x: float, xdot: float) -> Odometry:
     return message
 
 
+def state_sample(stamp_ns: int, x: float, xdot: float) -> StateSample:
+    """A StateSample from field values, refusing non-finite or out-of-range ones."""
+    return StateSample(stamp_ns, check_value('x', x), check_value('xdot', xdot))
+
+
 def decode_state(message: Odometry) -> StateSample:
     """Read x and xdot from /uwr/state, refusing non-finite or out-of-range values."""
-    return StateSample(time_to_ns(message.header.stamp),
-                       check_value('x', message.pose.pose.position.x),
-                       check_value('xdot', message.twist.twist.linear.x))
+    return state_sample(time_to_ns(message.header.stamp), message.pose.pose.position.x,
+                        message.twist.twist.linear.x)
 
 
 def _joint_state(stamp_ns: int, velocity: float, effort: Sequence[float]) -> JointState:
@@ -115,12 +120,12 @@ def _joint_state(stamp_ns: int, velocity: float, effort: Sequence[float]) -> Joi
     return message
 
 
-def _thruster_index(message: JointState, topic: str) -> int:
+def _thruster_index(names: Sequence[str], velocities: Sequence[float], topic: str) -> int:
     try:
-        index = list(message.name).index(THRUSTER_JOINT)
+        index = list(names).index(THRUSTER_JOINT)
     except ValueError:
         raise ContractError(f'{topic}: no joint named {THRUSTER_JOINT}') from None
-    if len(message.velocity) <= index:
+    if len(velocities) <= index:
         raise ContractError(f'{topic}: {THRUSTER_JOINT} has no velocity')
     return index
 
@@ -130,14 +135,20 @@ def encode_thruster_state(stamp_ns: int, omega: float, thrust_force: float) -> J
     return _joint_state(stamp_ns, omega, [thrust_force])
 
 
+def thruster_sample(stamp_ns: int, names: Sequence[str], velocities: Sequence[float],
+                    efforts: Sequence[float]) -> ThrusterSample:
+    """A ThrusterSample from JointState fields: Omega and F_T of main_thruster, validated."""
+    index = _thruster_index(names, velocities, 'thruster state')
+    if len(efforts) <= index:
+        raise ContractError(f'thruster state: {THRUSTER_JOINT} has no effort')
+    return ThrusterSample(stamp_ns, check_value('omega', velocities[index]),
+                          check_value('thrust_force', efforts[index]))
+
+
 def decode_thruster_state(message: JointState) -> ThrusterSample:
     """Read Omega and F_T from /uwr/thruster/state."""
-    index = _thruster_index(message, 'thruster state')
-    if len(message.effort) <= index:
-        raise ContractError(f'thruster state: {THRUSTER_JOINT} has no effort')
-    return ThrusterSample(time_to_ns(message.header.stamp),
-                          check_value('omega', message.velocity[index]),
-                          check_value('thrust_force', message.effort[index]))
+    return thruster_sample(time_to_ns(message.header.stamp), message.name, message.velocity,
+                           message.effort)
 
 
 def encode_command(stamp_ns: int, omega_ref: float) -> JointState:
@@ -145,11 +156,16 @@ def encode_command(stamp_ns: int, omega_ref: float) -> JointState:
     return _joint_state(stamp_ns, omega_ref, [])
 
 
+def command_sample(stamp_ns: int, names: Sequence[str],
+                   velocities: Sequence[float]) -> CommandSample:
+    """A CommandSample from JointState fields: Omega_ref of main_thruster, validated."""
+    index = _thruster_index(names, velocities, 'command')
+    return CommandSample(stamp_ns, check_value('omega_ref', velocities[index]))
+
+
 def decode_command(message: JointState) -> CommandSample:
     """Read Omega_ref from /uwr/thruster/command."""
-    index = _thruster_index(message, 'command')
-    return CommandSample(time_to_ns(message.header.stamp),
-                         check_value('omega_ref', message.velocity[index]))
+    return command_sample(time_to_ns(message.header.stamp), message.name, message.velocity)
 
 
 def encode_reference(stamp_ns: int, offsets_ns: Sequence[int],
@@ -171,32 +187,40 @@ def encode_reference(stamp_ns: int, offsets_ns: Sequence[int],
     return message
 
 
-def decode_reference(message: JointTrajectory) -> ReferenceWindow:
-    """Read every point of /uwr/reference; times must start at the stamp and increase."""
-    if list(message.joint_names) != [REFERENCE_JOINT]:
+def reference_window(stamp_ns: int, joint_names: Sequence[str],
+                     points: Sequence[Tuple[int, Sequence[float], Sequence[float],
+                                            Sequence[float]]]) -> ReferenceWindow:
+    """A ReferenceWindow from JointTrajectory fields, points as (time_from_start [ns],
+    positions, velocities, accelerations); times must start at the stamp and increase."""
+    if list(joint_names) != [REFERENCE_JOINT]:
         raise ContractError(f'reference: joint_names must be [{REFERENCE_JOINT!r}], '
-                            f'got {list(message.joint_names)!r}')
-    if not message.points:
+                            f'got {list(joint_names)!r}')
+    if not points:
         raise ContractError('reference: no points')
-    stamp = time_to_ns(message.header.stamp)
-    times, points = [], []
+    times, values = [], []
     previous = -1
-    for index, point in enumerate(message.points):
-        offset = time_to_ns(point.time_from_start)
+    for index, (offset, positions, velocities, accelerations) in enumerate(points):
         if offset < 0 or offset <= previous:
             raise ContractError(f'reference: point {index} time_from_start must increase '
                                 'from >= 0')
-        if (len(point.positions), len(point.velocities), len(point.accelerations)) != (1, 1, 1):
+        if (len(positions), len(velocities), len(accelerations)) != (1, 1, 1):
             raise ContractError(f'reference: point {index} needs one position, velocity '
                                 'and acceleration')
         previous = offset
-        times.append(stamp + offset)
-        points.append((check_value('x_d', point.positions[0]),
-                       check_value('xdot_d', point.velocities[0]),
-                       check_value('xddot_d', point.accelerations[0])))
-    if times[0] != stamp:
+        times.append(stamp_ns + offset)
+        values.append((check_value('x_d', positions[0]), check_value('xdot_d', velocities[0]),
+                       check_value('xddot_d', accelerations[0])))
+    if times[0] != stamp_ns:
         raise ContractError('reference: point 0 must be at header.stamp (time_from_start 0)')
-    return ReferenceWindow(stamp, tuple(times), tuple(points))
+    return ReferenceWindow(stamp_ns, tuple(times), tuple(values))
+
+
+def decode_reference(message: JointTrajectory) -> ReferenceWindow:
+    """Read every point of /uwr/reference; times must start at the stamp and increase."""
+    return reference_window(
+        time_to_ns(message.header.stamp), message.joint_names,
+        [(time_to_ns(point.time_from_start), point.positions, point.velocities,
+          point.accelerations) for point in message.points])
 
 
 def encode_clock(stamp_ns: int) -> Clock:

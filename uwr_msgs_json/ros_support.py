@@ -5,6 +5,7 @@ diagnostics, and a main that exits 0 on SIGINT/SIGTERM. The only rclpy-importing
 import collections
 import dataclasses
 import functools
+import os
 import signal
 import sys
 import threading
@@ -21,8 +22,10 @@ from rcl_interfaces.msg import (
 import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
+from rclpy.context import Context
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -31,8 +34,8 @@ from uwr_msgs_json.contract import QosSpec, TopicSpec
 
 __all__ = ['serialized', 'SerializedNode', 'CountedPublisher', 'ACK_TIMEOUT_S', 'qos_profile',
            'declare_settings', 'declare_parameter', 'settings_from_node', 'parameter_values',
-           'diagnostic_array',
-           'LEVELS', 'run_node', 'SetParametersResult']
+           'diagnostic_array', 'LEVELS', 'EXECUTORS', 'make_executor', 'BackgroundSpinner',
+           'run_node', 'SetParametersResult']
 
 #: How long a stopping node waits in all for its subscribers to acknowledge its messages [s].
 ACK_TIMEOUT_S = 1.0
@@ -77,11 +80,16 @@ class SerializedNode(Node):
                     publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
         super().destroy_node()
 
-    def subscribe(self, message_type: type, topic: TopicSpec, callback: Callable):
-        """A consumer's subscription to a contract topic, in a callback group of its own."""
+    def subscribe(self, message_type: type, topic: TopicSpec, callback: Callable,
+                  raw: bool = False):
+        """A consumer's subscription to a contract topic, in a callback group of its own.
+
+        raw: the callback gets the CDR bytes (decode them with uwr_msgs_json.cdr).
+        """
         return self.create_subscription(message_type, topic.name, callback,
                                         qos_profile(topic, 'consumer'),
-                                        callback_group=MutuallyExclusiveCallbackGroup())
+                                        callback_group=MutuallyExclusiveCallbackGroup(),
+                                        raw=raw)
 
     def every(self, period: float, callback: Callable, steady: bool = False):
         """A timer of its own callback group, on the ROS clock or (steady) on wall time."""
@@ -200,7 +208,63 @@ def diagnostic_array(node: Node, name: str, level: str, message: str,
     return array
 
 
-def run_node(build: Callable[[], Node], args: Optional[Sequence[str]] = None) -> int:
+#: Executors run_node can spin a node with (environment variable UWR_EXECUTOR).
+EXECUTORS = ('events', 'single')
+
+
+def make_executor(context: Optional[Context] = None, choice: Optional[str] = None):
+    """The executor the uwr processes spin: rclpy's EventsExecutor unless UWR_EXECUTOR=single.
+
+    The EventsExecutor dispatches from C++ without rebuilding a wait set per callback: on
+    the lockstep loop it gives about 1.6x the steps per second of the SingleThreadedExecutor
+    and a fifth of its 100 Hz latency p99 (benchmarks/bench_ros.py). choice overrides the
+    environment (rclpy 7.1.6's EventsExecutor fails on subscription callbacks that take the
+    message info: the recorder asks for 'single').
+    """
+    choice = choice or os.environ.get('UWR_EXECUTOR', 'events')
+    if choice not in EXECUTORS:
+        raise ValueError(f'UWR_EXECUTOR must be one of {", ".join(EXECUTORS)}, got {choice!r}')
+    if choice == 'single':
+        return SingleThreadedExecutor(context=context)
+    return EventsExecutor(context=context)
+
+
+class BackgroundSpinner:
+    """Spins an executor in a daemon thread, a spin_once at a time, until stop().
+
+    (The EventsExecutor's own spin() in a thread never runs the timers of a node on a
+    non-default context; a spin_once loop does.)
+    """
+
+    def __init__(self, executor) -> None:
+        """Start spinning executor."""
+        self.executor = executor
+        self.error: Optional[BaseException] = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        try:
+            while not self._stop.is_set():
+                self.executor.spin_once(timeout_sec=0.05)
+        except ExternalShutdownException:
+            pass
+        except Exception as error:  # noqa: BLE001 (a callback's error: stop() raises it)
+            if self.executor.context.ok():  # else: the context was shut down under it
+                self.error = error
+
+    def stop(self, timeout: float = 5.0) -> None:
+        """End the thread, shut the executor down; raise what a callback raised, if any."""
+        self._stop.set()
+        self._thread.join(timeout=timeout)
+        self.executor.shutdown(timeout_sec=timeout)
+        if self.error is not None:
+            raise self.error
+
+
+def run_node(build: Callable[[], Node], args: Optional[Sequence[str]] = None,
+             executor_choice: Optional[str] = None) -> int:
     """rclpy.init, build the node, spin; 0 on SIGINT/SIGTERM, 2 with one line on bad config.
 
     The signals only set a flag that the spin loop checks between callbacks, so no
@@ -211,7 +275,7 @@ def run_node(build: Callable[[], Node], args: Optional[Sequence[str]] = None) ->
     stop = threading.Event()
     previous = {signum: signal.signal(signum, lambda *_: stop.set())
                 for signum in (signal.SIGINT, signal.SIGTERM)}
-    executor = SingleThreadedExecutor()
+    executor = make_executor(choice=executor_choice)
     node = None
     try:
         node = build()

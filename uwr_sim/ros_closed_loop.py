@@ -24,7 +24,6 @@ from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
@@ -34,10 +33,14 @@ import yaml
 from uwr_control.controllers import CONTROLLERS
 from uwr_control.loop_log import LoopLog
 from uwr_control.trajectory import CosinePath
-from uwr_msgs_json import contract
-from uwr_msgs_json.codec import decode_command, decode_state
+from uwr_msgs_json import cdr, contract
 from uwr_msgs_json.errors import ContractError
-from uwr_msgs_json.ros_support import SerializedNode, qos_profile
+from uwr_msgs_json.ros_support import (
+    BackgroundSpinner,
+    SerializedNode,
+    make_executor,
+    qos_profile,
+)
 from uwr_msgs_json.status import decode_status
 from uwr_sim.closed_loop import PlantConfig, period_nanoseconds
 from uwr_sim.sim_node import MODES
@@ -134,23 +137,23 @@ class Monitor(SerializedNode):
             queue = self._raw[topic.name]
             while queue:
                 self.received[topic.name] += 1
-                message = deserialize_message(queue.popleft(), message_type)
                 try:
-                    self._decode(topic, message)
+                    self._decode(topic, message_type, queue.popleft())
                 except ContractError:
                     self.refused += 1
 
-    def _decode(self, topic, message) -> None:
+    def _decode(self, topic, message_type: type, data: bytes) -> None:
         if topic is contract.STATE:
-            self.log.add_state(decode_state(message))
+            self.log.add_state(cdr.decode_state(data))
         elif topic is contract.COMMAND:
-            if message.header.frame_id != contract.WATCHDOG_FRAME_ID:
-                self.log.add_command(decode_command(message))
+            command, frame_id = cdr.decode_command(data)
+            if frame_id != contract.WATCHDOG_FRAME_ID:
+                self.log.add_command(command)
         elif topic is contract.CONTROLLER_STATUS:
-            status = decode_status(message.data)
+            status = decode_status(cdr.decode_string(data))
             self.log.add_saturated(status['stamp_ns'], status['saturated'])
         else:
-            for status in message.status:
+            for status in deserialize_message(data, message_type).status:
                 self.diagnostics[status.name] = {
                     'level': int.from_bytes(status.level, 'little'),
                     'message': status.message,
@@ -380,10 +383,9 @@ def run(args: argparse.Namespace) -> dict:
     log = LoopLog(path, origin_ns, end_ns)
     monitor = Monitor(log, context, wait_for_recorder=record and lockstep,
                       plant_diagnostic=DONE_DIAGNOSTIC[args.plant])
-    executor = SingleThreadedExecutor(context=context)
+    executor = make_executor(context)
     executor.add_node(monitor)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
-    spinner.start()
+    spinner = BackgroundSpinner(executor)
     processes: Dict[str, subprocess.Popen] = {}
     interrupted = False
     try:
@@ -424,8 +426,7 @@ def run(args: argparse.Namespace) -> dict:
         codes = _stop(processes)  # then the station, and the recorder last: it records
         for group in later:       # the nodes' final reports
             codes.update(_stop(group))
-        executor.shutdown(timeout_sec=5.0)
-        spinner.join(timeout=5.0)
+        spinner.stop()
         monitor.destroy_node()
         rclpy.try_shutdown(context=context)
     if interrupted:

@@ -10,14 +10,8 @@ from rosgraph_msgs.msg import Clock as ClockMessage
 from sensor_msgs.msg import JointState
 
 from uwr_control.metrics import LatencyTracker
-from uwr_msgs_json import contract
-from uwr_msgs_json.codec import (
-    CommandSample,
-    decode_command,
-    encode_clock,
-    encode_state,
-    encode_thruster_state,
-)
+from uwr_msgs_json import cdr, contract
+from uwr_msgs_json.codec import CommandSample
 from uwr_msgs_json.errors import ContractError
 from uwr_msgs_json.ros_support import (
     SerializedNode,
@@ -60,22 +54,33 @@ def declare_loop_parameters(node) -> Tuple[str, int, Optional[int]]:
     return mode, period_ns, (round(duration * 1e9) // period_ns if duration > 0 else None)
 
 
-def accept_command(node, message: JointState) -> Optional[Tuple[CommandSample, bool]]:
-    """(command, is a watchdog zero) of a valid command; None (counted, logged) if refused.
+def accept_command(node, data: bytes) -> Optional[Tuple[CommandSample, bool]]:
+    """(command, is a watchdog zero) of a valid command's CDR; None (counted) if refused.
 
-    For the plant-side nodes (node.counts, node.latency): the round trip is recorded too.
+    For the plant-side nodes (node.counts, node.latency, node.newest_command_ns): a command
+    not newer than the newest one applied (a copy, or one delayed or reordered on the way)
+    is refused too; watchdog zeros, stamped with the controller's clock, always pass. The
+    round trip of a state sample to its command is recorded.
     """
     try:
-        command = decode_command(message)
+        command, frame_id = cdr.decode_command(data)
     except ContractError as error:
         node.counts['rejected_commands'] += 1
         node.get_logger().warning(f'command refused: {error}', throttle_duration_sec=1.0)
         return None
-    watchdog = message.header.frame_id == contract.WATCHDOG_FRAME_ID
-    node.counts['watchdog_commands' if watchdog else 'commands'] += 1
-    if not watchdog:
-        node.latency.answered(command.stamp_ns)
-    return command, watchdog
+    watchdog = frame_id == contract.WATCHDOG_FRAME_ID
+    if watchdog:
+        node.counts['watchdog_commands'] += 1
+        return command, True
+    newest = node.newest_command_ns
+    if newest is not None and command.stamp_ns <= newest:
+        node.counts['duplicate_commands' if command.stamp_ns == newest
+                    else 'out_of_order_commands'] += 1
+        return None
+    node.newest_command_ns = command.stamp_ns
+    node.counts['commands'] += 1
+    node.latency.answered(command.stamp_ns)
+    return command, False
 
 
 class SimNode(SerializedNode):
@@ -105,7 +110,8 @@ class SimNode(SerializedNode):
         self._thruster_pub = self.publisher(JointState, contract.THRUSTER_STATE)
         self._diagnostics_pub = self.publisher(DiagnosticArray, contract.DIAGNOSTICS)
         self._clock_pub = None
-        self._command_sub = self.subscribe(JointState, contract.COMMAND, self._on_command)
+        self._command_sub = self.subscribe(JointState, contract.COMMAND, self._on_command,
+                                           raw=True)
         self.step = 0
         self.finished = False
         self.counts = collections.Counter()
@@ -113,6 +119,7 @@ class SimNode(SerializedNode):
         self._last_command_wall: Optional[float] = None
         self._awaiting_ns: Optional[int] = None
         self.latency = LatencyTracker()
+        self.newest_command_ns: Optional[int] = None
         self._last_publish_wall = 0.0
         self._answered_since_tick = True
         self._loop_closed = False
@@ -148,7 +155,7 @@ class SimNode(SerializedNode):
         if self.step == 0:
             self._run_started = time.monotonic()
         stamp_ns = self.step * self.period_ns
-        self._clock_pub.publish(encode_clock(stamp_ns))
+        self._clock_pub.publish(cdr.encode_clock(stamp_ns))
         self._publish_sample(stamp_ns)
         self._awaiting_ns = stamp_ns
 
@@ -159,7 +166,7 @@ class SimNode(SerializedNode):
         if time.monotonic() - self._last_publish_wall >= self.get_parameter(
                 'step_timeout').value:
             self.counts['resent'] += 1
-            self._clock_pub.publish(encode_clock(self._awaiting_ns))
+            self._clock_pub.publish(cdr.encode_clock(self._awaiting_ns))
             self._publish_sample(self._awaiting_ns)
 
     # both modes ----------------------------------------------------------------------
@@ -167,15 +174,17 @@ class SimNode(SerializedNode):
         state = self.plant.state
         x, xdot = self.sensor.measure(state.x, state.xdot)
         self._last_publish_wall = time.monotonic()
+        if self.newest_command_ns is not None and stamp_ns < self.newest_command_ns:
+            self.newest_command_ns = None  # the wall clock went back: order starts afresh
         self.latency.sent(stamp_ns, self._last_publish_wall)
-        self._state_pub.publish(encode_state(stamp_ns, x, xdot))
-        self._thruster_pub.publish(encode_thruster_state(stamp_ns, state.omega,
-                                                         self.plant.thrust_force()))
+        self._state_pub.publish(cdr.encode_state(stamp_ns, x, xdot))
+        self._thruster_pub.publish(cdr.encode_thruster_state(stamp_ns, state.omega,
+                                                             self.plant.thrust_force()))
         self.counts['states'] += 1
 
     @serialized
-    def _on_command(self, message: JointState) -> None:
-        accepted = accept_command(self, message)
+    def _on_command(self, data: bytes) -> None:
+        accepted = accept_command(self, data)
         if accepted is None:
             return
         command, watchdog = accepted

@@ -17,8 +17,7 @@ from rosgraph_msgs.msg import Clock as ClockMessage
 from sensor_msgs.msg import JointState
 
 from uwr_control.metrics import LatencyTracker
-from uwr_msgs_json import contract
-from uwr_msgs_json.codec import encode_clock, encode_state, encode_thruster_state
+from uwr_msgs_json import cdr, contract
 from uwr_msgs_json.ros_support import (
     SerializedNode,
     declare_parameter,
@@ -69,6 +68,7 @@ class StationBridge(SerializedNode):
         self._last_publish_wall = 0.0
         self._station_stamp: Dict[int, int] = {}  # realtime: ROS stamp -> station stamp
         self.latency = LatencyTracker()
+        self.newest_command_ns: Optional[int] = None
         self._run_started: Optional[float] = None
         self._run_wall_s: Optional[float] = None
         self._stopping = False
@@ -78,7 +78,8 @@ class StationBridge(SerializedNode):
         self._diagnostics_pub = self.publisher(DiagnosticArray, contract.DIAGNOSTICS)
         self._clock_pub = (self.publisher(ClockMessage, contract.CLOCK)
                            if self.mode == 'lockstep' else None)
-        self._command_sub = self.subscribe(JointState, contract.COMMAND, self._on_command)
+        self._command_sub = self.subscribe(JointState, contract.COMMAND, self._on_command,
+                                           raw=True)
         self.link = StationLink(key, LinkConfig(
             host=value('station_host'), port=value('station_port'), mode=self.mode,
             heartbeat_period=value('heartbeat_period'), link_timeout=value('link_timeout'),
@@ -117,7 +118,7 @@ class StationBridge(SerializedNode):
             return
         if self.mode == 'lockstep':
             stamp_ns = body['stamp_ns']
-            self._clock_pub.publish(encode_clock(stamp_ns))
+            self._clock_pub.publish(cdr.encode_clock(stamp_ns))
             self._awaiting_ns = stamp_ns
         else:
             stamp_ns = max(0, self.get_clock().now().nanoseconds)
@@ -126,10 +127,12 @@ class StationBridge(SerializedNode):
                 self._station_stamp.pop(next(iter(self._station_stamp)))
         self._last_state = body
         self._last_publish_wall = time.monotonic()
+        if self.newest_command_ns is not None and stamp_ns < self.newest_command_ns:
+            self.newest_command_ns = None  # the station or the clock restarted: afresh
         self.latency.sent(stamp_ns, self._last_publish_wall)
-        self._state_pub.publish(encode_state(stamp_ns, body['x'], body['xdot']))
-        self._thruster_pub.publish(encode_thruster_state(stamp_ns, body['omega'],
-                                                         body['thrust_force']))
+        self._state_pub.publish(cdr.encode_state(stamp_ns, body['x'], body['xdot']))
+        self._thruster_pub.publish(cdr.encode_thruster_state(stamp_ns, body['omega'],
+                                                             body['thrust_force']))
         self.counts['states'] += 1
 
     # ROS side ----------------------------------------------------------------------------
@@ -158,8 +161,8 @@ class StationBridge(SerializedNode):
                 self.counts['resent'] += 1
 
     @serialized
-    def _on_command(self, message: JointState) -> None:
-        accepted = accept_command(self, message)
+    def _on_command(self, data: bytes) -> None:
+        accepted = accept_command(self, data)
         if accepted is None:
             return
         command, watchdog = accepted

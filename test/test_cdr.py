@@ -1,0 +1,146 @@
+"""uwr_msgs_json.cdr: the bytes equal rclpy's and rosbags' CDR; decoders read any valid message
+of the type, validate like codec, and refuse every malformed byte string with a ContractError."""
+
+import math
+
+from builtin_interfaces.msg import Duration
+from nav_msgs.msg import Odometry
+import pytest
+from rclpy.serialization import deserialize_message
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from uwr_bag.msgdefs import serialize
+from uwr_msgs_json import cdr, codec, contract
+from uwr_msgs_json.errors import ContractError
+
+STAMPS = [0, 1, 999_999_999, 1_000_000_000, 1_797_315_915_616_742_445]
+OFFSETS = [0, 10_000_000, 20_000_000, 1_500_000_000]
+POINTS = [(0.1, -0.2, 0.3), (1e-300, 0.0, -0.0), (2.5, 1.25, -7.0), (0.0, 0.0, 0.0)]
+
+
+def assert_same_wire(ours: bytes, message, type_name: str, message_type) -> None:
+    """Equal to the typestore's CDR, and rclpy (Fast CDR) reads it back to the same message."""
+    assert ours == serialize(message, type_name)
+    assert deserialize_message(ours, message_type) == message
+
+
+@pytest.mark.parametrize('stamp', STAMPS)
+def test_encoders_write_what_rclpy_and_rosbags_write(stamp):
+    assert_same_wire(cdr.encode_state(stamp, 0.123, -4.5), codec.encode_state(stamp, 0.123, -4.5),
+                     'nav_msgs/msg/Odometry', Odometry)
+    assert_same_wire(cdr.encode_thruster_state(stamp, 80.0, 2.5),
+                     codec.encode_thruster_state(stamp, 80.0, 2.5),
+                     'sensor_msgs/msg/JointState', JointState)
+    assert_same_wire(cdr.encode_command(stamp, -66.0), codec.encode_command(stamp, -66.0),
+                     'sensor_msgs/msg/JointState', JointState)
+    watchdog = codec.encode_command(stamp, 0.0)
+    watchdog.header.frame_id = contract.WATCHDOG_FRAME_ID
+    assert_same_wire(cdr.encode_command(stamp, 0.0, contract.WATCHDOG_FRAME_ID), watchdog,
+                     'sensor_msgs/msg/JointState', JointState)
+    for count in (1, 2, 4):
+        assert_same_wire(cdr.encode_reference(stamp, OFFSETS[:count], POINTS[:count]),
+                         codec.encode_reference(stamp, OFFSETS[:count], POINTS[:count]),
+                         'trajectory_msgs/msg/JointTrajectory', JointTrajectory)
+    assert_same_wire(cdr.encode_clock(stamp), codec.encode_clock(stamp),
+                     'rosgraph_msgs/msg/Clock', Clock)
+    for text in ('', 'a', '{"schema": "uwr.controller_status"}', 'é' * 7):
+        assert_same_wire(cdr.encode_string(text), String(data=text), 'std_msgs/msg/String',
+                         String)
+
+
+def _state(frame_id: str, child: str, x: float, xdot: float) -> Odometry:
+    message = codec.encode_state(1_234_567_890, 0.0, 0.0)
+    message.header.frame_id, message.child_frame_id = frame_id, child
+    message.pose.pose.position.x, message.pose.pose.position.y = x, 7.0
+    message.pose.covariance[0] = 3.0
+    message.twist.twist.linear.x, message.twist.twist.angular.z = xdot, -1.0
+    return message
+
+
+@pytest.mark.parametrize('frame_id', ['', 'o', 'odom', 'map_frame', 'x' * 13])
+def test_decoders_read_any_valid_message_like_codec(frame_id):
+    state = _state(frame_id, frame_id[::-1], 0.25, -0.5)
+    assert cdr.decode_state(serialize(state, 'nav_msgs/msg/Odometry')) == \
+        codec.decode_state(state) == (1_234_567_890, 0.25, -0.5)
+
+    joints = JointState(name=['other', contract.THRUSTER_JOINT], position=[1.0, 2.0],
+                        velocity=[5.0, 42.0], effort=[0.5, 1.5])
+    joints.header.stamp = codec.ns_to_time(77)
+    joints.header.frame_id = frame_id
+    data = serialize(joints, 'sensor_msgs/msg/JointState')
+    assert cdr.decode_command(data) == (codec.decode_command(joints), frame_id)
+    assert cdr.decode_command(data)[0] == (77, 42.0)
+    assert cdr.decode_thruster_state(data) == codec.decode_thruster_state(joints) == (77, 42.0,
+                                                                                    1.5)
+
+    reference = codec.encode_reference(5_000_000_000, OFFSETS, POINTS)
+    reference.header.frame_id = frame_id
+    reference.points[1].effort = [9.0]
+    data = serialize(reference, 'trajectory_msgs/msg/JointTrajectory')
+    assert cdr.decode_reference(data) == codec.decode_reference(reference)
+    assert cdr.decode_clock(serialize(codec.encode_clock(42), 'rosgraph_msgs/msg/Clock')) == 42
+
+
+def _valid_messages():
+    return {
+        'state': (cdr.decode_state, cdr.encode_state(10, 0.1, 0.2)),
+        'command': (cdr.decode_command, cdr.encode_command(10, 3.0)),
+        'thruster': (cdr.decode_thruster_state, cdr.encode_thruster_state(10, 3.0, 1.0)),
+        'reference': (cdr.decode_reference, cdr.encode_reference(10, OFFSETS, POINTS)),
+        'clock': (cdr.decode_clock, cdr.encode_clock(10)),
+        'string': (cdr.decode_string, cdr.encode_string('status')),
+    }
+
+
+@pytest.mark.parametrize('name', sorted(_valid_messages()))
+def test_every_truncation_and_corruption_is_a_contract_error(name):
+    decode, data = _valid_messages()[name]
+    decode(data)
+    for length in range(len(data)):
+        try:
+            decode(data[:length])
+        except ContractError:
+            continue
+        # a prefix may still hold a complete message only when what is cut is end padding
+        assert length >= len(data) - 3, f'{name}: {length} of {len(data)} bytes accepted'
+    with pytest.raises(ContractError, match='not little-endian CDR'):
+        decode(b'\x00\x00\x00\x00' + data[4:])  # big endian
+    with pytest.raises(ContractError):
+        decode(data[:4] + b'\xff' * (len(data) - 4))  # counts past the end, bad nanosec
+
+
+@pytest.mark.parametrize('bad', [math.nan, math.inf, -math.inf, 1e12])
+def test_bad_values_are_refused_like_codec(bad):
+    with pytest.raises(ContractError):
+        cdr.decode_state(serialize(_state('odom', 'base_link', bad, 0.0), 'nav_msgs/msg/Odometry'))
+    with pytest.raises(ContractError):
+        cdr.decode_state(serialize(_state('odom', 'base_link', 0.0, bad), 'nav_msgs/msg/Odometry'))
+    with pytest.raises(ContractError):
+        cdr.decode_command(cdr.encode_command(1, bad))
+    for field in range(3):
+        points = [list(point) for point in POINTS]
+        points[2][field] = bad
+        with pytest.raises(ContractError):
+            cdr.decode_reference(cdr.encode_reference(1, OFFSETS, points))
+
+
+def test_structural_faults_are_refused_like_codec():
+    reference = codec.encode_reference(1, OFFSETS, POINTS)
+    reference.points[2].time_from_start = Duration(sec=0, nanosec=5)  # not increasing
+    with pytest.raises(ContractError, match='increase'):
+        cdr.decode_reference(serialize(reference, 'trajectory_msgs/msg/JointTrajectory'))
+    reference = codec.encode_reference(1, OFFSETS, POINTS)
+    reference.points = [JointTrajectoryPoint(positions=[1.0], velocities=[1.0])]
+    with pytest.raises(ContractError, match='one position'):
+        cdr.decode_reference(serialize(reference, 'trajectory_msgs/msg/JointTrajectory'))
+    with pytest.raises(ContractError, match='no points'):
+        cdr.decode_reference(serialize(JointTrajectory(joint_names=['x']),
+                                       'trajectory_msgs/msg/JointTrajectory'))
+    with pytest.raises(ContractError, match='no joint named'):
+        cdr.decode_command(serialize(JointState(name=['x'], velocity=[1.0]),
+                                     'sensor_msgs/msg/JointState'))
+    with pytest.raises(ContractError, match='stamp must be >= 0'):
+        cdr.encode_state(-1, 0.0, 0.0)

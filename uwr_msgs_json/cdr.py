@@ -1,0 +1,285 @@
+"""The contract's hot-path messages straight to and from CDR bytes, without message objects.
+
+What the nodes publish and take on every control step: building an rclpy message and
+converting it costs 10-130 µs a message (Odometry's covariance arrays, a JointTrajectory's
+points); packing the few fields that matter costs about 1 µs. The bytes are the
+little-endian CDR that rmw_fastrtps sends (4-byte encapsulation header, then fields aligned
+to their size from the end of the header), equal to what rclpy serializes for the same
+message (checked in test/test_cdr.py). Decoders read any valid message of the type — other
+frame ids, extra joints, extra points — and validate through the same functions as codec.
+Pure: no rclpy.
+"""
+
+import struct
+from typing import List, Sequence, Tuple
+
+from uwr_msgs_json import codec
+from uwr_msgs_json.codec import CommandSample, ReferenceWindow, StateSample, ThrusterSample
+from uwr_msgs_json.contract import (
+    BODY_FRAME_ID,
+    REFERENCE_JOINT,
+    STATE_FRAME_ID,
+    THRUSTER_JOINT,
+)
+from uwr_msgs_json.errors import ContractError
+
+__all__ = ['encode_state', 'decode_state', 'encode_thruster_state', 'decode_thruster_state',
+           'encode_command', 'decode_command', 'encode_reference', 'decode_reference',
+           'encode_clock', 'decode_clock', 'encode_string', 'decode_string']
+
+ENCAPSULATION = b'\x00\x01\x00\x00'  # CDR, little endian
+_HEADER = 4
+_STAMP = struct.Struct('<iI')
+_UINT32 = struct.Struct('<I')
+_DOUBLE = struct.Struct('<d')
+_INT32_RANGE = (-2 ** 31, 2 ** 31 - 1)
+
+
+class _Writer:
+    """Appends CDR fields to a bytearray, aligning each from the end of the header."""
+
+    __slots__ = ('data',)
+
+    def __init__(self) -> None:
+        self.data = bytearray(ENCAPSULATION)
+
+    def align(self, size: int) -> None:
+        self.data += b'\x00' * (-(len(self.data) - _HEADER) % size)
+
+    def stamp(self, nanoseconds: int) -> None:
+        self.align(4)
+        seconds, rest = divmod(int(nanoseconds), 1_000_000_000)
+        if not _INT32_RANGE[0] <= seconds <= _INT32_RANGE[1]:
+            raise ContractError(f'time {nanoseconds} ns does not fit builtin_interfaces/Time')
+        self.data += _STAMP.pack(seconds, rest)
+
+    def string(self, text: str) -> None:
+        encoded = text.encode()
+        self.align(4)
+        self.data += _UINT32.pack(len(encoded) + 1) + encoded + b'\x00'
+
+    def strings(self, texts: Sequence[str]) -> None:
+        self.align(4)
+        self.data += _UINT32.pack(len(texts))
+        for text in texts:
+            self.string(text)
+
+    def doubles(self, values: Sequence[float]) -> None:
+        self.align(4)
+        self.data += _UINT32.pack(len(values))
+        if values:  # Fast CDR aligns a sequence's elements only when there are some
+            self.align(8)
+            self.data += struct.pack(f'<{len(values)}d', *values)
+
+    def bytes(self) -> bytes:
+        return bytes(self.data)
+
+
+class _Reader:
+    """Reads CDR fields from bytes; every overrun is a ContractError."""
+
+    __slots__ = ('data', 'offset', 'what')
+
+    def __init__(self, data: bytes, what: str) -> None:
+        self.data = memoryview(data)
+        self.what = what
+        if len(data) < _HEADER or bytes(self.data[:2]) != ENCAPSULATION[:2]:
+            raise ContractError(f'{what}: not little-endian CDR '
+                                f'({len(data)} bytes, header {bytes(self.data[:4]).hex()})')
+        self.offset = _HEADER
+
+    def _take(self, layout: struct.Struct, alignment: int) -> tuple:
+        self.offset += -(self.offset - _HEADER) % alignment
+        try:
+            values = layout.unpack_from(self.data, self.offset)
+        except struct.error:
+            raise ContractError(f'{self.what}: message ends at byte {len(self.data)}, '
+                                f'inside a field at byte {self.offset}') from None
+        self.offset += layout.size
+        return values
+
+    def stamp_ns(self) -> int:
+        seconds, nanoseconds = self._take(_STAMP, 4)
+        if nanoseconds >= 1_000_000_000:
+            raise ContractError(f'{self.what}: nanosec must be < 1e9, got {nanoseconds}')
+        return seconds * 1_000_000_000 + nanoseconds
+
+    def count(self) -> int:
+        (count,) = self._take(_UINT32, 4)
+        if count > len(self.data) - self.offset:
+            raise ContractError(f'{self.what}: length {count} runs past the message end')
+        return count
+
+    def string(self) -> str:
+        length = self.count()
+        if length == 0:
+            return ''  # tolerated: some writers send 0 for an empty string
+        raw = bytes(self.data[self.offset:self.offset + length])
+        self.offset += length
+        if raw[-1:] != b'\x00':
+            raise ContractError(f'{self.what}: string without its terminating NUL')
+        try:
+            return raw[:-1].decode()
+        except UnicodeDecodeError:
+            raise ContractError(f'{self.what}: string is not UTF-8') from None
+
+    def strings(self) -> List[str]:
+        return [self.string() for _ in range(self.count())]
+
+    def doubles(self) -> Tuple[float, ...]:
+        count = self.count()
+        if count == 0:
+            return ()
+        return self._take(struct.Struct(f'<{count}d'), 8)
+
+    def double(self) -> float:
+        return self._take(_DOUBLE, 8)[0]
+
+    def skip_doubles(self, count: int) -> None:
+        self._take(struct.Struct(f'<{8 * count}x'), 8)
+
+
+def _state_template() -> Tuple[bytes, int, int, int]:
+    """The /uwr/state bytes for stamp 0, x 0, xdot 0, and where stamp, x and xdot go."""
+    writer = _Writer()
+    writer.stamp(0)
+    writer.string(STATE_FRAME_ID)
+    writer.string(BODY_FRAME_ID)
+    writer.align(8)
+    x_at = len(writer.data)
+    pose = [0.0] * 7
+    pose[6] = 1.0  # orientation.w: the identity quaternion
+    writer.data += struct.pack('<7d36d', *pose, *[0.0] * 36)
+    xdot_at = len(writer.data)
+    writer.data += struct.pack('<6d36d', *[0.0] * 42)
+    return writer.bytes(), _HEADER, x_at, xdot_at
+
+
+_STATE, _STATE_STAMP_AT, _STATE_X_AT, _STATE_XDOT_AT = _state_template()
+
+
+def encode_state(stamp_ns: int, x: float, xdot: float) -> bytes:
+    """/uwr/state as CDR: the Odometry of codec.encode_state."""
+    codec.ns_to_time(stamp_ns)  # the same refusal of negative stamps
+    data = bytearray(_STATE)
+    seconds, rest = divmod(int(stamp_ns), 1_000_000_000)
+    _STAMP.pack_into(data, _STATE_STAMP_AT, seconds, rest)
+    _DOUBLE.pack_into(data, _STATE_X_AT, float(x))
+    _DOUBLE.pack_into(data, _STATE_XDOT_AT, float(xdot))
+    return bytes(data)
+
+
+def decode_state(data: bytes) -> StateSample:
+    """x and xdot of /uwr/state CDR, validated as codec.decode_state does."""
+    reader = _Reader(data, 'state')
+    stamp_ns = reader.stamp_ns()
+    reader.string()  # header.frame_id
+    reader.string()  # child_frame_id
+    x = reader.double()
+    reader.skip_doubles(6 + 36)  # y, z, orientation, pose covariance
+    xdot = reader.double()
+    reader.skip_doubles(5 + 36)  # the rest of the twist, twist covariance
+    return codec.state_sample(stamp_ns, x, xdot)
+
+
+def _joint_state(stamp_ns: int, velocity: float, effort: Sequence[float],
+                 frame_id: str = '') -> bytes:
+    codec.ns_to_time(stamp_ns)
+    writer = _Writer()
+    writer.stamp(stamp_ns)
+    writer.string(frame_id)
+    writer.strings([THRUSTER_JOINT])
+    writer.doubles(())
+    writer.doubles((float(velocity),))
+    writer.doubles([float(value) for value in effort])
+    return writer.bytes()
+
+
+def _read_joint_state(data: bytes, what: str):
+    reader = _Reader(data, what)
+    stamp_ns = reader.stamp_ns()
+    frame_id = reader.string()
+    names = reader.strings()
+    reader.doubles()  # position
+    return stamp_ns, frame_id, names, reader.doubles(), reader.doubles()
+
+
+def encode_thruster_state(stamp_ns: int, omega: float, thrust_force: float) -> bytes:
+    """/uwr/thruster/state as CDR."""
+    return _joint_state(stamp_ns, omega, (thrust_force,))
+
+
+def decode_thruster_state(data: bytes) -> ThrusterSample:
+    """Omega and F_T of /uwr/thruster/state CDR."""
+    stamp_ns, _, names, velocities, efforts = _read_joint_state(data, 'thruster state')
+    return codec.thruster_sample(stamp_ns, names, velocities, efforts)
+
+
+def encode_command(stamp_ns: int, omega_ref: float, frame_id: str = '') -> bytes:
+    """/uwr/thruster/command as CDR (frame_id contract.WATCHDOG_FRAME_ID for watchdog zeros)."""
+    return _joint_state(stamp_ns, omega_ref, (), frame_id)
+
+
+def decode_command(data: bytes) -> Tuple[CommandSample, str]:
+    """(Omega_ref, header.frame_id) of /uwr/thruster/command CDR."""
+    stamp_ns, frame_id, names, velocities, _ = _read_joint_state(data, 'command')
+    return codec.command_sample(stamp_ns, names, velocities), frame_id
+
+
+def encode_reference(stamp_ns: int, offsets_ns: Sequence[int],
+                     points: Sequence[Tuple[float, float, float]]) -> bytes:
+    """/uwr/reference as CDR: the JointTrajectory of codec.encode_reference."""
+    codec.ns_to_time(stamp_ns)
+    writer = _Writer()
+    writer.stamp(stamp_ns)
+    writer.string(STATE_FRAME_ID)
+    writer.strings([REFERENCE_JOINT])
+    writer.align(4)
+    count = min(len(offsets_ns), len(points))
+    writer.data += _UINT32.pack(count)
+    for offset, (x_d, xdot_d, xddot_d) in zip(offsets_ns, points):
+        for value in (x_d, xdot_d, xddot_d):
+            writer.doubles((float(value),))
+        writer.doubles(())  # effort
+        writer.stamp(offset)  # time_from_start: a Duration, the same layout as Time
+    return writer.bytes()
+
+
+def decode_reference(data: bytes) -> ReferenceWindow:
+    """Every point of /uwr/reference CDR, validated as codec.decode_reference does."""
+    reader = _Reader(data, 'reference')
+    stamp_ns = reader.stamp_ns()
+    reader.string()  # header.frame_id
+    joint_names = reader.strings()
+    points = []
+    for _ in range(reader.count()):
+        positions, velocities, accelerations = reader.doubles(), reader.doubles(), \
+            reader.doubles()
+        reader.doubles()  # effort
+        points.append((reader.stamp_ns(), positions, velocities, accelerations))
+    return codec.reference_window(stamp_ns, joint_names, points)
+
+
+def encode_clock(stamp_ns: int) -> bytes:
+    """/clock as CDR."""
+    codec.ns_to_time(stamp_ns)
+    writer = _Writer()
+    writer.stamp(stamp_ns)
+    return writer.bytes()
+
+
+def decode_clock(data: bytes) -> int:
+    """The time [ns] of a /clock CDR message."""
+    return _Reader(data, 'clock').stamp_ns()
+
+
+def encode_string(text: str) -> bytes:
+    """A std_msgs/String (the controller status JSON) as CDR."""
+    writer = _Writer()
+    writer.string(text)
+    return writer.bytes()
+
+
+def decode_string(data: bytes) -> str:
+    """The text of a std_msgs/String CDR message."""
+    return _Reader(data, 'string').string()
