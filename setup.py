@@ -20,6 +20,7 @@ CONSOLE_SCRIPTS = [
     'uwr_bag = uwr_bag.cli:main',
     'uwr_station_emulator = uwr_sim.station_emulator:main',
     'uwr_station_bridge = uwr_sim.station_bridge_node:main',
+    'uwr_fault_relay = uwr_sim.fault_relay_node:main',
 ]
 
 setup(

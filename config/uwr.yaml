@@ -113,3 +113,13 @@ uwr_station_bridge:
     connect_timeout: 1.0      # s, TCP connect timeout
     reconnect_min: 0.1        # s, first reconnect delay (doubles each failure)
     reconnect_max: 2.0        # s, longest reconnect delay
+
+uwr_fault_relay:              # reliability tests only: one instance per faulted topic
+  ros__parameters:
+    topic: /uwr/state         # contract topic to fault; its publisher is remapped to <topic>/pre_fault
+    drop: 0.0                 # probability a message is dropped
+    duplicate: 0.0            # probability a message is sent twice
+    reorder: 0.0              # probability a message is held and sent after the next one
+    delay: 0.0                # probability a message is sent delay_s late
+    delay_s: 0.1              # s a delayed message is late
+    seed: 0                   # seed of the fault draws

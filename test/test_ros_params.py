@@ -18,6 +18,7 @@ import yaml
 from uwr_bag.recorder_node import RecorderNode
 from uwr_control.controller_node import ControllerNode
 from uwr_control.trajectory_node import TrajectoryNode
+from uwr_sim.fault_relay_node import FaultRelay
 from uwr_sim.sim_node import SimNode
 from uwr_sim.station_bridge_node import StationBridge
 
@@ -28,7 +29,7 @@ ROS_OWN = {'use_sim_time', 'start_type_description_service'}
 
 
 @pytest.mark.parametrize('node_type', [SimNode, TrajectoryNode, ControllerNode, RecorderNode,
-                                       StationBridge])
+                                       StationBridge, FaultRelay])
 def test_config_file_mirrors_every_declared_default(ros, node_type, tmp_path):
     # the recorder opens its bag at once, the bridge needs its key: give them theirs
     key = tmp_path / 'key'

@@ -2,6 +2,7 @@
 signals at random moments. (Part of the reliability suite of issue 6.)"""
 
 import json
+import math
 import os
 import random
 import signal
@@ -24,6 +25,8 @@ from uwr_control.trajectory import CosinePath
 from uwr_msgs_json import contract
 from uwr_msgs_json.codec import encode_clock, encode_reference, encode_state
 from uwr_msgs_json.ros_support import qos_profile
+from uwr_sim.fault_relay_node import PRE_FAULT_SUFFIX
+from uwr_sim.parameters import INPUT_LIMIT
 
 pytestmark = [pytest.mark.ros, pytest.mark.reliability]
 PERIOD_NS = 10_000_000
@@ -305,3 +308,116 @@ def test_the_bag_folder_removed_mid_run_is_reported(ros, tmp_path):
         output = recorder.communicate(timeout=30)[0]
     assert recorder.returncode == 0 and 'Traceback' not in output
     assert f'the bag folder {bag} was removed' in output
+
+
+class FaultProbe(Node):
+    """The controller's own commands (before the command relay) and everyone's diagnostics."""
+
+    def __init__(self, context) -> None:
+        """Subscribe to <command>/pre_fault and /diagnostics."""
+        super().__init__('reliability_fault_probe', context=context)
+        from diagnostic_msgs.msg import DiagnosticArray
+        from sensor_msgs.msg import JointState
+        self.commands = []  # (stamp [ns], omega_ref, watchdog)
+        self.diagnostics = {}
+        self.create_subscription(
+            JointState, contract.COMMAND.name + PRE_FAULT_SUFFIX,
+            lambda m: self.commands.append((m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec,
+                                            m.velocity[0],
+                                            m.header.frame_id == contract.WATCHDOG_FRAME_ID)),
+            qos_profile(contract.COMMAND, 'observer'))
+        self.create_subscription(DiagnosticArray, contract.DIAGNOSTICS.name, self._on_diagnostics,
+                                 qos_profile(contract.DIAGNOSTICS, 'observer'))
+
+    def _on_diagnostics(self, message) -> None:
+        for status in message.status:
+            self.diagnostics[status.name] = {pair.key: pair.value for pair in status.values}
+
+    def count(self, status: str, key: str) -> int:
+        """One counter of one node's latest diagnostics (0 if not reported)."""
+        return int(self.diagnostics.get(status, {}).get(key, 0))
+
+
+FAULTED = {contract.STATE.name: 'state', contract.REFERENCE.name: 'reference',
+           contract.COMMAND.name: 'command'}
+RATES = {'drop': 0.05, 'duplicate': 0.05, 'reorder': 0.05, 'delay': 0.05}
+
+
+def test_dropped_duplicated_reordered_delayed_messages_are_refused_and_counted(ros, tmp_path):
+    """Relays on state, reference and command; the loop runs on, never acts on a late or
+    repeated sample, never commands a non-finite or out-of-range value, and counts it all."""
+    from rclpy.parameter_client import AsyncParameterClient
+    env = _env(ros.domain_id)
+    remap = {name: ['-r', f'{topic}:={topic}{PRE_FAULT_SUFFIX}'] for topic, name in (
+        (contract.STATE.name, 'uwr_sim_node'), (contract.REFERENCE.name, 'uwr_trajectory_node'),
+        (contract.COMMAND.name, 'uwr_controller_node'))}
+    commands = {
+        **{f'relay_{short}': ['uwr_fault_relay', '-r', f'__node:=uwr_fault_relay_{short}', '-p',
+                              f'topic:={topic}', '-p', f'seed:={len(short)}']
+           for topic, short in FAULTED.items()},
+        **{name: [name, *NODE_ARGUMENTS[name], *remap[name]] for name in remap}}
+    processes = {}
+    for name, (executable, *arguments) in commands.items():
+        log = open(tmp_path / f'{name}.log', 'w')
+        processes[name] = subprocess.Popen([console_script(executable), '--ros-args', *arguments],
+                                           env=env, stdout=log, stderr=subprocess.STDOUT)
+    probe = FaultProbe(ros.context)
+    clients = {short: AsyncParameterClient(probe, f'uwr_fault_relay_{short}')
+               for short in FAULTED.values()}
+    executor = SingleThreadedExecutor(context=ros.context)
+    executor.add_node(probe)
+    spinner = SpinningExecutor(executor)
+
+    def set_rates(rates):
+        futures = [client.set_parameters([Parameter(key, value=value)
+                                          for key, value in rates.items()])
+                   for client in clients.values()]
+        assert spinner.wait_for(lambda: all(future.done() for future in futures), 10)
+        assert all(result.successful for future in futures
+                   for result in future.result().results)
+
+    try:
+        assert spinner.wait_for(lambda: len(probe.commands) > 100, 30), 'no loop'
+        assert all(client.wait_for_services(5.0) for client in clients.values())
+        set_rates({**RATES, 'delay_s': 0.1})
+        time.sleep(8.0)
+        set_rates({key: 0.0 for key in RATES})
+        time.sleep(0.5)  # every held and delayed message is out
+    finally:
+        for process in processes.values():
+            process.send_signal(signal.SIGINT)
+        codes = {name: process.wait(timeout=20) for name, process in processes.items()}
+        time.sleep(0.5)  # the final reports
+        spinner.stop()
+        probe.destroy_node()
+    assert codes == {name: 0 for name in processes}
+    for name in processes:
+        assert 'Traceback' not in (tmp_path / f'{name}.log').read_text(), name
+
+    relay = {short: probe.diagnostics[f'uwr_fault_relay: {topic}']
+             for topic, short in FAULTED.items()}
+    faults = {short: {key: int(value) for key, value in values.items()
+                      if key in ('dropped', 'duplicated', 'reordered', 'delayed')}
+              for short, values in relay.items()}
+    print(f'faults injected: {faults}')
+    for short, counts in faults.items():
+        assert all(count >= 10 for count in counts.values()), (short, counts)
+
+    control = 'uwr_controller_node: control'
+    assert probe.count(control, 'duplicate_states') == faults['state']['duplicated']
+    assert probe.count(control, 'out_of_order_states') == (faults['state']['reordered']
+                                                           + faults['state']['delayed'])
+    assert probe.count(control, 'duplicate_references') == faults['reference']['duplicated']
+    assert probe.count(control, 'late_references') == (faults['reference']['reordered']
+                                                       + faults['reference']['delayed'])
+    # the sim applies only commands newer than the last: every late or repeated one is refused
+    sim = 'uwr_sim_node: plant'
+    assert (probe.count(sim, 'out_of_order_commands') + probe.count(sim, 'duplicate_commands')
+            >= sum(faults['command'][key] for key in ('duplicated', 'reordered', 'delayed')))
+
+    answers = [(stamp, omega) for stamp, omega, watchdog in probe.commands if not watchdog]
+    assert len(answers) > 500
+    limit = math.sqrt(INPUT_LIMIT)
+    assert all(math.isfinite(omega) and abs(omega) <= limit + 1e-9 for _, omega in answers)
+    # a command answers the newest state only: its stamps never go back (a copy repeats one)
+    assert all(later >= earlier for (earlier, _), (later, _) in zip(answers, answers[1:]))

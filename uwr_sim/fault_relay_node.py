@@ -1,0 +1,92 @@
+"""uwr_fault_relay: passes one contract topic on with drops, duplicates, reordering and delays.
+
+Wiring: remap the publisher of `topic` to `<topic>/pre_fault`
+(`-r /uwr/state:=/uwr/state/pre_fault`); the relay subscribes there and publishes `topic`
+with the contract's QoS, so every consumer sees the faulted stream. The bytes go on
+untouched (raw CDR): only their timing and number change. Diagnostics count every fault
+injected.
+"""
+
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+
+from uwr_bag.recorder_node import message_class
+from uwr_msgs_json import contract
+from uwr_msgs_json.ros_support import (
+    SerializedNode,
+    SetParametersResult,
+    declare_parameter,
+    declare_settings,
+    diagnostic_array,
+    qos_profile,
+    run_node,
+    serialized,
+    settings_from_node,
+)
+from uwr_sim.faults import FaultInjector, FaultRates
+
+__all__ = ['FaultRelay', 'PRE_FAULT_SUFFIX', 'main']
+
+#: The relay's input is the faulted topic's name with this suffix.
+PRE_FAULT_SUFFIX = '/pre_fault'
+
+
+class FaultRelay(SerializedNode):
+    """Relays `topic` from `topic`/pre_fault through a FaultInjector."""
+
+    def __init__(self, **kwargs) -> None:
+        """Declare parameters, check the topic is the contract's, wire input and output."""
+        super().__init__('uwr_fault_relay', **kwargs)
+        declare_parameter(self, 'topic', contract.STATE.name,
+                          'contract topic to fault: ' + ', '.join(sorted(contract.TOPICS)),
+                          read_only=True)
+        declare_settings(self, FaultRates)
+        name = self.get_parameter('topic').value
+        spec = contract.TOPICS.get(name)
+        if spec is None:
+            raise ValueError(f'topic must be one of {", ".join(sorted(contract.TOPICS))}, '
+                             f'got {name!r}')
+        self.spec = spec
+        self.injector = FaultInjector(settings_from_node(self, FaultRates))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        message_type = message_class(spec.type_name)
+        self._output = self.publisher(message_type, spec)
+        self._diagnostics_pub = self.publisher(DiagnosticArray, contract.DIAGNOSTICS)
+        live = qos_profile(spec, 'consumer')  # volatile: a (re)started relay sends no history
+        live.depth = spec.qos.depth
+        self.create_subscription(message_type, spec.name + PRE_FAULT_SUFFIX, self._on_message,
+                                 live, raw=True)
+        self.every(0.001, self._release, steady=True)
+        self.every(1.0, self.report, steady=True)
+
+    def _on_set_parameters(self, changes) -> SetParametersResult:
+        try:
+            rates = settings_from_node(self, FaultRates, changes=changes)
+        except ValueError as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        self.injector.rates = rates  # the draws go on from the same generator
+        return SetParametersResult(successful=True)
+
+    @serialized
+    def _on_message(self, data: bytes) -> None:
+        for out in self.injector.offer(time.monotonic_ns(), data):
+            self._output.publish(out)
+
+    @serialized
+    def _release(self) -> None:
+        for out in self.injector.due(time.monotonic_ns()):
+            self._output.publish(out)
+
+    @serialized
+    def report(self) -> None:
+        counts = self.injector.counts
+        faults = sum(value for key, value in counts.items() if key not in ('received', 'passed'))
+        self._diagnostics_pub.publish(diagnostic_array(
+            self, f'uwr_fault_relay: {self.spec.name}', 'WARN' if faults else 'OK',
+            f'{faults} faults injected into {counts["received"]} messages', dict(counts)))
+
+
+def main(args=None) -> int:
+    """Run uwr_fault_relay."""
+    return run_node(FaultRelay, args)

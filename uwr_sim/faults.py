@@ -1,0 +1,112 @@
+"""Message faults for the reliability suite: drop, duplicate, reorder and delay at given rates.
+
+Pure (no rclpy): uwr_fault_relay feeds it the bytes of one topic and sends on what it
+returns. Each message gets at most one fault, drawn from a seeded generator, so a run's
+fault counts are exactly what the consumers must report.
+"""
+
+import collections
+import dataclasses
+import heapq
+import random
+from typing import List, Optional, Tuple
+
+__all__ = ['FaultRates', 'FaultInjector', 'FAULTS']
+
+#: The faults, in the order the draw tries them.
+FAULTS = ('drop', 'duplicate', 'reorder', 'delay')
+#: The count each fate is reported under.
+COUNTED = {'pass': 'passed', 'drop': 'dropped', 'duplicate': 'duplicated',
+           'reorder': 'reordered', 'delay': 'delayed'}
+
+
+@dataclasses.dataclass(frozen=True)
+class FaultRates:
+    """Probability per message of each fault; a delayed message comes delay_s [s] late."""
+
+    drop: float = dataclasses.field(default=0.0, metadata={
+        'range': (0.0, 1.0), 'description': 'probability a message is dropped'})
+    duplicate: float = dataclasses.field(default=0.0, metadata={
+        'range': (0.0, 1.0), 'description': 'probability a message is sent twice'})
+    reorder: float = dataclasses.field(default=0.0, metadata={
+        'range': (0.0, 1.0),
+        'description': 'probability a message is held back and sent after the next one'})
+    delay: float = dataclasses.field(default=0.0, metadata={
+        'range': (0.0, 1.0), 'description': 'probability a message is sent delay_s late'})
+    delay_s: float = dataclasses.field(default=0.1, metadata={
+        'range': (0.0, 60.0), 'description': 'how late a delayed message is sent [s]'})
+    seed: int = dataclasses.field(default=0, metadata={
+        'range': (0, 2 ** 31 - 1), 'description': 'seed of the fault draws'})
+
+    def __post_init__(self) -> None:
+        """Refuse rates outside [0, 1], or summing over 1, and a delay outside its range."""
+        for name in FAULTS:
+            value = getattr(self, name)
+            if not 0.0 <= value <= 1.0:  # also refuses NaN
+                raise ValueError(f'{name} must be a probability within [0, 1], got {value!r}')
+        total = sum(getattr(self, name) for name in FAULTS)
+        if total > 1.0 + 1e-12:
+            raise ValueError(f'drop + duplicate + reorder + delay must be <= 1, got {total}')
+        if not 0.0 <= self.delay_s <= 60.0:
+            raise ValueError(f'delay_s must be within [0, 60] s, got {self.delay_s!r}')
+
+
+class FaultInjector:
+    """Decides each message's fate; offer() and due() return the bytes to send now, in order.
+
+    A reordered message is held until the next message passes, so it arrives after a newer
+    one (or, with none for delay_s, goes out then); a delayed one goes out delay_s later.
+    """
+
+    def __init__(self, rates: FaultRates) -> None:
+        """Draw faults at rates."""
+        self.rates = rates
+        self.counts = collections.Counter()
+        self._random = random.Random(rates.seed)
+        self._held: Optional[Tuple[int, bytes]] = None  # (release deadline [ns], data)
+        self._delayed: List[Tuple[int, int, bytes]] = []  # heap of (due [ns], order, data)
+        self._order = 0
+
+    def _draw(self) -> str:
+        roll, edge = self._random.random(), 0.0
+        for name in FAULTS:
+            edge += getattr(self.rates, name)
+            if roll < edge:
+                return name
+        return 'pass'
+
+    def offer(self, now_ns: int, data: bytes) -> List[bytes]:
+        """One message in; what to send now."""
+        self.counts['received'] += 1
+        fault = self._draw()
+        if fault == 'reorder' and self._held is not None:
+            fault = 'pass'  # one held at a time: it must still go out after a newer one
+        self.counts[COUNTED[fault]] += 1
+        out = self.due(now_ns)
+        if fault == 'drop':
+            return out
+        if fault == 'reorder':
+            self._held = (now_ns + round(self.rates.delay_s * 1e9), data)
+            return out
+        if fault == 'delay':
+            self._order += 1
+            heapq.heappush(self._delayed, (now_ns + round(self.rates.delay_s * 1e9),
+                                           self._order, data))
+            return out
+        out.append(data)
+        if fault == 'duplicate':
+            out.append(data)
+        if self._held is not None:  # the newer message is out: now the held one
+            out.append(self._held[1])
+            self._held = None
+        return out
+
+    def due(self, now_ns: int) -> List[bytes]:
+        """Delayed messages whose time has come (and a held one waiting too long)."""
+        out = []
+        while self._delayed and self._delayed[0][0] <= now_ns:
+            out.append(heapq.heappop(self._delayed)[2])
+        if self._held is not None and self._held[0] <= now_ns:
+            out.append(self._held[1])
+            self._held = None
+        return out
