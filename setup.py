@@ -9,18 +9,18 @@ PACKAGE = 'uwr'
 CONSOLE_SCRIPTS = [
     'uwr_experiment = uwr_sim.experiment:main',
     'uwr_reproduce_paper = uwr_sim.study:main',
-    'uwr_sim_node = uwr_sim.sim_node:main',
-    'uwr_trajectory_node = uwr_control.trajectory_node:main',
-    'uwr_controller_node = uwr_control.controller_node:main',
-    'uwr_closed_loop = uwr_sim.ros_closed_loop:main',
-    'uwr_recorder = uwr_bag.recorder_node:main',
-    'uwr_player = uwr_bag.player_node:main',
+    'uwr_sim_node = uwr_msgs_json.early_signals:sim_node',
+    'uwr_trajectory_node = uwr_msgs_json.early_signals:trajectory_node',
+    'uwr_controller_node = uwr_msgs_json.early_signals:controller_node',
+    'uwr_closed_loop = uwr_msgs_json.early_signals:closed_loop',
+    'uwr_recorder = uwr_msgs_json.early_signals:recorder',
+    'uwr_player = uwr_msgs_json.early_signals:player',
     'uwr_analyze = uwr_bag.analyze:main',
     'uwr_regress = uwr_bag.regress:main',
     'uwr_bag = uwr_bag.cli:main',
-    'uwr_station_emulator = uwr_sim.station_emulator:main',
-    'uwr_station_bridge = uwr_sim.station_bridge_node:main',
-    'uwr_fault_relay = uwr_sim.fault_relay_node:main',
+    'uwr_station_emulator = uwr_msgs_json.early_signals:station_emulator',
+    'uwr_station_bridge = uwr_msgs_json.early_signals:station_bridge',
+    'uwr_fault_relay = uwr_msgs_json.early_signals:fault_relay',
 ]
 
 setup(

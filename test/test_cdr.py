@@ -144,3 +144,70 @@ def test_structural_faults_are_refused_like_codec():
                                      'sensor_msgs/msg/JointState'))
     with pytest.raises(ContractError, match='stamp must be >= 0'):
         cdr.encode_state(-1, 0.0, 0.0)
+
+
+def _odometry_fields(message):
+    """(setter, name) for every floating-point field of an Odometry."""
+    fields = []
+    pose, twist = message.pose.pose, message.twist.twist
+    for part, vector in (('pose', pose.position), ('pose', pose.orientation),
+                         ('twist', twist.linear), ('twist', twist.angular)):
+        for axis in ('x', 'y', 'z', 'w'):
+            if hasattr(vector, axis):
+                fields.append((lambda value, v=vector, a=axis: setattr(v, a, value),
+                               f'{part}.{axis}'))
+    for part in (message.pose, message.twist):
+        for index in range(36):
+            fields.append((lambda value, c=part.covariance, i=index: c.__setitem__(i, value),
+                           f'covariance[{index}]'))
+    return fields
+
+
+@pytest.mark.parametrize('bad', [math.nan, math.inf, -math.inf])
+def test_a_bad_value_in_any_field_refuses_the_whole_message(bad):
+    fields = _odometry_fields(codec.encode_state(5, 0.1, 0.2))
+    assert len(fields) == 2 * 7 - 1 + 72  # position 3, orientation 4, linear 3, angular 3
+    for index in range(len(fields)):
+        message = codec.encode_state(5, 0.1, 0.2)
+        setter, name = _odometry_fields(message)[index]
+        setter(bad)
+        data = serialize(message, 'nav_msgs/msg/Odometry')
+        with pytest.raises(ContractError):
+            cdr.decode_state(data)
+        with pytest.raises(ContractError):
+            codec.decode_state(message)
+    for field in ('position', 'velocity', 'effort'):
+        joints = JointState(name=[contract.THRUSTER_JOINT, 'other'], position=[0.0, 0.0],
+                            velocity=[1.0, 2.0], effort=[0.5, 0.5])
+        getattr(joints, field)[1] = bad  # the other joint: unused, still refused
+        data = serialize(joints, 'sensor_msgs/msg/JointState')
+        for decode in (cdr.decode_command, cdr.decode_thruster_state):
+            with pytest.raises(ContractError, match='must be finite'):
+                decode(data)
+        with pytest.raises(ContractError, match='must be finite'):
+            codec.decode_command(joints)
+    reference = codec.encode_reference(1, OFFSETS, POINTS)
+    reference.points[3].effort = [bad]
+    with pytest.raises(ContractError, match='effort'):
+        cdr.decode_reference(serialize(reference, 'trajectory_msgs/msg/JointTrajectory'))
+    with pytest.raises(ContractError, match='effort'):
+        codec.decode_reference(reference)
+
+
+def test_stamps_before_time_0_are_refused():
+    state = codec.encode_state(0, 0.1, 0.2)
+    state.header.stamp.sec = -1
+    with pytest.raises(ContractError, match='stamp must be >= 0'):
+        cdr.decode_state(serialize(state, 'nav_msgs/msg/Odometry'))
+    joints = JointState(name=[contract.THRUSTER_JOINT], velocity=[1.0], effort=[1.0])
+    joints.header.stamp.sec = -5
+    with pytest.raises(ContractError, match='stamp must be >= 0'):
+        cdr.decode_command(serialize(joints, 'sensor_msgs/msg/JointState'))
+    reference = codec.encode_reference(0, OFFSETS, POINTS)
+    reference.header.stamp.sec = -2
+    with pytest.raises(ContractError, match='stamp must be >= 0'):
+        cdr.decode_reference(serialize(reference, 'trajectory_msgs/msg/JointTrajectory'))
+    clock = Clock()
+    clock.clock.sec = -1
+    with pytest.raises(ContractError, match='stamp must be >= 0'):
+        cdr.decode_clock(serialize(clock, 'rosgraph_msgs/msg/Clock'))

@@ -9,6 +9,7 @@ import pytest
 from rcl_interfaces.msg import Parameter as ParameterMessage
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
+from rclpy.exceptions import ParameterException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -110,13 +111,82 @@ def test_runtime_changes_are_validated_over_the_parameter_service(ros):
         node.destroy_node()
 
 
-def test_invalid_params_file_stops_the_node_with_one_line(tmp_path):
+@pytest.mark.parametrize('line, reason', [
+    ('mass_min: 500.0', 'mass_min must be < mass_max'),  # in range, inconsistent
+    ('h: .nan', 'out of range'),
+    ('h: -.inf', 'out of range'),
+    ('h: fast', "expecting type 'DOUBLE'"),
+])
+def test_invalid_params_file_stops_the_node_with_one_line(tmp_path, line, reason):
     params = tmp_path / 'bad.yaml'
-    params.write_text('uwr_controller_node:\n  ros__parameters:\n    mass_min: 500.0\n')
+    params.write_text(f'uwr_controller_node:\n  ros__parameters:\n    {line}\n')
     done = subprocess.run([console_script('uwr_controller_node'), '--ros-args',
                            '--params-file', str(params)], capture_output=True, text=True,
                           timeout=60, env={**os.environ, 'ROS_DOMAIN_ID': str(next_domain_id()),
                                            'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
     assert done.returncode == 2
     assert 'Traceback' not in done.stderr
-    assert 'mass_min must be < mass_max' in done.stderr
+    assert reason in done.stderr and len(done.stderr.strip().splitlines()) == 1
+
+
+def _required(node_type, tmp_path):
+    """What a node needs to be built at all (the recorder's bag, the bridge's key)."""
+    key = tmp_path / 'key'
+    key.write_text('ab' * 32)
+    key.chmod(0o600)
+    return {RecorderNode: [Parameter('output', value=str(tmp_path / 'bag'))],
+            StationBridge: [Parameter('key_file', value=str(key))]}.get(node_type, [])
+
+
+def _bad_values(descriptor, value):
+    """Values a parameter must refuse: non-finite, beyond its range, of the wrong type."""
+    if isinstance(value, (list, tuple)):
+        return [1.5, 'one']
+    if isinstance(value, bool) or isinstance(value, str):
+        return [1.5, 7] if isinstance(value, str) else [1.5, 'yes']
+    if isinstance(value, int):
+        low, high = descriptor.integer_range[0].from_value, descriptor.integer_range[0].to_value
+        return [low - 1, high + 1, 0.5, 'many']
+    low = descriptor.floating_point_range[0].from_value
+    high = descriptor.floating_point_range[0].to_value
+    return [math.nan, math.inf, -math.inf, low - abs(low) - 1.0, high + abs(high) + 1.0, 'x']
+
+
+NODE_TYPES = [SimNode, TrajectoryNode, ControllerNode, RecorderNode, StationBridge, FaultRelay]
+
+
+@pytest.mark.parametrize('node_type', NODE_TYPES)
+def test_every_parameter_refuses_every_bad_value_at_runtime(ros, node_type, tmp_path):
+    node = node_type(context=ros.context, parameter_overrides=_required(node_type, tmp_path))
+    tried = 0
+    try:
+        for name in sorted(set(node._parameters) - ROS_OWN):
+            descriptor = node.describe_parameter(name)
+            before = node.get_parameter(name).value
+            for bad in _bad_values(descriptor, before):
+                result = node.set_parameters([Parameter(name, value=bad)])[0]
+                assert not result.successful and result.reason, (name, bad)
+                assert node.get_parameter(name).value == before or (
+                    isinstance(before, float) and math.isnan(before))
+                tried += 1
+    finally:
+        node.destroy_node()
+    assert tried > 10
+
+
+@pytest.mark.parametrize('node_type', NODE_TYPES)
+def test_every_parameter_refuses_a_bad_value_from_a_params_file(ros, node_type, tmp_path):
+    probe = node_type(context=ros.context, parameter_overrides=_required(node_type, tmp_path))
+    try:
+        declared = {name: (probe.describe_parameter(name), probe.get_parameter(name).value)
+                    for name in set(probe._parameters) - ROS_OWN}
+    finally:
+        probe.destroy_node()
+    for name, (descriptor, value) in sorted(declared.items()):
+        if name in {item.name for item in _required(node_type, tmp_path)}:
+            continue
+        bad = _bad_values(descriptor, value)[0]
+        overrides = [*_required(node_type, tmp_path), Parameter(name, value=bad)]
+        with pytest.raises((ValueError, ParameterException)) as refused:
+            node_type(context=ros.context, parameter_overrides=overrides).destroy_node()
+        assert name in str(refused.value), (name, bad, str(refused.value))

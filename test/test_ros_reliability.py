@@ -10,7 +10,7 @@ import subprocess
 import sys
 import time
 
-from conftest import REPO, console_script
+from conftest import REPO, console_script, wait_for
 import pytest
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -421,3 +421,113 @@ def test_dropped_duplicated_reordered_delayed_messages_are_refused_and_counted(r
     assert all(math.isfinite(omega) and abs(omega) <= limit + 1e-9 for _, omega in answers)
     # a command answers the newest state only: its stamps never go back (a copy repeats one)
     assert all(later >= earlier for (earlier, _), (later, _) in zip(answers, answers[1:]))
+
+
+def test_time_jumping_ahead_resets_the_controller_without_a_burst(ros):
+    """A forward jump (a sim restarted later, a bag played from an offset): the gap resets
+    the controller, old references span nothing new, one command per state, no watchdog."""
+    # the test paces the steps (slower than state_timeout's 0.1 s of wall time): 2 s
+    control, injector, probe, spinner, nodes = _loop(ros, state_timeout=2.0)
+    path = CosinePath()
+    jump_ns = 100 * 10 ** 9
+    try:
+        for k in range(1, 51):
+            injector.step(k * PERIOD_NS, path)
+            assert spinner.wait_for(lambda k=k: k * PERIOD_NS in probe.commands, 5.0)
+        answered_before = control.counts['commands']
+        zeros_before = control.counts['watchdog_commands']  # those before the first state
+        for k in range(1, 21):
+            injector.step(jump_ns + k * PERIOD_NS, path)
+            assert spinner.wait_for(lambda k=k: jump_ns + k * PERIOD_NS in probe.commands, 5.0)
+        time.sleep(0.2)
+    finally:
+        _stop(spinner, nodes)
+    assert control.loop.gap_resets == 1  # integrators start afresh once
+    assert control.counts['clock_jumps_back'] == 0 and control.counts['stale_states'] == 0
+    assert control.counts['commands'] - answered_before == 20  # one per state: no burst
+    assert control.counts['watchdog_commands'] == zeros_before and not control.tripped
+    first = probe.commands[jump_ns + PERIOD_NS].omega_ref
+    assert math.isfinite(first)
+
+
+def _node_commands(tmp_path, attempt: int) -> dict:
+    """Every node of the system, realtime, wired as in a run (the bridge to the emulator)."""
+    key = tmp_path / 'key'
+    key.write_text('cd' * 32)
+    key.chmod(0o600)
+    port = 20000 + random.Random(attempt).randrange(20000)
+    return {
+        'uwr_sim_node': ['--ros-args', '-p', 'mode:=realtime'],
+        'uwr_trajectory_node': ['--ros-args'],
+        'uwr_controller_node': ['--ros-args'],
+        'uwr_recorder': ['--ros-args', '-p', f'output:={tmp_path / f"bag{attempt}"}',
+                         '-p', 'chunk_size:=16384'],
+        'uwr_fault_relay': ['--ros-args', '-p', 'topic:=/uwr/thruster/state', '-p',
+                            'drop:=0.1'],
+        'uwr_station_emulator': ['--key-file', str(key), '--port', str(port), '--mode',
+                                 'realtime'],
+        'uwr_station_bridge': ['--ros-args', '-r', '__ns:=/station', '-p', 'mode:=realtime',
+                               '-p', f'key_file:={key}', '-p', f'station_port:={port}'],
+    }
+
+
+@pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM])
+def test_signals_at_random_moments_end_every_node_cleanly(tmp_path, signum):
+    """Each node gets the signal at its own random moment, from still importing to running:
+    exit code 0, no traceback, the bag closed and readable."""
+    rng = random.Random(100 + signum)
+    env = _env(next_domain_id())
+    for attempt in range(2):
+        delays = {}
+        processes = {}
+        for name, arguments in _node_commands(tmp_path, attempt).items():
+            delays[name] = rng.uniform(0.05, 3.0)
+            processes[name] = (time.monotonic(), subprocess.Popen(
+                [console_script(name), *arguments], env=env, stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT, text=True))
+        for name, delay in sorted(delays.items(), key=lambda item: item[1]):
+            started, process = processes[name]
+            time.sleep(max(0.0, started + delay - time.monotonic()))
+            process.send_signal(signum)
+        for name, (_, process) in processes.items():
+            output = process.communicate(timeout=30)[0]
+            assert process.returncode == 0, (name, delays[name], output[-2000:])
+            assert 'Traceback' not in output, (name, delays[name], output[-2000:])
+        bag = tmp_path / f'bag{attempt}'
+        if bag.exists():  # the recorder got as far as opening it: it is closed and whole
+            assert BagReader(str(bag)).scan().problems == []
+            assert (bag / 'metadata.yaml').exists()
+
+
+@pytest.mark.parametrize('signum', [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_mid_write_leaves_every_file_of_the_bag_whole(tmp_path, signum):
+    """5000 states/s into 16 kB chunks and 200 kB files: a chunk or a split is being written
+    most of the time; the signal at a random moment still leaves a closed, readable bag."""
+    rng = random.Random(signum)
+    for attempt in range(3):
+        env = _env(next_domain_id())
+        bag = tmp_path / f'bag{attempt}'
+        recorder = subprocess.Popen(
+            [console_script('uwr_recorder'), '--ros-args', '-p', f'output:={bag}', '-p',
+             f'topics:=[{contract.STATE.name}]', '-p', 'chunk_size:=16384', '-p',
+             'split_size:=200000'], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+            text=True)
+        publisher = subprocess.Popen(
+            [sys.executable, os.path.join(REPO, 'benchmarks', 'bench_bag.py'), '--publisher',
+             '--domain-id', env['ROS_DOMAIN_ID'], '--rate', '5000', '--duration', '6'],
+            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            assert wait_for(lambda b=bag: len(list(b.glob('*.mcap'))) >= 2, 20), 'no split'
+            time.sleep(rng.uniform(0.0, 1.0))
+            recorder.send_signal(signum)
+            output = recorder.communicate(timeout=30)[0]
+        finally:
+            publisher.kill()
+            publisher.wait()
+        assert recorder.returncode == 0 and 'Traceback' not in output, output[-2000:]
+        reader = BagReader(str(bag))
+        assert reader.scan().problems == [] and reader.complete
+        files = sorted(bag.glob('*.mcap'))
+        assert len(files) >= 2 and (bag / 'metadata.yaml').exists()
+        stamps = [message.log_time_ns for message in reader.messages()]
+        assert len(stamps) > 1000 and stamps == sorted(stamps)

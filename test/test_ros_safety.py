@@ -1,5 +1,6 @@
 """Safety basics over real DDS: watchdog, refusal of bad values, clean exits on signals."""
 
+import itertools
 import math
 import os
 import signal
@@ -129,6 +130,107 @@ def test_non_finite_and_out_of_range_inputs_are_refused_and_counted(ros):
     assert answered == [now + 50_000_000]  # nothing refused turned into a command
     assert math.isfinite(probe.commands[now + 50_000_000].omega_ref)
     assert sim.plant.state.omega == omega_before
+
+
+def _bad_states(now: int):
+    """One Odometry per floating-point field holding NaN, +inf or -inf; x and xdot huge; a
+    stamp before time 0."""
+    bad_values = itertools.cycle([math.nan, math.inf, -math.inf])
+    messages = []
+    for part in ('pose', 'twist'):
+        for vector, axes in (('position', 'xyz'), ('orientation', 'xyzw')) if part == 'pose' \
+                else (('linear', 'xyz'), ('angular', 'xyz')):
+            for axis in axes:
+                message = encode_state(now, 0.0, 0.0)
+                inner = getattr(getattr(message, part), part)  # pose.pose, twist.twist
+                setattr(getattr(inner, vector), axis, next(bad_values))
+                messages.append(message)
+        for index in range(36):
+            message = encode_state(now, 0.0, 0.0)
+            getattr(message, part).covariance[index] = next(bad_values)
+            messages.append(message)
+    messages += [encode_state(now, 1e9, 0.0), encode_state(now, 0.0, -1e9)]
+    before_zero = encode_state(now, 0.0, 0.0)
+    before_zero.header.stamp.sec = -1
+    return messages + [before_zero]
+
+
+def _bad_references(now: int):
+    offsets = [j * 10_000_000 for j in range(10)]
+    messages = []
+    for index in (0, 9):
+        for field, value in (('positions', math.nan), ('velocities', math.inf),
+                             ('accelerations', -math.inf), ('effort', math.nan),
+                             ('positions', 1e9)):
+            message = encode_reference(now, offsets, [(0.0, 0.0, 0.0)] * 10)
+            setattr(message.points[index], field, [value])
+            messages.append(message)
+    message = encode_reference(now, offsets, [(0.0, 0.0, 0.0)] * 10)
+    message.points[4].time_from_start = message.points[3].time_from_start  # not increasing
+    messages.append(message)
+    message = encode_reference(now, offsets, [(0.0, 0.0, 0.0)] * 10)
+    message.header.stamp.sec = -1
+    return messages + [message]
+
+
+def _bad_commands(now: int):
+    messages = []
+    for field in ('position', 'velocity', 'effort'):
+        for joint in (0, 1):
+            for value in (math.nan, math.inf, -math.inf):
+                message = JointState(name=[contract.THRUSTER_JOINT, 'other'],
+                                     position=[0.0, 0.0], velocity=[1.0, 1.0],
+                                     effort=[0.0, 0.0])
+                message.header.stamp.sec = now // 10 ** 9
+                getattr(message, field)[joint] = value
+                messages.append(message)
+    huge = encode_command(now, 1e9)
+    unnamed = encode_command(now, 1.0)
+    unnamed.name = ['x']
+    before_zero = encode_command(now, 1.0)
+    before_zero.header.stamp.sec = -1
+    return messages + [huge, unnamed, before_zero]
+
+
+def test_every_bad_value_in_every_field_is_refused_and_counted(ros):
+    """Each message carries one bad value (unused fields too): each is refused, counted, and
+    none reaches a command or the plant."""
+    control = ControllerNode(context=ros.context, parameter_overrides=[
+        Parameter('state_timeout', value=5.0)])
+    sim = SimNode(context=ros.context, parameter_overrides=[
+        Parameter('min_state_subscribers', value=100)])
+    injector = Injector(ros.context)
+    probe = LoopProbe(ros.context)
+    executor = SingleThreadedExecutor(context=ros.context)
+    for node in (control, sim, injector, probe):
+        executor.add_node(node)
+    spinner = SpinningExecutor(executor)
+    try:
+        assert spinner.wait_for(lambda: injector.state.get_subscription_count() >= 2
+                                and injector.reference.get_subscription_count() >= 1
+                                and injector.command.get_subscription_count() >= 2, 10.0)
+        now = control.get_clock().now().nanoseconds
+        sent = {}
+        for publisher, messages, counts, key in (
+                (injector.state, _bad_states(now), control.counts, 'rejected_states'),
+                (injector.reference, _bad_references(now), control.counts,
+                 'rejected_references'),
+                (injector.command, _bad_commands(now), sim.counts, 'rejected_commands')):
+            sent[key] = len(messages)
+            for count, message in enumerate(messages, 1):  # one at a time: none is dropped
+                publisher.publish(message)
+                assert spinner.wait_for(lambda c=counts, k=key, n=count: c[k] == n, 5.0), \
+                    (key, count)
+        omega = sim.plant.state.omega
+    finally:
+        spinner.stop()
+        for node in (control, sim, injector, probe):
+            node.destroy_node()
+    print(f'bad messages refused: {sent}')
+    assert sent['rejected_states'] == 85 + 3 and sent['rejected_commands'] == 21
+    assert [stamp for stamp in probe.commands if stamp >= 0] == []  # not one command
+    assert control.counts['commands'] == 0 and sim.counts['commands'] == 0
+    assert sim.plant.state.omega == omega == 0.0
 
 
 @pytest.mark.parametrize('executable', ['uwr_sim_node', 'uwr_trajectory_node',

@@ -21,7 +21,7 @@ from uwr_bag.errors import BagError
 from uwr_bag.reader import BagReader, check_intact
 from uwr_bag.recorder_node import message_class
 from uwr_bag.ros_qos import to_rclpy
-from uwr_msgs_json import contract
+from uwr_msgs_json import contract, early_signals
 from uwr_msgs_json.codec import ns_to_time
 
 __all__ = ['build_parser', 'main']
@@ -139,7 +139,6 @@ def to_rclpy_default():
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of uwr_player; exits 0 at the end or on SIGINT/SIGTERM, 2 on bad input."""
-    import signal
     raw = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(remove_ros_args(['uwr_player', *raw])[1:])
     try:
@@ -147,17 +146,16 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except (BagError, OSError) as error:
         print(f'{PROGRAM}: error: {error}', file=sys.stderr)
         return 2
-    stopping = []
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stopping.append(True))
+    stop = early_signals.STOP  # set already if a signal came while the player started
+    early_signals.install()
     rclpy.init(args=['uwr_player', *raw], signal_handler_options=SignalHandlerOptions.NO)
     node = Node('uwr_player')
     try:
         player = Player(node, reader, args)
         if args.wait_for_subscribers > 0:
             player.wait_for_subscribers(args.wait_for_subscribers)
-        while not stopping:
-            player.play_once(lambda: bool(stopping))
+        while not stop.is_set():
+            player.play_once(stop.is_set)
             if not args.loop:
                 break
         player.finish()

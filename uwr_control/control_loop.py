@@ -67,6 +67,7 @@ class ControlLoop:
         self.references = ReferenceBuffer()
         self.pending: Optional[StateSample] = None
         self.last_stamp_ns: Optional[int] = None
+        self.gap_resets = 0  # controller resets after a gap (lost states, time jumped ahead)
         self._next_controller: Optional[Controller] = None
 
     def reset(self) -> None:
@@ -105,6 +106,7 @@ class ControlLoop:
         if (self.last_stamp_ns is not None
                 and sample.stamp_ns - self.last_stamp_ns > self.state_timeout * 1e9):
             self.controller.reset()  # a gap in the data: integrators start afresh
+            self.gap_resets += 1
         started = time.perf_counter()
         output = self.controller.compute(sample.stamp_ns * 1e-9, sample.x, sample.xdot,
                                          reference)

@@ -155,8 +155,9 @@ class ControllerNode(SerializedNode):
             self.tripped = False
             self.get_logger().info('states and references are back: control resumed')
         self._status_pub.publish(cdr.encode_string(encode_status(
-            stamp_ns=sample.stamp_ns, controller=self.loop.controller.name,
-            e=sample.x - reference.x_d, edot=sample.xdot - reference.xdot_d,
+            stamp_ns=sample.stamp_ns, x=sample.x, xdot=sample.xdot,
+            controller=self.loop.controller.name, e=sample.x - reference.x_d,
+            edot=sample.xdot - reference.xdot_d,
             omega_ref=output.omega_ref, u=output.u, u_c=output.u_c, u_s=output.u_s,
             s=output.s, bound=output.bound, saturated=output.saturated, x_d=reference.x_d,
             xdot_d=reference.xdot_d, xddot_d=reference.xddot_d, compute_time_s=elapsed,
@@ -200,7 +201,8 @@ class ControllerNode(SerializedNode):
         else:
             level, message = 'OK', f'{self.loop.controller.name}: running'
         self._diagnostics_pub.publish(diagnostic_array(
-            self, 'uwr_controller_node: control', level, message, dict(self.counts)))
+            self, 'uwr_controller_node: control', level, message,
+            {**self.counts, 'gap_resets': self.loop.gap_resets}))
 
 
 def main(args=None) -> int:

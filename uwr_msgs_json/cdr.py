@@ -33,6 +33,8 @@ _STAMP = struct.Struct('<iI')
 _UINT32 = struct.Struct('<I')
 _DOUBLE = struct.Struct('<d')
 _INT32_RANGE = (-2 ** 31, 2 ** 31 - 1)
+_POSE = struct.Struct('<43d')  # geometry_msgs/PoseWithCovariance
+_TWIST = struct.Struct('<42d')  # geometry_msgs/TwistWithCovariance
 
 
 class _Writer:
@@ -135,8 +137,8 @@ class _Reader:
     def double(self) -> float:
         return self._take(_DOUBLE, 8)[0]
 
-    def skip_doubles(self, count: int) -> None:
-        self._take(struct.Struct(f'<{8 * count}x'), 8)
+    def fixed_doubles(self, layout: struct.Struct) -> Tuple[float, ...]:
+        return self._take(layout, 8)
 
 
 def _state_template() -> Tuple[bytes, int, int, int]:
@@ -175,11 +177,9 @@ def decode_state(data: bytes) -> StateSample:
     stamp_ns = reader.stamp_ns()
     reader.string()  # header.frame_id
     reader.string()  # child_frame_id
-    x = reader.double()
-    reader.skip_doubles(6 + 36)  # y, z, orientation, pose covariance
-    xdot = reader.double()
-    reader.skip_doubles(5 + 36)  # the rest of the twist, twist covariance
-    return codec.state_sample(stamp_ns, x, xdot)
+    pose = reader.fixed_doubles(_POSE)  # position, orientation, covariance
+    twist = reader.fixed_doubles(_TWIST)  # linear, angular, covariance
+    return codec.state_sample(stamp_ns, pose[0], twist[0], pose + twist)
 
 
 def _joint_state(stamp_ns: int, velocity: float, effort: Sequence[float],
@@ -200,8 +200,7 @@ def _read_joint_state(data: bytes, what: str):
     stamp_ns = reader.stamp_ns()
     frame_id = reader.string()
     names = reader.strings()
-    reader.doubles()  # position
-    return stamp_ns, frame_id, names, reader.doubles(), reader.doubles()
+    return stamp_ns, frame_id, names, reader.doubles(), reader.doubles(), reader.doubles()
 
 
 def encode_thruster_state(stamp_ns: int, omega: float, thrust_force: float) -> bytes:
@@ -211,8 +210,9 @@ def encode_thruster_state(stamp_ns: int, omega: float, thrust_force: float) -> b
 
 def decode_thruster_state(data: bytes) -> ThrusterSample:
     """Omega and F_T of /uwr/thruster/state CDR."""
-    stamp_ns, _, names, velocities, efforts = _read_joint_state(data, 'thruster state')
-    return codec.thruster_sample(stamp_ns, names, velocities, efforts)
+    stamp_ns, _, names, positions, velocities, efforts = _read_joint_state(data,
+                                                                           'thruster state')
+    return codec.thruster_sample(stamp_ns, names, velocities, efforts, positions)
 
 
 def encode_command(stamp_ns: int, omega_ref: float, frame_id: str = '') -> bytes:
@@ -222,8 +222,9 @@ def encode_command(stamp_ns: int, omega_ref: float, frame_id: str = '') -> bytes
 
 def decode_command(data: bytes) -> Tuple[CommandSample, str]:
     """(Omega_ref, header.frame_id) of /uwr/thruster/command CDR."""
-    stamp_ns, frame_id, names, velocities, _ = _read_joint_state(data, 'command')
-    return codec.command_sample(stamp_ns, names, velocities), frame_id
+    stamp_ns, frame_id, names, positions, velocities, efforts = _read_joint_state(data,
+                                                                                'command')
+    return codec.command_sample(stamp_ns, names, velocities, positions, efforts), frame_id
 
 
 def encode_reference(stamp_ns: int, offsets_ns: Sequence[int],
@@ -253,10 +254,8 @@ def decode_reference(data: bytes) -> ReferenceWindow:
     joint_names = reader.strings()
     points = []
     for _ in range(reader.count()):
-        positions, velocities, accelerations = reader.doubles(), reader.doubles(), \
-            reader.doubles()
-        reader.doubles()  # effort
-        points.append((reader.stamp_ns(), positions, velocities, accelerations))
+        values = reader.doubles(), reader.doubles(), reader.doubles(), reader.doubles()
+        points.append((reader.stamp_ns(), *values))  # positions, velocities, ..., effort
     return codec.reference_window(stamp_ns, joint_names, points)
 
 
@@ -269,8 +268,8 @@ def encode_clock(stamp_ns: int) -> bytes:
 
 
 def decode_clock(data: bytes) -> int:
-    """The time [ns] of a /clock CDR message."""
-    return _Reader(data, 'clock').stamp_ns()
+    """The time [ns] of a /clock CDR message (refused before time 0)."""
+    return codec.check_stamp('clock', _Reader(data, 'clock').stamp_ns())
 
 
 def encode_string(text: str) -> bytes:

@@ -26,7 +26,7 @@ __all__ = [
     'time_to_ns', 'ns_to_time', 'encode_state', 'decode_state', 'encode_thruster_state',
     'decode_thruster_state', 'encode_command', 'decode_command', 'encode_reference',
     'decode_reference', 'encode_clock', 'check_value', 'state_sample', 'thruster_sample',
-    'command_sample', 'reference_window',
+    'command_sample', 'reference_window', 'check_stamp', 'check_finite',
 ]
 
 
@@ -100,15 +100,45 @@ def encode_state(stamp_ns: int, x: float, xdot: float) -> Odometry:
     return message
 
 
-def state_sample(stamp_ns: int, x: float, xdot: float) -> StateSample:
-    """A StateSample from field values, refusing non-finite or out-of-range ones."""
-    return StateSample(stamp_ns, check_value('x', x), check_value('xdot', xdot))
+def check_stamp(what: str, stamp_ns: int) -> int:
+    """Return stamp_ns, or raise ContractError when it is before time 0."""
+    if stamp_ns < 0:
+        raise ContractError(f'{what}: stamp must be >= 0, got {stamp_ns * 1e-9:.9f} s')
+    return stamp_ns
+
+
+def check_finite(what: str, values: Sequence[float]) -> None:
+    """Raise ContractError unless every value is finite: the fields a node does not use
+    too, so a corrupted message is refused whole."""
+    if math.isfinite(sum(values)):  # one pass: NaN and inf make the sum non-finite
+        return
+    for index, value in enumerate(values):
+        if not math.isfinite(value):
+            raise ContractError(f'{what}: value {index} must be finite, got {value!r}')
+    raise ContractError(f'{what}: values too large (their sum overflows)')
+
+
+def state_sample(stamp_ns: int, x: float, xdot: float,
+                 every_value: Sequence[float] = ()) -> StateSample:
+    """A StateSample from field values, refusing non-finite or out-of-range ones (and a
+    message with any non-finite value in every_value, all its floating-point fields)."""
+    check_finite('state', every_value)
+    return StateSample(check_stamp('state', stamp_ns), check_value('x', x),
+                       check_value('xdot', xdot))
+
+
+def _odometry_values(message: Odometry) -> List[float]:
+    pose, twist = message.pose, message.twist
+    point, turn = pose.pose.position, pose.pose.orientation
+    linear, angular = twist.twist.linear, twist.twist.angular
+    return [point.x, point.y, point.z, turn.x, turn.y, turn.z, turn.w, *pose.covariance,
+            linear.x, linear.y, linear.z, angular.x, angular.y, angular.z, *twist.covariance]
 
 
 def decode_state(message: Odometry) -> StateSample:
     """Read x and xdot from /uwr/state, refusing non-finite or out-of-range values."""
     return state_sample(time_to_ns(message.header.stamp), message.pose.pose.position.x,
-                        message.twist.twist.linear.x)
+                        message.twist.twist.linear.x, _odometry_values(message))
 
 
 def _joint_state(stamp_ns: int, velocity: float, effort: Sequence[float]) -> JointState:
@@ -136,8 +166,11 @@ def encode_thruster_state(stamp_ns: int, omega: float, thrust_force: float) -> J
 
 
 def thruster_sample(stamp_ns: int, names: Sequence[str], velocities: Sequence[float],
-                    efforts: Sequence[float]) -> ThrusterSample:
-    """A ThrusterSample from JointState fields: Omega and F_T of main_thruster, validated."""
+                    efforts: Sequence[float], positions: Sequence[float] = ()) -> ThrusterSample:
+    """A ThrusterSample from JointState fields: Omega and F_T of main_thruster, validated
+    (and every position, velocity and effort of every joint finite)."""
+    check_stamp('thruster state', stamp_ns)
+    check_finite('thruster state', [*positions, *velocities, *efforts])
     index = _thruster_index(names, velocities, 'thruster state')
     if len(efforts) <= index:
         raise ContractError(f'thruster state: {THRUSTER_JOINT} has no effort')
@@ -148,7 +181,7 @@ def thruster_sample(stamp_ns: int, names: Sequence[str], velocities: Sequence[fl
 def decode_thruster_state(message: JointState) -> ThrusterSample:
     """Read Omega and F_T from /uwr/thruster/state."""
     return thruster_sample(time_to_ns(message.header.stamp), message.name, message.velocity,
-                           message.effort)
+                           message.effort, message.position)
 
 
 def encode_command(stamp_ns: int, omega_ref: float) -> JointState:
@@ -156,16 +189,21 @@ def encode_command(stamp_ns: int, omega_ref: float) -> JointState:
     return _joint_state(stamp_ns, omega_ref, [])
 
 
-def command_sample(stamp_ns: int, names: Sequence[str],
-                   velocities: Sequence[float]) -> CommandSample:
-    """A CommandSample from JointState fields: Omega_ref of main_thruster, validated."""
+def command_sample(stamp_ns: int, names: Sequence[str], velocities: Sequence[float],
+                   positions: Sequence[float] = (), efforts: Sequence[float] = ()
+                   ) -> CommandSample:
+    """A CommandSample from JointState fields: Omega_ref of main_thruster, validated
+    (and every position, velocity and effort of every joint finite)."""
+    check_stamp('command', stamp_ns)
+    check_finite('command', [*positions, *velocities, *efforts])
     index = _thruster_index(names, velocities, 'command')
     return CommandSample(stamp_ns, check_value('omega_ref', velocities[index]))
 
 
 def decode_command(message: JointState) -> CommandSample:
     """Read Omega_ref from /uwr/thruster/command."""
-    return command_sample(time_to_ns(message.header.stamp), message.name, message.velocity)
+    return command_sample(time_to_ns(message.header.stamp), message.name, message.velocity,
+                          message.position, message.effort)
 
 
 def encode_reference(stamp_ns: int, offsets_ns: Sequence[int],
@@ -189,9 +227,12 @@ def encode_reference(stamp_ns: int, offsets_ns: Sequence[int],
 
 def reference_window(stamp_ns: int, joint_names: Sequence[str],
                      points: Sequence[Tuple[int, Sequence[float], Sequence[float],
-                                            Sequence[float]]]) -> ReferenceWindow:
+                                            Sequence[float], Sequence[float]]]
+                     ) -> ReferenceWindow:
     """A ReferenceWindow from JointTrajectory fields, points as (time_from_start [ns],
-    positions, velocities, accelerations); times must start at the stamp and increase."""
+    positions, velocities, accelerations, effort); times must start at the stamp and
+    increase; every value must be finite."""
+    check_stamp('reference', stamp_ns)
     if list(joint_names) != [REFERENCE_JOINT]:
         raise ContractError(f'reference: joint_names must be [{REFERENCE_JOINT!r}], '
                             f'got {list(joint_names)!r}')
@@ -199,7 +240,8 @@ def reference_window(stamp_ns: int, joint_names: Sequence[str],
         raise ContractError('reference: no points')
     times, values = [], []
     previous = -1
-    for index, (offset, positions, velocities, accelerations) in enumerate(points):
+    for index, (offset, positions, velocities, accelerations, effort) in enumerate(points):
+        check_finite(f'reference: point {index} effort', effort)
         if offset < 0 or offset <= previous:
             raise ContractError(f'reference: point {index} time_from_start must increase '
                                 'from >= 0')
@@ -220,7 +262,7 @@ def decode_reference(message: JointTrajectory) -> ReferenceWindow:
     return reference_window(
         time_to_ns(message.header.stamp), message.joint_names,
         [(time_to_ns(point.time_from_start), point.positions, point.velocities,
-          point.accelerations) for point in message.points])
+          point.accelerations, point.effort) for point in message.points])
 
 
 def encode_clock(stamp_ns: int) -> Clock:

@@ -39,33 +39,39 @@ class TopicSpec:
     meaning: str
 
 
+#: History of the loop's topics: about 4 s of the fastest lockstep loop (~1300 steps/s), so a
+#: recorder held up by a slow fsync catches up instead of losing samples.
+LOOP_DEPTH = 5000
+
 STATE = TopicSpec(
     '/uwr/state', 'nav_msgs/msg/Odometry',
-    QosSpec(depth=1000, transient_local=True, consumer_depth=10),
+    QosSpec(depth=LOOP_DEPTH, transient_local=True, consumer_depth=10),
     'pose.pose.position.x = x [m] along the wall path, twist.twist.linear.x = xdot [m/s]; '
     'header.stamp = sample time; frame_id odom, child_frame_id base_link')
 THRUSTER_STATE = TopicSpec(
-    '/uwr/thruster/state', 'sensor_msgs/msg/JointState', QosSpec(depth=1000, transient_local=True),
+    '/uwr/thruster/state', 'sensor_msgs/msg/JointState',
+    QosSpec(depth=LOOP_DEPTH, transient_local=True),
     'name [main_thruster], velocity = motor speed Omega [rad/s], effort = thrust F_T [N]')
 REFERENCE = TopicSpec(
     '/uwr/reference', 'trajectory_msgs/msg/JointTrajectory',
-    QosSpec(depth=1000, transient_local=True, consumer_history=True, consumer_depth=20),
+    QosSpec(depth=LOOP_DEPTH, transient_local=True, consumer_history=True, consumer_depth=20),
     'joint_names [x]; point j holds x_d [m], xdot_d [m/s], xddot_d [m/s^2] for '
     'header.stamp + time_from_start; point 0 is at header.stamp, later points preview')
 COMMAND = TopicSpec(
     '/uwr/thruster/command', 'sensor_msgs/msg/JointState',
-    QosSpec(depth=1000, transient_local=True, consumer_depth=10),
+    QosSpec(depth=LOOP_DEPTH, transient_local=True, consumer_depth=10),
     'name [main_thruster], velocity = Omega_ref [rad/s]; header.stamp = stamp of the '
     "state sample it answers (watchdog zero commands: the node's current time)")
 CONTROLLER_STATUS = TopicSpec(
-    '/uwr/controller/status', 'std_msgs/msg/String', QosSpec(depth=1000, transient_local=True),
+    '/uwr/controller/status', 'std_msgs/msg/String',
+    QosSpec(depth=LOOP_DEPTH, transient_local=True),
     'JSON document uwr.controller_status (see uwr_msgs_json.status)')
 DIAGNOSTICS = TopicSpec(
     '/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray',
     QosSpec(depth=10, transient_local=True),
     'one DiagnosticStatus per node, about once a second')
 CLOCK = TopicSpec(
-    '/clock', 'rosgraph_msgs/msg/Clock', QosSpec(depth=1000, transient_local=True),
+    '/clock', 'rosgraph_msgs/msg/Clock', QosSpec(depth=LOOP_DEPTH, transient_local=True),
     'simulated time, from uwr_sim_node in lockstep mode')
 
 TOPICS: Dict[str, TopicSpec] = {spec.name: spec for spec in (

@@ -24,12 +24,14 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
 from rclpy.duration import Duration
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from uwr_msgs_json import early_signals
 from uwr_msgs_json.contract import QosSpec, TopicSpec
 
 __all__ = ['serialized', 'SerializedNode', 'CountedPublisher', 'ACK_TIMEOUT_S', 'qos_profile',
@@ -221,7 +223,7 @@ def make_executor(context: Optional[Context] = None, choice: Optional[str] = Non
     environment (rclpy 7.1.6's EventsExecutor fails on subscription callbacks that take the
     message info: the recorder asks for 'single').
     """
-    choice = choice or os.environ.get('UWR_EXECUTOR', 'events')
+    choice = choice or os.environ.get('UWR_EXECUTOR') or 'events'
     if choice not in EXECUTORS:
         raise ValueError(f'UWR_EXECUTOR must be one of {", ".join(EXECUTORS)}, got {choice!r}')
     if choice == 'single':
@@ -272,9 +274,8 @@ def run_node(build: Callable[[], Node], args: Optional[Sequence[str]] = None,
     the node's handles and destroy_node() waiting for ever).
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()
-    previous = {signum: signal.signal(signum, lambda *_: stop.set())
-                for signum in (signal.SIGINT, signal.SIGTERM)}
+    stop = early_signals.STOP  # set already if a signal came while the process started
+    previous = early_signals.install()
     executor = make_executor(choice=executor_choice)
     node = None
     try:
@@ -284,7 +285,7 @@ def run_node(build: Callable[[], Node], args: Optional[Sequence[str]] = None,
             executor.spin_once(timeout_sec=0.1)
     except ExternalShutdownException:
         pass
-    except ValueError as error:
+    except (ValueError, ParameterException) as error:  # a bad parameter: one line, no trace
         print(f'error: {error}', file=sys.stderr)
         return 2
     finally:
@@ -294,4 +295,5 @@ def run_node(build: Callable[[], Node], args: Optional[Sequence[str]] = None,
         rclpy.try_shutdown()
         for signum, handler in previous.items():
             signal.signal(signum, handler)
+        stop.clear()
     return 0

@@ -6,16 +6,21 @@ from typing import Any, Dict
 
 from uwr_msgs_json.errors import ContractError
 
-__all__ = ['SCHEMA', 'VERSION', 'FIELDS', 'encode_status', 'decode_status']
+__all__ = ['SCHEMA', 'VERSION', 'READABLE_VERSIONS', 'FIELDS', 'encode_status',
+           'decode_status']
 
 SCHEMA = 'uwr.controller_status'
-VERSION = 2  # 2 added solver_status and solver_failures
+VERSION = 3  # 2 added solver_status and solver_failures; 3 the state answered, x and xdot
+#: Versions decode_status reads (a bag recorded before a bump stays readable).
+READABLE_VERSIONS = (2, 3)
 
 #: Every field and its type; numbers in SI units (u-like fields in rad^2/s^2).
 FIELDS: Dict[str, type] = {
     'schema': str,
     'version': int,
     'stamp_ns': int,  # stamp of the state sample answered
+    'x': float,  # that sample's x [m]
+    'xdot': float,  # and xdot [m/s]
     'controller': str,  # rnpc | npc | smc | pi | nmpc | rnpc_ct
     'e': float,  # x - x_d [m]
     'edot': float,  # xdot - xdot_d [m/s]
@@ -35,14 +40,26 @@ FIELDS: Dict[str, type] = {
 }
 
 
+#: Fields a version lacks (decode_status fills them with None).
+ADDED_IN = {'x': 3, 'xdot': 3}
+
+
+def _fields(version: Any) -> Dict[str, type]:
+    if version not in READABLE_VERSIONS:
+        raise ContractError(f'controller status: version must be one of '
+                            f'{list(READABLE_VERSIONS)}, got {version!r}')
+    return {name: kind for name, kind in FIELDS.items() if ADDED_IN.get(name, 0) <= version}
+
+
 def _check(document: Dict[str, Any]) -> Dict[str, Any]:
-    missing = sorted(set(FIELDS) - set(document))
-    extra = sorted(set(document) - set(FIELDS))
+    fields = _fields(document.get('version'))
+    missing = sorted(set(fields) - set(document))
+    extra = sorted(set(document) - set(fields))
     if missing:
         raise ContractError(f'controller status: missing fields {missing}')
     if extra:
         raise ContractError(f'controller status: unknown fields {extra}')
-    for name, kind in FIELDS.items():
+    for name, kind in fields.items():
         value = document[name]
         if kind is float:
             ok = isinstance(value, (int, float)) and not isinstance(value, bool)
@@ -58,10 +75,7 @@ def _check(document: Dict[str, Any]) -> Dict[str, Any]:
     if document['schema'] != SCHEMA:
         raise ContractError(f'controller status: schema must be {SCHEMA!r}, '
                             f'got {document["schema"]!r}')
-    if document['version'] != VERSION:
-        raise ContractError(f'controller status: version must be {VERSION}, '
-                            f'got {document["version"]!r}')
-    return document
+    return {**{name: None for name in FIELDS if name not in fields}, **document}
 
 
 def encode_status(**fields: Any) -> str:
@@ -71,7 +85,7 @@ def encode_status(**fields: Any) -> str:
 
 
 def decode_status(text: str) -> Dict[str, Any]:
-    """Parse and validate a status JSON document."""
+    """Parse and validate a status JSON document (a version-2 one has x and xdot None)."""
     try:
         document = json.loads(text)
     except json.JSONDecodeError as error:

@@ -16,7 +16,6 @@ import signal
 import socket
 import subprocess
 import sys
-import threading
 import time
 from typing import Dict, List, Optional, Sequence
 
@@ -26,14 +25,14 @@ import rclpy
 from rclpy.context import Context
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
-from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 import yaml
 
 from uwr_control.controllers import CONTROLLERS
 from uwr_control.loop_log import LoopLog
 from uwr_control.trajectory import CosinePath
-from uwr_msgs_json import cdr, contract
+from uwr_msgs_json import cdr, contract, early_signals
+from uwr_msgs_json.codec import CommandSample, StateSample
 from uwr_msgs_json.errors import ContractError
 from uwr_msgs_json.ros_support import (
     BackgroundSpinner,
@@ -90,10 +89,12 @@ def _node_params(document: dict, node: str) -> dict:
 
 
 class Monitor(SerializedNode):
-    """Listens to the loop (state, command, status, diagnostics) and fills a LoopLog.
+    """Listens to the controller's status (it carries the state answered and the command)
+    and to the diagnostics, and fills a LoopLog.
 
     Its callbacks only keep the serialized bytes, so it keeps up with the fastest loop;
-    drain() decodes them in the caller's thread.
+    drain() decodes them in the caller's thread. It does not listen to the state and command
+    themselves, so each has one reader fewer (a step costs one DDS delivery per reader).
     """
 
     def __init__(self, log: LoopLog, context: Context, wait_for_recorder: bool = False,
@@ -108,8 +109,9 @@ class Monitor(SerializedNode):
         self.received = collections.Counter()
         self._raw = {topic.name: collections.deque() for topic in self.TOPICS}
         self._topic_subscriptions = {}
-        for topic in (contract.COMMAND, contract.CONTROLLER_STATUS, contract.DIAGNOSTICS):
+        for topic in (contract.CONTROLLER_STATUS, contract.DIAGNOSTICS):
             self._subscribe(topic)
+        self._gate = None
         self._arm_timer = self.every(0.01, self._arm)
 
     def _subscribe(self, topic) -> None:
@@ -119,17 +121,21 @@ class Monitor(SerializedNode):
             qos_profile(topic, 'observer'), raw=True)
 
     def _arm(self) -> None:
-        # The sim starts once the state has all its subscribers: subscribe to it last, when
-        # the controller's command and status reach us, so no early sample is missed.
-        # With a recorder, also wait until it is matched with every publisher of the loop.
-        if all(self._topic_subscriptions[topic].get_publisher_count() >= 1
-               for topic in (contract.COMMAND, contract.CONTROLLER_STATUS)) and (
-                not self.wait_for_recorder or self.recorder_ready()):
+        # The sim starts once the state has all its subscribers: be one of them (the gate)
+        # only when the controller's status reaches us, so no early sample is missed; with a
+        # recorder, also wait until it is matched with every publisher of the loop. Once
+        # statuses flow, the gate has done its work: drop it.
+        if self._gate is None:
+            if self._topic_subscriptions[contract.CONTROLLER_STATUS].get_publisher_count() \
+                    >= 1 and (not self.wait_for_recorder or self.recorder_ready()):
+                self._gate = self.create_subscription(
+                    Odometry, contract.STATE.name, lambda data: None,
+                    qos_profile(contract.STATE, 'observer'), raw=True)
+        elif self._raw[contract.CONTROLLER_STATUS.name] or self.log.answered_count:
             self._arm_timer.cancel()
-            self._subscribe(contract.STATE)
+            self.destroy_subscription(self._gate)
 
-    TOPICS = {contract.STATE: Odometry, contract.COMMAND: JointState,
-              contract.CONTROLLER_STATUS: String, contract.DIAGNOSTICS: DiagnosticArray}
+    TOPICS = {contract.CONTROLLER_STATUS: String, contract.DIAGNOSTICS: DiagnosticArray}
 
     def drain(self) -> None:
         """Decode every message received so far into the log."""
@@ -143,15 +149,14 @@ class Monitor(SerializedNode):
                     self.refused += 1
 
     def _decode(self, topic, message_type: type, data: bytes) -> None:
-        if topic is contract.STATE:
-            self.log.add_state(cdr.decode_state(data))
-        elif topic is contract.COMMAND:
-            command, frame_id = cdr.decode_command(data)
-            if frame_id != contract.WATCHDOG_FRAME_ID:
-                self.log.add_command(command)
-        elif topic is contract.CONTROLLER_STATUS:
+        if topic is contract.CONTROLLER_STATUS:
             status = decode_status(cdr.decode_string(data))
-            self.log.add_saturated(status['stamp_ns'], status['saturated'])
+            if status['x'] is None:
+                raise ContractError('controller status: version 2 carries no state')
+            stamp = status['stamp_ns']
+            self.log.add_state(StateSample(stamp, status['x'], status['xdot']))
+            self.log.add_command(CommandSample(stamp, status['omega_ref']))
+            self.log.add_saturated(stamp, status['saturated'])
         else:
             for status in deserialize_message(data, message_type).status:
                 self.diagnostics[status.name] = {
@@ -467,18 +472,19 @@ def _analyze_bag(bag: str, plot: str) -> dict:
         return {'bag': bag, 'bag_error': str(error)}
 
 
-#: Set by SIGINT and SIGTERM; the run loop checks it (a KeyboardInterrupt raised inside an
-#: rclpy call would surface as an unrelated pybind11 error).
-STOP = threading.Event()
+#: Set by SIGINT and SIGTERM (from the process's start: see early_signals); the run loop
+#: checks it (a KeyboardInterrupt raised inside an rclpy call would surface as an unrelated
+#: pybind11 error).
+STOP = early_signals.STOP
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of uwr_closed_loop (launch_scripts/closed_loop)."""
     args = build_parser().parse_args(argv)
-    STOP.clear()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: STOP.set())
+    early_signals.install()
     try:
+        if STOP.is_set():
+            raise KeyboardInterrupt  # a signal while the launcher was starting
         result = run(args)
     except KeyboardInterrupt:  # SIGINT or SIGTERM: the nodes were stopped, the bag closed
         print(f'{PROGRAM}: interrupted; nodes stopped', file=sys.stderr)
@@ -486,6 +492,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except (ValueError, OSError, RuntimeError) as error:
         print(f'{PROGRAM}: error: {error}', file=sys.stderr)
         return 2
+    finally:
+        STOP.clear()  # for a next in-process run
     if 'bag' in result:
         print(f'{PROGRAM}: bag: {result["bag"]}', file=sys.stderr)
     print(json.dumps(result['metrics'], sort_keys=True))

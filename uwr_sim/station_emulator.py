@@ -14,7 +14,6 @@ import argparse
 from dataclasses import dataclass, field
 import json
 import selectors
-import signal
 import socket
 import sys
 import threading
@@ -22,7 +21,7 @@ import time
 from typing import Dict, Optional, Sequence
 
 from uwr_control.metrics import LatencyTracker
-from uwr_msgs_json import station
+from uwr_msgs_json import early_signals, station
 from uwr_msgs_json.station import Endpoint, FrameReader, KeyFileError, ProtocolError, load_key
 from uwr_sim.cli import add_settings_options, run_cli, settings_from_args
 from uwr_sim.closed_loop import PlantConfig, make_plant, make_sensor, period_nanoseconds
@@ -312,7 +311,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point: serve until SIGINT/SIGTERM (exit 0); one line and exit 2 on bad input."""
     args = build_parser().parse_args(argv)
-    stop = threading.Event()
+    stop = early_signals.STOP  # set already if a signal came while the emulator started
 
     def body() -> int:
         try:
@@ -322,8 +321,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         emulator = StationEmulator(key, settings_from_args(args, PlantConfig),
                                    settings_from_args(args, EmulatorConfig), args.host,
                                    args.port)
-        for signum in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(signum, lambda *_: stop.set())
+        early_signals.install()
         print(f'{PROGRAM}: listening on {args.host}:{emulator.port} ({emulator.config.mode})',
               flush=True)
         emulator.serve(stop)
