@@ -5,6 +5,7 @@ diagnostics, and a main that exits 0 on SIGINT/SIGTERM. The only rclpy-importing
 import collections
 import dataclasses
 import functools
+import gc
 import os
 import signal
 import sys
@@ -280,6 +281,10 @@ def run_node(build: Callable[[], Node], args: Optional[Sequence[str]] = None,
     node = None
     try:
         node = build()
+        # What exists now (rclpy, numpy, the node) lives as long as the process: keep it out
+        # of the collector, whose full pass over it costs ~9 ms here - a missed 100 Hz step.
+        gc.collect()
+        gc.freeze()
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
