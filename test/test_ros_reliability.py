@@ -471,25 +471,43 @@ def _node_commands(tmp_path, attempt: int) -> dict:
     }
 
 
+def _handles_sigterm(pid: int) -> bool:
+    """Whether the process has a SIGTERM handler (early_signals installs it with SIGINT's)."""
+    try:
+        with open(f'/proc/{pid}/status') as stream:
+            caught = next(line for line in stream if line.startswith('SigCgt:'))
+    except (OSError, StopIteration):
+        return False
+    return bool(int(caught.split()[1], 16) >> (signal.SIGTERM - 1) & 1)
+
+
 @pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM])
 def test_signals_at_random_moments_end_every_node_cleanly(tmp_path, signum):
-    """Each node gets the signal at its own random moment, from still importing to running:
-    exit code 0, no traceback, the bag closed and readable."""
+    """Each node gets the signal at its own random moment after its entry point took over
+    the signals (only the interpreter's own start-up comes before): while importing rclpy,
+    building the node, matching, running. Exit code 0, no traceback, the bag closed."""
     rng = random.Random(100 + signum)
     env = _env(next_domain_id())
     for attempt in range(2):
         delays = {}
         processes = {}
         for name, arguments in _node_commands(tmp_path, attempt).items():
-            delays[name] = rng.uniform(0.05, 3.0)
-            processes[name] = (time.monotonic(), subprocess.Popen(
+            delays[name] = rng.uniform(0.0, 3.0)
+            processes[name] = subprocess.Popen(
                 [console_script(name), *arguments], env=env, stdout=subprocess.PIPE,
-                stderr=subprocess.STDOUT, text=True))
-        for name, delay in sorted(delays.items(), key=lambda item: item[1]):
-            started, process = processes[name]
-            time.sleep(max(0.0, started + delay - time.monotonic()))
-            process.send_signal(signum)
-        for name, (_, process) in processes.items():
+                stderr=subprocess.STDOUT, text=True)
+        ready = {}
+        deadline = time.monotonic() + 30
+        while len(ready) < len(processes) and time.monotonic() < deadline:
+            for name, process in processes.items():
+                if name not in ready and _handles_sigterm(process.pid):
+                    ready[name] = time.monotonic()
+            time.sleep(0.002)
+        assert len(ready) == len(processes), sorted(set(processes) - set(ready))
+        for name in sorted(delays, key=lambda item: ready[item] + delays[item]):
+            time.sleep(max(0.0, ready[name] + delays[name] - time.monotonic()))
+            processes[name].send_signal(signum)
+        for name, process in processes.items():
             output = process.communicate(timeout=30)[0]
             assert process.returncode == 0, (name, delays[name], output[-2000:])
             assert 'Traceback' not in output, (name, delays[name], output[-2000:])

@@ -1,5 +1,6 @@
 """Safety basics over real DDS: watchdog, refusal of bad values, clean exits on signals."""
 
+import contextlib
 import itertools
 import math
 import os
@@ -77,7 +78,10 @@ class Injector(Node):
                                  qos_profile(contract.DIAGNOSTICS))
 
 
-def test_non_finite_and_out_of_range_inputs_are_refused_and_counted(ros):
+@contextlib.contextmanager
+def refusal_rig(ros):
+    """A controller and a sim that never starts, both fed by an Injector; a LoopProbe hears
+    the commands. Yields (control, sim, injector, probe, spinner) once all are matched."""
     control = ControllerNode(context=ros.context, parameter_overrides=[
         Parameter('state_timeout', value=5.0)])
     sim = SimNode(context=ros.context, parameter_overrides=[  # waits for ever: no states
@@ -97,6 +101,15 @@ def test_non_finite_and_out_of_range_inputs_are_refused_and_counted(ros):
                                 and publishers_matched(sim, contract.COMMAND.name) >= 2
                                 and publishers_matched(probe, contract.COMMAND.name) >= 2,
                                 10.0)
+        yield control, sim, injector, probe, spinner
+    finally:
+        spinner.stop()
+        for node in (control, sim, injector, probe):
+            node.destroy_node()
+
+
+def test_non_finite_and_out_of_range_inputs_are_refused_and_counted(ros):
+    with refusal_rig(ros) as (control, sim, injector, probe, spinner):
         now = control.get_clock().now().nanoseconds
         offsets = [j * 10_000_000 for j in range(100)]
         bad_reference = encode_reference(now, offsets, [(0.0, 0.0, 0.0)] * 100)
@@ -120,10 +133,6 @@ def test_non_finite_and_out_of_range_inputs_are_refused_and_counted(ros):
             status.name == 'uwr_controller_node: control'
             and status.level == DiagnosticStatus.WARN for status in injector.diagnostics),
             5.0)
-    finally:
-        spinner.stop()
-        for node in (control, sim, injector, probe):
-            node.destroy_node()
     assert control.counts['rejected_states'] == 4
     assert control.counts['rejected_references'] == 1
     answered = [stamp for stamp in probe.commands if stamp > now]
@@ -195,20 +204,7 @@ def _bad_commands(now: int):
 def test_every_bad_value_in_every_field_is_refused_and_counted(ros):
     """Each message carries one bad value (unused fields too): each is refused, counted, and
     none reaches a command or the plant."""
-    control = ControllerNode(context=ros.context, parameter_overrides=[
-        Parameter('state_timeout', value=5.0)])
-    sim = SimNode(context=ros.context, parameter_overrides=[
-        Parameter('min_state_subscribers', value=100)])
-    injector = Injector(ros.context)
-    probe = LoopProbe(ros.context)
-    executor = SingleThreadedExecutor(context=ros.context)
-    for node in (control, sim, injector, probe):
-        executor.add_node(node)
-    spinner = SpinningExecutor(executor)
-    try:
-        assert spinner.wait_for(lambda: injector.state.get_subscription_count() >= 2
-                                and injector.reference.get_subscription_count() >= 1
-                                and injector.command.get_subscription_count() >= 2, 10.0)
+    with refusal_rig(ros) as (control, sim, injector, probe, spinner):
         now = control.get_clock().now().nanoseconds
         sent = {}
         for publisher, messages, counts, key in (
@@ -222,10 +218,6 @@ def test_every_bad_value_in_every_field_is_refused_and_counted(ros):
                 assert spinner.wait_for(lambda c=counts, k=key, n=count: c[k] == n, 5.0), \
                     (key, count)
         omega = sim.plant.state.omega
-    finally:
-        spinner.stop()
-        for node in (control, sim, injector, probe):
-            node.destroy_node()
     print(f'bad messages refused: {sent}')
     assert sent['rejected_states'] == 85 + 3 and sent['rejected_commands'] == 21
     assert [stamp for stamp in probe.commands if stamp >= 0] == []  # not one command

@@ -6,6 +6,7 @@ exit code 0 rather than a KeyboardInterrupt traceback or a death by SIGTERM. run
 until STOP is set. (Only the interpreter's own start-up, before this module runs, is left.)
 """
 
+import functools
 import importlib
 import signal
 import threading
@@ -39,46 +40,13 @@ def run_entry(module: str) -> int:
             signal.signal(signum, signal.SIG_IGN)
 
 
-def sim_node() -> int:
-    """uwr_sim_node."""
-    return run_entry('uwr_sim.sim_node')
-
-
-def trajectory_node() -> int:
-    """uwr_trajectory_node."""
-    return run_entry('uwr_control.trajectory_node')
-
-
-def controller_node() -> int:
-    """uwr_controller_node."""
-    return run_entry('uwr_control.controller_node')
-
-
-def recorder() -> int:
-    """uwr_recorder."""
-    return run_entry('uwr_bag.recorder_node')
-
-
-def station_bridge() -> int:
-    """uwr_station_bridge."""
-    return run_entry('uwr_sim.station_bridge_node')
-
-
-def fault_relay() -> int:
-    """uwr_fault_relay."""
-    return run_entry('uwr_sim.fault_relay_node')
-
-
-def station_emulator() -> int:
-    """uwr_station_emulator."""
-    return run_entry('uwr_sim.station_emulator')
-
-
-def player() -> int:
-    """uwr_player."""
-    return run_entry('uwr_bag.player_node')
-
-
-def closed_loop() -> int:
-    """uwr_closed_loop (launch_scripts/closed_loop)."""
-    return run_entry('uwr_sim.ros_closed_loop')
+#: The console scripts that enter here (setup.py): each runs its module's main().
+sim_node = functools.partial(run_entry, 'uwr_sim.sim_node')
+trajectory_node = functools.partial(run_entry, 'uwr_control.trajectory_node')
+controller_node = functools.partial(run_entry, 'uwr_control.controller_node')
+recorder = functools.partial(run_entry, 'uwr_bag.recorder_node')
+station_bridge = functools.partial(run_entry, 'uwr_sim.station_bridge_node')
+fault_relay = functools.partial(run_entry, 'uwr_sim.fault_relay_node')
+station_emulator = functools.partial(run_entry, 'uwr_sim.station_emulator')
+player = functools.partial(run_entry, 'uwr_bag.player_node')
+closed_loop = functools.partial(run_entry, 'uwr_sim.ros_closed_loop')
