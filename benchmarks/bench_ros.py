@@ -1,9 +1,9 @@
 """Benchmark: the ROS 2 closed loop next to a bare rclpy ping-pong measured in the same run.
 
 Figures: ping-pong round trips/s and RTT p50/p99 between two processes (state-sized
-Odometry out, command-sized JointState back); lockstep control steps/s through
-uwr_closed_loop (three node processes); realtime state-to-command latency p50/p99 at 100 Hz
-and 1 kHz and missed commands, as the sim measures them.
+Odometry out, command-sized JointState back; back to back, and paced at 100 Hz); lockstep
+control steps/s through uwr_closed_loop (three node processes); realtime state-to-command
+latency p50/p99 at 100 Hz and 1 kHz and missed commands, as the sim measures them.
 Usage: python benchmarks/bench_ros.py [--quick] [--json] [--domain-id N]
 """
 
@@ -51,8 +51,9 @@ def pong(domain_id: int) -> None:
         rclpy.try_shutdown()
 
 
-def ping_pong(domain_id: int, round_trips: int) -> dict:
-    """Round trips per second and RTT percentiles against a pong process."""
+def ping_pong(domain_id: int, round_trips: int, period_s: float = 0.0) -> dict:
+    """Round trips per second and RTT percentiles against a pong process; with period_s,
+    one ping per period (both processes idle in between, as in a realtime loop)."""
     from nav_msgs.msg import Odometry
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -86,6 +87,8 @@ def ping_pong(domain_id: int, round_trips: int) -> dict:
                 executor.spin_once(timeout_sec=1.0)
             if index >= 100:
                 rtts.append(time.perf_counter() - started)
+            if period_s:
+                time.sleep(max(0.0, started + period_s - time.perf_counter()))
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
@@ -117,6 +120,7 @@ def closed_loop(domain_id: int, mode: str, duration: float, period: float) -> di
 def measure(quick: bool, domain_id: int) -> dict:
     """Every figure, with its in-run baseline and ratio."""
     base = ping_pong(domain_id, 300 if quick else 3000)
+    paced = ping_pong(domain_id, 100 if quick else 3000, period_s=0.01)  # after base
     lockstep = closed_loop(domain_id + 1, 'lockstep', 2.0 if quick else 20.0, 0.01)
     at_100 = closed_loop(domain_id + 2, 'realtime', 3.0 if quick else 60.0, 0.01)
     try:
@@ -129,8 +133,11 @@ def measure(quick: bool, domain_id: int) -> dict:
         'ping_pong': base,
         'lockstep': lockstep | {'ratio_to_ping_pong':
                                 lockstep['steps_per_s'] / base['round_trips_per_s']},
+        'ping_pong_100hz': paced,
         'realtime_100hz': at_100 | {'p99_ratio_to_ping_pong':
-                                    at_100['latency_p99_s'] / base['rtt_p99_s']},
+                                    at_100['latency_p99_s'] / base['rtt_p99_s'],
+                                    'p99_ratio_to_paced_ping_pong':
+                                    at_100['latency_p99_s'] / paced['rtt_p99_s']},
         'realtime_1khz': at_1k if 'failed' in at_1k else at_1k | {
             'p99_ratio_to_ping_pong': at_1k['latency_p99_s'] / base['rtt_p99_s']},
         'quick': quick,
@@ -170,6 +177,12 @@ def main() -> None:
               f'ping-pong RTT p50 / p99 {base["rtt_p50_s"] * 1e3:.2f} / '
               f'{base["rtt_p99_s"] * 1e3:.2f} ms | p99 {row["p99_ratio_to_ping_pong"]:.2f} '
               f'| p99 <= 1.5 |')
+        if key == 'realtime_100hz':
+            paced = figures['ping_pong_100hz']
+            print(f'| realtime 100 Hz: p99 next to a ping-pong paced at 100 Hz | '
+                  f'{row["latency_p99_s"] * 1e3:.2f} ms | paced RTT p50 / p99 '
+                  f'{paced["rtt_p50_s"] * 1e3:.2f} / {paced["rtt_p99_s"] * 1e3:.2f} ms | '
+                  f'p99 {row["p99_ratio_to_paced_ping_pong"]:.2f} | |')
         print(f'| realtime {label}: missed commands | {row.get("missed_commands", 0):.0f} of '
               f'{row.get("states", 0):.0f} | | | 0 at 100 Hz |')
 
