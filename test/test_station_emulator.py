@@ -175,9 +175,9 @@ def test_the_link_reconnects_when_the_station_is_back():
     port = first.port
     client = Client(port, link_timeout=0.3, reconnect_min=0.05, reconnect_max=0.2)
     try:
+        assert wait_for(lambda: client.link.up, 5.0)  # else closing races the first connect
         first.close()
-        assert wait_for(lambda: not client.link.up, 3.0)
-        assert client.events[-1][0] is False
+        assert wait_for(lambda: not client.link.up and client.events[-1][0] is False, 3.0)
         second = Running(port=port)
         try:
             assert wait_for(lambda: client.link.up, 5.0)
