@@ -41,7 +41,7 @@ __all__ = ['serialized', 'SerializedNode', 'CountedPublisher', 'ACK_TIMEOUT_S', 
            'run_node', 'SetParametersResult']
 
 #: How long a stopping node waits in all for its subscribers to acknowledge its messages [s].
-ACK_TIMEOUT_S = 1.0
+ACK_TIMEOUT_S = 5.0  # a recorder behind a 1 kHz lockstep loop needs more than 1 s
 LEVELS = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
           'ERROR': DiagnosticStatus.ERROR, 'STALE': DiagnosticStatus.STALE}
 
