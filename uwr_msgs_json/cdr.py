@@ -162,7 +162,7 @@ _STATE, _STATE_STAMP_AT, _STATE_X_AT, _STATE_XDOT_AT = _state_template()
 
 def encode_state(stamp_ns: int, x: float, xdot: float) -> bytes:
     """/uwr/state as CDR: the Odometry of codec.encode_state."""
-    codec.ns_to_time(stamp_ns)  # the same refusal of negative stamps
+    codec.check_stamp('state', stamp_ns)
     data = bytearray(_STATE)
     seconds, rest = divmod(int(stamp_ns), 1_000_000_000)
     _STAMP.pack_into(data, _STATE_STAMP_AT, seconds, rest)
@@ -184,7 +184,7 @@ def decode_state(data: bytes) -> StateSample:
 
 def _joint_state(stamp_ns: int, velocity: float, effort: Sequence[float],
                  frame_id: str = '') -> bytes:
-    codec.ns_to_time(stamp_ns)
+    codec.check_stamp('joint state', stamp_ns)
     writer = _Writer()
     writer.stamp(stamp_ns)
     writer.string(frame_id)
@@ -230,7 +230,7 @@ def decode_command(data: bytes) -> Tuple[CommandSample, str]:
 def encode_reference(stamp_ns: int, offsets_ns: Sequence[int],
                      points: Sequence[Tuple[float, float, float]]) -> bytes:
     """/uwr/reference as CDR: the JointTrajectory of codec.encode_reference."""
-    codec.ns_to_time(stamp_ns)
+    codec.check_stamp('reference', stamp_ns)
     writer = _Writer()
     writer.stamp(stamp_ns)
     writer.string(STATE_FRAME_ID)
@@ -261,7 +261,7 @@ def decode_reference(data: bytes) -> ReferenceWindow:
 
 def encode_clock(stamp_ns: int) -> bytes:
     """/clock as CDR."""
-    codec.ns_to_time(stamp_ns)
+    codec.check_stamp('clock', stamp_ns)
     writer = _Writer()
     writer.stamp(stamp_ns)
     return writer.bytes()

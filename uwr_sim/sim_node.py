@@ -24,7 +24,8 @@ from uwr_msgs_json.ros_support import (
 )
 from uwr_sim.closed_loop import PlantConfig, make_plant, make_sensor, period_nanoseconds
 
-__all__ = ['MODES', 'SimNode', 'declare_loop_parameters', 'accept_command', 'main']
+__all__ = ['MODES', 'SimNode', 'declare_loop_parameters', 'accept_command', 'state_sent',
+           'main']
 
 MODES = ('lockstep', 'realtime')
 
@@ -81,6 +82,15 @@ def accept_command(node, data: bytes) -> Optional[Tuple[CommandSample, bool]]:
     node.counts['commands'] += 1
     node.latency.answered(command.stamp_ns)
     return command, False
+
+
+def state_sent(node, stamp_ns: int, wall: float) -> None:
+    """Book a state sample just published by a plant-side node (the twin of accept_command):
+    its round trip starts at wall; a stamp behind the newest command applied means time went
+    back (a restarted station, the wall clock stepped back), so command order starts afresh."""
+    if node.newest_command_ns is not None and stamp_ns < node.newest_command_ns:
+        node.newest_command_ns = None
+    node.latency.sent(stamp_ns, wall)
 
 
 class SimNode(SerializedNode):
@@ -174,9 +184,7 @@ class SimNode(SerializedNode):
         state = self.plant.state
         x, xdot = self.sensor.measure(state.x, state.xdot)
         self._last_publish_wall = time.monotonic()
-        if self.newest_command_ns is not None and stamp_ns < self.newest_command_ns:
-            self.newest_command_ns = None  # the wall clock went back: order starts afresh
-        self.latency.sent(stamp_ns, self._last_publish_wall)
+        state_sent(self, stamp_ns, self._last_publish_wall)
         self._state_pub.publish(cdr.encode_state(stamp_ns, x, xdot))
         self._thruster_pub.publish(cdr.encode_thruster_state(stamp_ns, state.omega,
                                                              self.plant.thrust_force()))

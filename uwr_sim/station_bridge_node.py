@@ -27,7 +27,7 @@ from uwr_msgs_json.ros_support import (
 )
 from uwr_msgs_json.station import load_key
 from uwr_msgs_json.station_link import LinkConfig, StationLink
-from uwr_sim.sim_node import accept_command, declare_loop_parameters
+from uwr_sim.sim_node import accept_command, declare_loop_parameters, state_sent
 
 __all__ = ['StationBridge', 'main', 'DIAGNOSTIC_NAME']
 
@@ -127,9 +127,7 @@ class StationBridge(SerializedNode):
                 self._station_stamp.pop(next(iter(self._station_stamp)))
         self._last_state = body
         self._last_publish_wall = time.monotonic()
-        if self.newest_command_ns is not None and stamp_ns < self.newest_command_ns:
-            self.newest_command_ns = None  # the station or the clock restarted: afresh
-        self.latency.sent(stamp_ns, self._last_publish_wall)
+        state_sent(self, stamp_ns, self._last_publish_wall)
         self._state_pub.publish(cdr.encode_state(stamp_ns, body['x'], body['xdot']))
         self._thruster_pub.publish(cdr.encode_thruster_state(stamp_ns, body['omega'],
                                                              body['thrust_force']))
