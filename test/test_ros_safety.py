@@ -239,3 +239,20 @@ def test_signals_end_each_node_with_exit_code_0(executable, signum):
     out, err = process.communicate(timeout=15)
     assert process.returncode == 0, err
     assert 'Traceback' not in err + out
+
+
+def test_a_flood_of_refusals_is_logged_once_a_second_with_how_many_were_held(ros, capfd):
+    node = SimNode(context=ros.context)
+    try:
+        capfd.readouterr()
+        for index in range(50):
+            node.warn_throttled('command', f'command refused: bad {index}')
+        node.warn_throttled('clock', 'clock refused')  # another site has its own period
+        time.sleep(1.05)
+        node.warn_throttled('command', 'command refused: bad again')
+        lines = [line for line in capfd.readouterr().err.splitlines() if 'refused' in line]
+    finally:
+        node.destroy_node()
+    assert [line.split(']: ', 1)[1] for line in lines] == [
+        'command refused: bad 0', 'clock refused',
+        'command refused: bad again (49 more like it in the last 1 s)']

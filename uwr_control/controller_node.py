@@ -137,7 +137,7 @@ class ControllerNode(SerializedNode):
 
     def _refuse(self, counter: str, text: str) -> None:
         self.counts[counter] += 1
-        self.get_logger().warning(text, throttle_duration_sec=1.0)
+        self.warn_throttled(counter, text)
 
     # control -------------------------------------------------------------------------
     def _publish(self, answer: Optional[Answer]) -> None:

@@ -84,7 +84,7 @@ class TrajectoryNode(SerializedNode):
             stamp_ns = cdr.decode_clock(data)
         except ContractError as error:
             self.counts['rejected_clocks'] += 1
-            self.get_logger().warning(f'clock refused: {error}', throttle_duration_sec=1.0)
+            self.warn_throttled('clock', f'clock refused: {error}')
             return
         self._publish(stamp_ns)
 

@@ -59,7 +59,23 @@ class SerializedNode(Node):
         self.callback_lock = threading.RLock()
         self.published: Dict[str, int] = collections.Counter()
         self._counted: list = []
+        self._warned: Dict[str, list] = {}  # site -> [next time to log, held back since]
         super().__init__(*args, **kwargs)
+
+    def warn_throttled(self, site: str, text: str, period_s: float = 1.0) -> None:
+        """Log a warning at most once per period_s for site, saying how many were held back.
+
+        rclpy's throttle_duration_sec inspects the caller's frame and source file on every
+        call, ~0.3 ms here even when it prints nothing: too slow for a flood of bad messages.
+        """
+        now = time.monotonic()
+        entry = self._warned.setdefault(site, [now, 0])
+        if now < entry[0]:
+            entry[1] += 1
+            return
+        held = f' ({entry[1]} more like it in the last {period_s:g} s)' if entry[1] else ''
+        self.get_logger().warning(text + held)
+        entry[0], entry[1] = now + period_s, 0
 
     def publisher(self, message_type: type, topic: TopicSpec) -> 'CountedPublisher':
         """A publisher on a contract topic, with its QoS, counting what it publishes."""

@@ -67,7 +67,7 @@ def accept_command(node, data: bytes) -> Optional[Tuple[CommandSample, bool]]:
         command, frame_id = cdr.decode_command(data)
     except ContractError as error:
         node.counts['rejected_commands'] += 1
-        node.get_logger().warning(f'command refused: {error}', throttle_duration_sec=1.0)
+        node.warn_throttled('command', f'command refused: {error}')
         return None
     watchdog = frame_id == contract.WATCHDOG_FRAME_ID
     if watchdog:
@@ -229,8 +229,14 @@ class SimNode(SerializedNode):
             origin_ns = now_ns if origin < 0 else round(origin * 1e9)
             self.plant.reset(self.plant.state, (now_ns - origin_ns) * 1e-9)
         else:
+            since_last_ns = now_ns - self._last_tick_ns
+            if 2 * since_last_ns > 3 * self.period_ns:
+                self.counts['late_ticks'] += 1  # this process woke late: the host stalled it
             if self._loop_closed and not self._answered_since_tick:
                 self.counts['missed_commands'] += 1  # counted once the loop has closed
+                self.warn_throttled('missed', f'no command answered the state of '
+                                    f'{self._last_tick_ns * 1e-9:.3f} s before the next tick, '
+                                    f'{since_last_ns * 1e-6:.1f} ms later')
             if (self._command != 0.0 and self._last_command_wall is not None
                     and time.monotonic() - self._last_command_wall
                     > self.get_parameter('command_timeout').value):
