@@ -23,6 +23,7 @@ uwr_sim_node:
     min_state_subscribers: 1  # lockstep: matched /uwr/state subscribers needed to start
     min_clock_subscribers: 0  # lockstep: matched /clock subscribers needed to start
     step_timeout: 1.0         # s of wall time before an unanswered step is published again
+    realtime_priority: 0      # SCHED_FIFO priority 1-99 of every thread; 0: normal scheduling
     command_timeout: 0.25     # s: realtime, no command for this long gives thrust command 0
     time_origin: -1.0         # realtime: ROS time [s] where eq. (29)'s time is 0; < 0: first tick
 
@@ -75,6 +76,7 @@ uwr_controller_node:
     input_limit: 44100.0      # rad^2/s^2, |Omega|Omega|| limit
     state_timeout: 0.1        # s: a state older, or none for this long, gives command 0
     watchdog_period: 0.01     # s between watchdog checks
+    realtime_priority: 0      # SCHED_FIFO priority 1-99 of every thread; 0: normal scheduling
 
 uwr_recorder:
   ros__parameters:
@@ -105,6 +107,7 @@ uwr_station_bridge:
     min_state_subscribers: 1  # lockstep: matched /uwr/state subscribers needed to start
     min_clock_subscribers: 0  # lockstep: matched /clock subscribers needed to start
     step_timeout: 1.0         # s of wall time before the station is asked for the step again
+    realtime_priority: 0      # SCHED_FIFO priority 1-99 of every thread; 0: normal scheduling
     station_host: 127.0.0.1   # station address (loopback by default)
     station_port: 7788        # station TCP port
     key_file: ''              # pre-shared key file (mode 600, >= 32 bytes); required

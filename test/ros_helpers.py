@@ -1,10 +1,12 @@
 """Helpers for tests over real rclpy and DDS: isolated contexts, spinning, collecting."""
 
 import itertools
+import json
 import os
+import subprocess
 import time
 
-from conftest import wait_for
+from conftest import console_script, wait_for
 from nav_msgs.msg import Odometry
 import rclpy
 from rclpy.context import Context
@@ -17,6 +19,17 @@ from uwr_msgs_json.errors import ContractError
 from uwr_msgs_json.ros_support import BackgroundSpinner, qos_profile
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+
+def run_closed_loop(tmp_path, *arguments, timeout=240):
+    """Run uwr_closed_loop on a domain of its own; return (process, metrics or None, out)."""
+    out = tmp_path / 'run'
+    done = subprocess.run([console_script('uwr_closed_loop'), '--out', str(out), '--quiet',
+                           '--domain-id', str(next_domain_id()), *arguments],
+                          capture_output=True, text=True, timeout=timeout,
+                          env={**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
+    metrics = json.loads(done.stdout) if done.returncode == 0 else None
+    return done, metrics, out
+
 
 # Each test process takes a block of domain ids of its own; each use takes the next one.
 _DOMAINS = itertools.count(20 + (os.getpid() % 8) * 10)

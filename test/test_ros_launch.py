@@ -2,27 +2,15 @@
 
 import json
 import os
-import subprocess
 
-from conftest import REPO, console_script
+from conftest import REPO
 import pytest
-from ros_helpers import next_domain_id
+from ros_helpers import run_closed_loop as closed_loop
 
 from uwr_control.controllers import ControllerSettings
 from uwr_sim.closed_loop import ExperimentConfig, run_experiment
 
 pytestmark = pytest.mark.ros
-
-
-def closed_loop(tmp_path, *arguments, timeout=240):
-    """Run uwr_closed_loop on a domain of its own; return (process, metrics or None)."""
-    out = tmp_path / 'run'
-    done = subprocess.run([console_script('uwr_closed_loop'), '--out', str(out), '--quiet',
-                           '--domain-id', str(next_domain_id()), *arguments],
-                          capture_output=True, text=True, timeout=timeout,
-                          env={**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
-    metrics = json.loads(done.stdout) if done.returncode == 0 else None
-    return done, metrics, out
 
 
 @pytest.fixture(scope='module')

@@ -27,6 +27,7 @@ from uwr_msgs_json.ros_support import (
     SerializedNode,
     SetParametersResult,
     declare_parameter,
+    declare_realtime_priority,
     declare_settings,
     diagnostic_array,
     parameter_values,
@@ -62,6 +63,7 @@ class ControllerNode(SerializedNode):
                           1e-3, 3600.0)
         declare_parameter(self, 'watchdog_period', 0.01, 'watchdog check period [s]',
                           1e-3, 10.0, read_only=True)
+        declare_realtime_priority(self)
         self.loop = ControlLoop(self._build(), self.get_parameter('state_timeout').value)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 

@@ -38,7 +38,8 @@ from uwr_msgs_json.contract import QosSpec, TopicSpec
 __all__ = ['serialized', 'SerializedNode', 'CountedPublisher', 'ACK_TIMEOUT_S', 'qos_profile',
            'declare_settings', 'declare_parameter', 'settings_from_node', 'parameter_values',
            'diagnostic_array', 'LEVELS', 'EXECUTORS', 'make_executor', 'BackgroundSpinner',
-           'run_node', 'SetParametersResult']
+           'REALTIME_PRIORITY', 'declare_realtime_priority', 'use_fifo_scheduling', 'run_node',
+           'SetParametersResult']
 
 #: How long a stopping node waits in all for its subscribers to acknowledge its messages [s].
 ACK_TIMEOUT_S = 5.0  # a recorder behind a 1 kHz lockstep loop needs more than 1 s
@@ -282,6 +283,46 @@ class BackgroundSpinner:
             raise self.error
 
 
+#: The parameter by which a loop node asks for real-time scheduling (applied by run_node).
+REALTIME_PRIORITY = 'realtime_priority'
+
+
+def declare_realtime_priority(node: Node) -> None:
+    """Declare realtime_priority: SCHED_FIFO for the whole process, as ros2_control offers."""
+    declare_parameter(node, REALTIME_PRIORITY, 0,
+                      'SCHED_FIFO priority of every thread of the process, DDS threads '
+                      'included (1-99; 0: normal scheduling); needs root, CAP_SYS_NICE or an '
+                      'rtprio limit, else a warning and normal scheduling', 0, 99,
+                      read_only=True)
+
+
+def use_fifo_scheduling(priority: int) -> int:
+    """Put every thread of this process under SCHED_FIFO at priority (threads started later
+    inherit it); the number of threads. PermissionError if the OS refuses."""
+    tids = [int(tid) for tid in os.listdir('/proc/self/task')]
+    for tid in tids:
+        os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+    return len(tids)
+
+
+def _apply_realtime_priority(node: Node) -> None:
+    if not node.has_parameter(REALTIME_PRIORITY):
+        return
+    priority = node.get_parameter(REALTIME_PRIORITY).value
+    if priority == 0:
+        return
+    try:
+        threads = use_fifo_scheduling(priority)
+    except PermissionError:
+        node.get_logger().warning(
+            f'{REALTIME_PRIORITY} {priority}: SCHED_FIFO not permitted (needs root, '
+            f'CAP_SYS_NICE or an rtprio limit in /etc/security/limits.conf); running with '
+            f'normal scheduling')
+        return
+    node.get_logger().info(f'SCHED_FIFO priority {priority} for the {threads} threads of '
+                           f'this process')
+
+
 def run_node(build: Callable[[], Node], args: Optional[Sequence[str]] = None,
              executor_choice: Optional[str] = None) -> int:
     """rclpy.init, build the node, spin; 0 on SIGINT/SIGTERM, 2 with one line on bad config.
@@ -301,6 +342,7 @@ def run_node(build: Callable[[], Node], args: Optional[Sequence[str]] = None,
         # of the collector, whose full pass over it costs ~9 ms here - a missed 100 Hz step.
         gc.collect()
         gc.freeze()
+        _apply_realtime_priority(node)
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)

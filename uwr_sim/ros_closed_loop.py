@@ -313,6 +313,9 @@ def build_parser() -> argparse.ArgumentParser:
                         'one in DIR/station.key)')
     parser.add_argument('--no-record', action='store_true',
                         help='do not record the bag (DIR/bag-<UTC time>/) nor plot it')
+    parser.add_argument('--realtime-priority', type=int, default=None, metavar='N',
+                        help='override realtime_priority of the plant and controller nodes: '
+                        'SCHED_FIFO priority 1-99 of their processes, 0 normal scheduling')
     return parser
 
 
@@ -322,6 +325,9 @@ def run(args: argparse.Namespace) -> dict:
         raise ValueError(f'--domain-id must be within [0, 232], got {args.domain_id}')
     if args.duration <= 0:
         raise ValueError(f'--duration must be positive, got {args.duration}')
+    if args.realtime_priority is not None and not 0 <= args.realtime_priority <= 99:
+        raise ValueError(f'--realtime-priority must be within [0, 99], got '
+                         f'{args.realtime_priority}')
     params_file = os.path.abspath(args.params or default_params_file())
     if not os.path.isfile(params_file):
         raise ValueError(f'--params {params_file}: no such file')
@@ -369,6 +375,9 @@ def run(args: argparse.Namespace) -> dict:
             'uwr_controller_node': {'use_sim_time': False, 'controller': args.controller},
         }
     end_ns = origin_ns + steps * period_ns
+    if args.realtime_priority is not None:
+        for node in ('uwr_sim_node', 'uwr_controller_node'):
+            overrides[node]['realtime_priority'] = args.realtime_priority
     overrides[RECORDER] = {'output': bag, 'discovery_period': 0.1}
     nodes = NODES
     emulator_arguments = None

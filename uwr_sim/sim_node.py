@@ -16,6 +16,7 @@ from uwr_msgs_json.errors import ContractError
 from uwr_msgs_json.ros_support import (
     SerializedNode,
     declare_parameter,
+    declare_realtime_priority,
     declare_settings,
     diagnostic_array,
     run_node,
@@ -47,6 +48,7 @@ def declare_loop_parameters(node) -> Tuple[str, int, Optional[int]]:
     declare_parameter(node, 'step_timeout', 1.0,
                       'lockstep: wall time [s] before the current step is sent again',
                       1e-3, 3600.0)
+    declare_realtime_priority(node)
     mode = node.get_parameter('mode').value
     if mode not in MODES:
         raise ValueError(f'mode must be one of {", ".join(MODES)}, got {mode!r}')
