@@ -5,6 +5,8 @@ import math
 import time
 from typing import Dict, Optional, Sequence
 
+import numpy as np
+
 __all__ = ['METRIC_KEYS', 'tracking_metrics', 'latency_percentiles', 'LatencyTracker']
 
 METRIC_KEYS = ('rms_error_m', 'max_abs_error_m', 'control_total_variation',
@@ -29,14 +31,16 @@ def tracking_metrics(errors: Sequence[float], omega_refs: Sequence[float],
 
 def latency_percentiles(samples: Sequence[float]) -> dict:
     """p50, p90, p99 and max of latency samples [s] as latency_*_s keys ({} when none)."""
-    if not samples:
+    if not len(samples):
         return {}
-    ordered = sorted(samples)
-
-    def pick(q: float) -> float:
-        return ordered[min(len(ordered) - 1, int(q * len(ordered)))]
-    return {'latency_p50_s': pick(0.50), 'latency_p90_s': pick(0.90),
-            'latency_p99_s': pick(0.99), 'latency_max_s': ordered[-1]}
+    values = np.fromiter(samples, dtype=float, count=len(samples))
+    # the order statistics sorted() would give, by partition: a node reports every second,
+    # and sorting 10 000 samples took ~1 ms of its loop
+    picks = [min(len(values) - 1, int(q * len(values))) for q in (0.50, 0.90, 0.99)]
+    p50, p90, p99, top = np.partition(values, picks + [len(values) - 1])[
+        picks + [len(values) - 1]].tolist()
+    return {'latency_p50_s': p50, 'latency_p90_s': p90, 'latency_p99_s': p99,
+            'latency_max_s': top}
 
 
 class LatencyTracker:
