@@ -1,13 +1,17 @@
 """Benchmark: the ROS 2 closed loop next to a bare rclpy ping-pong measured in the same run.
 
 Figures: ping-pong round trips/s and RTT p50/p99 between two processes (state-sized
-Odometry out, command-sized JointState back; back to back, and paced at 100 Hz); lockstep
-control steps/s through uwr_closed_loop (three node processes); realtime state-to-command
-latency p50/p99 at 100 Hz and 1 kHz and missed commands, as the sim measures them.
-Usage: python benchmarks/bench_ros.py [--quick] [--json] [--domain-id N]
+Odometry out, command-sized JointState back; back to back, and paced at 100 Hz for 60 s,
+counting round trips longer than the 10 ms period); lockstep control steps/s through
+uwr_closed_loop (three node processes); realtime state-to-command latency p50/p99 at 100 Hz
+and 1 kHz, missed commands and late sim ticks, as the sim measures them. The ping-pongs and
+realtime runs twice: normal scheduling, then SCHED_FIFO (--priority) for the pingers and the
+loop nodes alike (skipped, and said, where the OS refuses it).
+Usage: python benchmarks/bench_ros.py [--quick] [--json] [--domain-id N] [--priority P]
 """
 
 import argparse
+import contextlib
 import json
 import os
 import platform
@@ -15,6 +19,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from typing import List, Optional
 
 PING, PONG = '/uwr_bench/ping', '/uwr_bench/pong'
 
@@ -78,6 +83,7 @@ def ping_pong(domain_id: int, round_trips: int, period_s: float = 0.0) -> dict:
                 raise RuntimeError('pong never matched')
         time.sleep(0.5)
         rtts = []
+        missed = 0
         message = Odometry()
         for index in range(round_trips + 100):
             target = len(received) + 1
@@ -87,6 +93,7 @@ def ping_pong(domain_id: int, round_trips: int, period_s: float = 0.0) -> dict:
                 executor.spin_once(timeout_sec=1.0)
             if index >= 100:
                 rtts.append(time.perf_counter() - started)
+                missed += bool(period_s) and rtts[-1] > period_s  # the next ping was due
             if period_s:
                 time.sleep(max(0.0, started + period_s - time.perf_counter()))
     finally:
@@ -95,16 +102,19 @@ def ping_pong(domain_id: int, round_trips: int, period_s: float = 0.0) -> dict:
         process.terminate()
         process.wait(timeout=10)
     rtts.sort()
-    return {'round_trips_per_s': len(rtts) / sum(rtts),
-            'rtt_p50_s': rtts[len(rtts) // 2], 'rtt_p99_s': rtts[int(0.99 * len(rtts))]}
+    return {'round_trips_per_s': len(rtts) / sum(rtts), 'round_trips': len(rtts),
+            'rtt_p50_s': rtts[len(rtts) // 2], 'rtt_p99_s': rtts[int(0.99 * len(rtts))],
+            'missed_deadlines': missed}
 
 
-def closed_loop(domain_id: int, mode: str, duration: float, period: float) -> dict:
+def closed_loop(domain_id: int, mode: str, duration: float, period: float,
+                priority: int = 0) -> dict:
     """Run uwr_closed_loop and return its sim's diagnostics and metrics."""
     out = tempfile.mkdtemp(prefix='uwr_bench_')
     command = [os.path.join(os.path.dirname(sys.executable), 'uwr_closed_loop'), '--quiet',
                '--mode', mode, '--duration', str(duration), '--control-period', str(period),
-               '--out', out, '--domain-id', str(domain_id), '--no-record']
+               '--out', out, '--domain-id', str(domain_id), '--no-record',
+               '--realtime-priority', str(priority)]
     done = subprocess.run(command, capture_output=True, text=True, timeout=600)
     if done.returncode != 0:
         raise RuntimeError(f'uwr_closed_loop {mode} exited {done.returncode}: '
@@ -112,36 +122,124 @@ def closed_loop(domain_id: int, mode: str, duration: float, period: float) -> di
     with open(os.path.join(out, 'run.json')) as stream:
         run = json.load(stream)
     sim = run['diagnostics']['uwr_sim_node: plant']
-    return {key: float(value) for key, value in sim.items()
-            if key in ('steps_per_s', 'latency_p50_s', 'latency_p99_s', 'missed_commands',
-                       'commands', 'states')} | {'rms_error_m': run['metrics']['rms_error_m']}
+    keys = ('steps_per_s', 'latency_p50_s', 'latency_p99_s', 'missed_commands', 'late_ticks',
+            'commands', 'states')
+    return ({key: float(value) for key, value in sim.items() if key in keys}
+            | {'rms_error_m': run['metrics']['rms_error_m']})
 
 
-def measure(quick: bool, domain_id: int) -> dict:
-    """Every figure, with its in-run baseline and ratio."""
-    base = ping_pong(domain_id, 300 if quick else 3000)
-    paced = ping_pong(domain_id, 100 if quick else 3000, period_s=0.01)  # after base
-    lockstep = closed_loop(domain_id + 1, 'lockstep', 2.0 if quick else 20.0, 0.01)
-    at_100 = closed_loop(domain_id + 2, 'realtime', 3.0 if quick else 60.0, 0.01)
+@contextlib.contextmanager
+def scheduling(priority: int):
+    """This process (and what it starts meanwhile) under SCHED_FIFO at priority; 0: as is."""
+    if not priority:
+        yield
+        return
+    from uwr_msgs_json.ros_support import use_fifo_scheduling
     try:
-        at_1k = closed_loop(domain_id + 3, 'realtime', 2.0 if quick else 20.0, 0.001)
+        use_fifo_scheduling(priority)
+        yield
+    finally:
+        for tid in os.listdir('/proc/self/task'):
+            os.sched_setscheduler(int(tid), os.SCHED_OTHER, os.sched_param(0))
+
+
+def fifo_refusal() -> Optional[str]:
+    """Why SCHED_FIFO is not permitted here, or None when it is."""
+    try:
+        with scheduling(1):
+            return None
+    except PermissionError as error:
+        return str(error)
+
+
+def realtime(quick: bool, domain_id: int, priority: int) -> dict:
+    """Ping-pong baselines and the realtime loops at 100 Hz and 1 kHz, all under the same
+    scheduling (priority 0: normal; else SCHED_FIFO for the loop nodes and both pingers)."""
+    with scheduling(priority):
+        base = ping_pong(domain_id, 300 if quick else 3000)
+        paced = ping_pong(domain_id, 100 if quick else 6000, period_s=0.01)  # 60 s as at_100
+    at_100 = closed_loop(domain_id + 2, 'realtime', 3.0 if quick else 60.0, 0.01, priority)
+    try:
+        at_1k = closed_loop(domain_id + 3, 'realtime', 2.0 if quick else 20.0, 0.001, priority)
     except RuntimeError as error:  # the 1 kHz loop can overload the machine: say so
         at_1k = {'failed': str(error)}
     return {
-        'machine': f'{platform.machine()} {os.cpu_count()} cores, '
-                   f'{platform.python_implementation()} {platform.python_version()}',
-        'ping_pong': base,
-        'lockstep': lockstep | {'ratio_to_ping_pong':
-                                lockstep['steps_per_s'] / base['round_trips_per_s']},
-        'ping_pong_100hz': paced,
+        'ping_pong': base, 'ping_pong_100hz': paced,
         'realtime_100hz': at_100 | {'p99_ratio_to_ping_pong':
                                     at_100['latency_p99_s'] / base['rtt_p99_s'],
                                     'p99_ratio_to_paced_ping_pong':
                                     at_100['latency_p99_s'] / paced['rtt_p99_s']},
         'realtime_1khz': at_1k if 'failed' in at_1k else at_1k | {
             'p99_ratio_to_ping_pong': at_1k['latency_p99_s'] / base['rtt_p99_s']},
-        'quick': quick,
     }
+
+
+def measure(quick: bool, domain_id: int, priority: int) -> dict:
+    """Every figure, with its in-run baseline and ratio: normal scheduling, then SCHED_FIFO."""
+    normal = realtime(quick, domain_id, 0)
+    lockstep = closed_loop(domain_id + 1, 'lockstep', 2.0 if quick else 20.0, 0.01)
+    refusal = fifo_refusal()
+    fifo = ({'priority': priority, 'not_permitted': refusal} if refusal
+            else {'priority': priority} | realtime(quick, domain_id, priority))
+    return normal | {
+        'machine': f'{platform.machine()} {os.cpu_count()} cores, '
+                   f'{platform.python_implementation()} {platform.python_version()}',
+        'lockstep': lockstep | {'ratio_to_ping_pong': lockstep['steps_per_s']
+                                / normal['ping_pong']['round_trips_per_s']},
+        'fifo': fifo, 'quick': quick,
+    }
+
+
+def markdown_row(figure: str, value: str, baseline: str, ratio: Optional[float],
+                 ratio_text: str, target: str, met: Optional[bool]) -> str:
+    """One row of the README's figure | value | baseline | ratio | target | met tables."""
+    shown = '' if ratio is None else ratio_text.format(ratio)
+    verdict = '' if met is None else ('yes' if met else 'no')
+    return f'| {figure} | {value} | {baseline} | {shown} | {target} | {verdict} |'
+
+
+def realtime_rows(figures: dict, scheduling: str) -> List[str]:
+    """The rows of one realtime set of bench_ros (its loops next to its own ping-pongs)."""
+    ping, paced = figures['ping_pong'], figures['ping_pong_100hz']
+    rt100, rt1k = figures['realtime_100hz'], figures['realtime_1khz']
+    rows = [
+        markdown_row(f'ROS realtime 100 Hz ({scheduling}): state→command p50 / p99',
+             f'{rt100["latency_p50_s"] * 1e3:.2f} / {rt100["latency_p99_s"] * 1e3:.2f} ms',
+             f'ping-pong RTT p99 {ping["rtt_p99_s"] * 1e3:.2f} ms',
+             rt100['latency_p99_s'] / ping['rtt_p99_s'], 'p99 {:.2f}×', '≤ 1.5×',
+             rt100['latency_p99_s'] <= 1.5 * ping['rtt_p99_s']),
+        markdown_row(f'ROS realtime 100 Hz ({scheduling}): the same p99 next to a ping-pong '
+                     f'paced at 100 Hz', f'{rt100["latency_p99_s"] * 1e3:.2f} ms',
+                     f'paced RTT p99 {paced["rtt_p99_s"] * 1e3:.2f} ms',
+                     rt100['latency_p99_s'] / paced['rtt_p99_s'], 'p99 {:.2f}×', '', None),
+        markdown_row(f'ROS realtime 100 Hz ({scheduling}): missed commands',
+             f'{rt100.get("missed_commands", 0):.0f} of {rt100["states"]:.0f}',
+             f'ping-pong paced at 100 Hz: {paced["missed_deadlines"]} of '
+             f'{paced["round_trips"]} over 10 ms', None, '', '0',
+             rt100.get('missed_commands', 0) == 0),
+    ]
+    if 'failed' in rt1k:
+        rows.append(markdown_row(f'ROS realtime 1 kHz ({scheduling})', f'failed: {rt1k["failed"]}',
+                         '', None, '', '≤ 1.5×', False))
+    else:
+        rows.append(markdown_row(f'ROS realtime 1 kHz ({scheduling}): state→command p50 / p99',
+                         f'{rt1k["latency_p50_s"] * 1e3:.2f} / '
+                         f'{rt1k["latency_p99_s"] * 1e3:.2f} ms',
+                         f'ping-pong RTT p99 {ping["rtt_p99_s"] * 1e3:.2f} ms',
+                         rt1k['latency_p99_s'] / ping['rtt_p99_s'], 'p99 {:.2f}×', '≤ 1.5×',
+                         rt1k['latency_p99_s'] <= 1.5 * ping['rtt_p99_s']))
+    return rows
+
+
+def both_realtime_sets(figures: dict) -> List[str]:
+    """The rows of the normal-scheduling set, then of the SCHED_FIFO set (or why not)."""
+    rows = realtime_rows(figures, 'normal scheduling')
+    fifo = figures['fifo']
+    if 'not_permitted' in fifo:
+        return rows + [markdown_row(f'ROS realtime, SCHED_FIFO {fifo["priority"]}',
+                                    f'not permitted: {fifo["not_permitted"]}', '', None, '',
+                                    '', None)]
+    return rows + realtime_rows(fifo, f'SCHED_FIFO {fifo["priority"]}')
 
 
 def main() -> None:
@@ -150,41 +248,28 @@ def main() -> None:
     parser.add_argument('--quick', action='store_true', help='short runs (CI)')
     parser.add_argument('--json', action='store_true', help='print JSON')
     parser.add_argument('--domain-id', type=int, default=60, help='first of 4 domain ids')
+    parser.add_argument('--priority', type=int, default=50, choices=range(1, 100),
+                        metavar='1-99', help='SCHED_FIFO priority of the second realtime set')
     parser.add_argument('--pong', action='store_true', help=argparse.SUPPRESS)
     args = parser.parse_args()
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     if args.pong:
         pong(args.domain_id)
         return
-    figures = measure(args.quick, args.domain_id)
+    figures = measure(args.quick, args.domain_id, args.priority)
     if args.json:
         print(json.dumps(figures, indent=2, sort_keys=True))
         return
     base, lock = figures['ping_pong'], figures['lockstep']
     print(f'machine: {figures["machine"]}')
-    print('| figure | value | in-run baseline | ratio | target |')
-    print('|---|---:|---:|---:|---:|')
-    print(f'| lockstep control steps/s | {lock["steps_per_s"]:.0f} | ping-pong '
-          f'{base["round_trips_per_s"]:.0f} round trips/s | {lock["ratio_to_ping_pong"]:.2f} '
-          f'| >= 0.5 |')
-    for key, label in (('realtime_100hz', '100 Hz'), ('realtime_1khz', '1 kHz')):
-        row = figures[key]
-        if 'failed' in row:
-            print(f'| realtime {label} | failed: {row["failed"]} | | | |')
-            continue
-        print(f'| realtime {label}: state->command latency p50 / p99 | '
-              f'{row["latency_p50_s"] * 1e3:.2f} / {row["latency_p99_s"] * 1e3:.2f} ms | '
-              f'ping-pong RTT p50 / p99 {base["rtt_p50_s"] * 1e3:.2f} / '
-              f'{base["rtt_p99_s"] * 1e3:.2f} ms | p99 {row["p99_ratio_to_ping_pong"]:.2f} '
-              f'| p99 <= 1.5 |')
-        if key == 'realtime_100hz':
-            paced = figures['ping_pong_100hz']
-            print(f'| realtime 100 Hz: p99 next to a ping-pong paced at 100 Hz | '
-                  f'{row["latency_p99_s"] * 1e3:.2f} ms | paced RTT p50 / p99 '
-                  f'{paced["rtt_p50_s"] * 1e3:.2f} / {paced["rtt_p99_s"] * 1e3:.2f} ms | '
-                  f'p99 {row["p99_ratio_to_paced_ping_pong"]:.2f} | |')
-        print(f'| realtime {label}: missed commands | {row.get("missed_commands", 0):.0f} of '
-              f'{row.get("states", 0):.0f} | | | 0 at 100 Hz |')
+    print('| figure | value | in-run baseline | ratio | target | met |')
+    print('|---|---:|---:|---:|---:|:---:|')
+    print(markdown_row('ROS lockstep control steps/s (3 node processes)',
+                       f'{lock["steps_per_s"]:.0f}',
+                       f'ping-pong {base["round_trips_per_s"]:.0f} round trips/s',
+                       lock['ratio_to_ping_pong'], '{:.2f}', '≥ 0.5',
+                       lock['ratio_to_ping_pong'] >= 0.5))
+    print('\n'.join(both_realtime_sets(figures)))
 
 
 if __name__ == '__main__':

@@ -13,7 +13,10 @@ import os
 import platform
 import subprocess
 import sys
-from typing import List, Optional
+from typing import List
+
+from bench_ros import both_realtime_sets
+from bench_ros import markdown_row as _row
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 README = os.path.join(os.path.dirname(HERE), 'README.md')
@@ -56,13 +59,6 @@ def measure(quick: bool, domain_id: int) -> dict:
                        f'{platform.python_implementation()} {platform.python_version()}'}
 
 
-def _row(figure: str, value: str, baseline: str, ratio: Optional[float], ratio_text: str,
-         target: str, met: Optional[bool]) -> str:
-    shown = '' if ratio is None else ratio_text.format(ratio)
-    verdict = '' if met is None else ('yes' if met else 'no')
-    return f'| {figure} | {value} | {baseline} | {shown} | {target} | {verdict} |'
-
-
 def table(f: dict) -> str:
     """The README table of every figure."""
     off, ros, bag, station, track = (f['offline'], f['ros'], f['bag'], f['station'],
@@ -71,8 +67,6 @@ def table(f: dict) -> str:
     nmpc_us = off['controllers']['nmpc']['us_per_step']
     ping = ros['ping_pong']
     lock = ros['lockstep']
-    rt100 = ros['realtime_100hz']
-    rt1k = ros['realtime_1khz']
     rec, base = bag['recorder'], bag['baseline_counter']
     decode = bag['decode']
     srt, slock = station['realtime_100hz'], station['lockstep']
@@ -105,21 +99,8 @@ def table(f: dict) -> str:
              f'ping-pong {ping["round_trips_per_s"]:.0f} round trips/s',
              lock['steps_per_s'] / ping['round_trips_per_s'], '{:.2f}', '≥ 0.5',
              lock['steps_per_s'] >= 0.5 * ping['round_trips_per_s']),
-        _row('ROS realtime 100 Hz: state→command p50 / p99',
-             f'{rt100["latency_p50_s"] * 1e3:.2f} / {rt100["latency_p99_s"] * 1e3:.2f} ms',
-             f'ping-pong RTT p99 {ping["rtt_p99_s"] * 1e3:.2f} ms',
-             rt100['latency_p99_s'] / ping['rtt_p99_s'], 'p99 {:.1f}×', '≤ 1.5×',
-             rt100['latency_p99_s'] <= 1.5 * ping['rtt_p99_s']),
-        _row('ROS realtime 100 Hz: missed commands', f'{rt100.get("missed_commands", "?")}',
-             '', None, '', '0', rt100.get('missed_commands') == 0),
     ]
-    if 'failed' not in rt1k:
-        rows.append(_row('ROS realtime 1 kHz: state→command p50 / p99',
-                         f'{rt1k["latency_p50_s"] * 1e3:.2f} / '
-                         f'{rt1k["latency_p99_s"] * 1e3:.2f} ms',
-                         f'ping-pong RTT p99 {ping["rtt_p99_s"] * 1e3:.2f} ms',
-                         rt1k['latency_p99_s'] / ping['rtt_p99_s'], 'p99 {:.0f}×', '≤ 1.5×',
-                         rt1k['latency_p99_s'] <= 1.5 * ping['rtt_p99_s']))
+    rows += both_realtime_sets(ros)
     rows += [
         _row('recorder, state-sized msg/s with zero loss',
              f'{rec["sustained_msgs_per_s"]:.0f}',
