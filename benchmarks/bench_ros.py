@@ -156,7 +156,7 @@ def realtime(quick: bool, domain_id: int, priority: int) -> dict:
     """Ping-pong baselines and the realtime loops at 100 Hz and 1 kHz, all under the same
     scheduling (priority 0: normal; else SCHED_FIFO for the loop nodes and both pingers)."""
     with scheduling(priority):
-        base = ping_pong(domain_id, 300 if quick else 3000)
+        base = ping_pong(domain_id, 300 if quick else 10_000)  # p99: the 100th worst
         paced = ping_pong(domain_id, 100 if quick else 6000, period_s=0.01)  # 60 s as at_100
     at_100 = closed_loop(domain_id + 2, 'realtime', 3.0 if quick else 60.0, 0.01, priority)
     try:
