@@ -17,6 +17,8 @@ __all__ = ['STOP', 'install', 'run_entry', 'sim_node', 'trajectory_node', 'contr
 
 #: Set by SIGINT or SIGTERM.
 STOP = threading.Event()
+#: Set by run_entry: this process is a node's executable, not a host such as pytest.
+PROCESS_ENTRY = threading.Event()
 
 
 def install() -> dict:
@@ -32,6 +34,7 @@ def run_entry(module: str) -> int:
     repeating its SIGINT) are ignored, not left to kill the interpreter's tear-down.
     """
     install()
+    PROCESS_ENTRY.set()
     try:
         main = importlib.import_module(module).main
         return 0 if STOP.is_set() else main()

@@ -90,7 +90,15 @@ class SerializedNode(Node):
         """Publish this node's diagnostics (nodes override it); also called at shutdown."""
 
     def destroy_node(self) -> None:
-        """Publish a last report, let subscribers acknowledge what is out, then destroy."""
+        """Publish a last report, let subscribers acknowledge what is out, then destroy.
+
+        In a node's own process (run_node under early_signals.run_entry) the node keeps its
+        DDS participant: its endpoints are destroyed (peers unmatch them at once) and
+        run_node then ends the process, because Fast DDS 2.14 can deadlock deleting a
+        participant while a discovery callback runs (a peer's reader going away at the same
+        moment): the deleting thread spins at 100 % CPU for ever, holding the mutex that
+        callback waits for. Seen with seven nodes stopped together.
+        """
         with self.callback_lock:
             if self.context.ok():
                 self.report()
@@ -98,7 +106,16 @@ class SerializedNode(Node):
                 for publisher in self._counted:
                     left = max(0.0, deadline - time.monotonic())
                     publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
-        super().destroy_node()
+        if not early_signals.PROCESS_ENTRY.is_set():
+            super().destroy_node()
+            return
+        for entities, destroy in ((self.publishers, self.destroy_publisher),
+                                  (self.subscriptions, self.destroy_subscription),
+                                  (self.clients, self.destroy_client),
+                                  (self.services, self.destroy_service),
+                                  (self.timers, self.destroy_timer)):
+            for entity in list(entities):
+                destroy(entity)
 
     def subscribe(self, message_type: type, topic: TopicSpec, callback: Callable,
                   raw: bool = False):
@@ -323,6 +340,25 @@ def _apply_realtime_priority(node: Node) -> None:
                            f'this process')
 
 
+def _remove_own_shm_segments() -> None:
+    """Unlink the Fast DDS shared-memory segment this process created, as deleting its
+    participant would: the segment whose lock file (<segment>_el) the process holds open.
+    Peers keep what they mapped; the shared port files stay (reused by port number)."""
+    for fd in os.listdir('/proc/self/fd'):
+        try:
+            target = os.readlink(f'/proc/self/fd/{fd}')
+        except OSError:
+            continue
+        folder, name = os.path.split(target)
+        if folder == '/dev/shm' and name.startswith('fastrtps_') and name.endswith('_el') \
+                and not name.startswith('fastrtps_port'):
+            for path in (target, target[:-len('_el')]):
+                try:
+                    os.unlink(path)
+                except OSError:
+                    pass
+
+
 def run_node(build: Callable[[], Node], args: Optional[Sequence[str]] = None,
              executor_choice: Optional[str] = None) -> int:
     """rclpy.init, build the node, spin; 0 on SIGINT/SIGTERM, 2 with one line on bad config.
@@ -336,27 +372,37 @@ def run_node(build: Callable[[], Node], args: Optional[Sequence[str]] = None,
     previous = early_signals.install()
     executor = make_executor(choice=executor_choice)
     node = None
+    code = 0
+    leave_process = False  # only once the node has ended as it should (not on a crash)
     try:
-        node = build()
-        # What exists now (rclpy, numpy, the node) lives as long as the process: keep it out
-        # of the collector, whose full pass over it costs ~9 ms here - a missed 100 Hz step.
-        gc.collect()
-        gc.freeze()
-        _apply_realtime_priority(node)
-        executor.add_node(node)
-        while not stop.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except ExternalShutdownException:
-        pass
-    except (ValueError, ParameterException) as error:  # a bad parameter: one line, no trace
-        print(f'error: {error}', file=sys.stderr)
-        return 2
+        try:
+            node = build()
+            # What exists now (rclpy, numpy, the node) lives as long as the process: keep
+            # it out of the collector, whose full pass over it costs ~9 ms here - a missed
+            # 100 Hz step.
+            gc.collect()
+            gc.freeze()
+            _apply_realtime_priority(node)
+            executor.add_node(node)
+            while not stop.is_set() and rclpy.ok():
+                executor.spin_once(timeout_sec=0.1)
+        except ExternalShutdownException:
+            pass
+        except (ValueError, ParameterException) as error:  # a bad parameter: one line
+            print(f'error: {error}', file=sys.stderr)
+            code = 2
+        leave_process = early_signals.PROCESS_ENTRY.is_set()
     finally:
         executor.shutdown()
         if node is not None:
             node.destroy_node()
+        if leave_process:  # without deleting the DDS participant: see SerializedNode
+            _remove_own_shm_segments()
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(code)
         rclpy.try_shutdown()
         for signum, handler in previous.items():
             signal.signal(signum, handler)
         stop.clear()
-    return 0
+    return code
