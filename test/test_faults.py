@@ -42,7 +42,18 @@ def test_every_late_message_arrives_after_a_newer_one():
         if number < newest:
             late += 1
         newest = max(newest, number)
-    assert late == counts['reordered'] + counts['delayed']
+    assert late == counts['sent_late'] == counts['reordered'] + counts['delayed']
+
+
+def test_sent_late_counts_only_what_a_newer_message_overtook():
+    # delayed by 1.5 periods while half the messages are dropped: often nothing overtakes
+    counts, out = _run(FaultRates(drop=0.5, reorder=0.1, delay=0.2, delay_s=0.015))
+    newest, late = -1, 0
+    for number in out:
+        late += number < newest
+        newest = max(newest, number)
+    assert late == counts['sent_late']
+    assert 0 < late < counts['reordered'] + counts['delayed']
 
 
 def test_duplicates_follow_their_original_and_the_draws_repeat_with_the_seed():

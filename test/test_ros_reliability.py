@@ -397,19 +397,21 @@ def test_dropped_duplicated_reordered_delayed_messages_are_refused_and_counted(r
     relay = {short: probe.diagnostics[f'uwr_fault_relay: {topic}']
              for topic, short in FAULTED.items()}
     faults = {short: {key: int(value) for key, value in values.items()
-                      if key in ('dropped', 'duplicated', 'reordered', 'delayed')}
+                      if key in ('dropped', 'duplicated', 'reordered', 'delayed',
+                                 'sent_late')}
               for short, values in relay.items()}
     print(f'faults injected: {faults}')
     for short, counts in faults.items():
         assert all(count >= 10 for count in counts.values()), (short, counts)
+        # what went out behind a newer message: all the reordered and delayed ones but
+        # those nothing overtook (the relay or its publisher stalled for delay_s)
+        assert counts['sent_late'] >= 0.9 * (counts['reordered'] + counts['delayed'])
 
     control = 'uwr_controller_node: control'
     assert probe.count(control, 'duplicate_states') == faults['state']['duplicated']
-    assert probe.count(control, 'out_of_order_states') == (faults['state']['reordered']
-                                                           + faults['state']['delayed'])
+    assert probe.count(control, 'out_of_order_states') == faults['state']['sent_late']
     assert probe.count(control, 'duplicate_references') == faults['reference']['duplicated']
-    assert probe.count(control, 'late_references') == (faults['reference']['reordered']
-                                                       + faults['reference']['delayed'])
+    assert probe.count(control, 'late_references') == faults['reference']['sent_late']
     # the sim applies only commands newer than the last: every late or repeated one is refused
     sim = 'uwr_sim_node: plant'
     assert (probe.count(sim, 'out_of_order_commands') + probe.count(sim, 'duplicate_commands')

@@ -81,7 +81,8 @@ class FaultRelay(SerializedNode):
     @serialized
     def report(self) -> None:
         counts = self.injector.counts
-        faults = sum(value for key, value in counts.items() if key not in ('received', 'passed'))
+        faults = sum(value for key, value in counts.items()
+                     if key not in ('received', 'passed', 'sent_late'))
         self._diagnostics_pub.publish(diagnostic_array(
             self, f'uwr_fault_relay: {self.spec.name}', 'WARN' if faults else 'OK',
             f'{faults} faults injected into {counts["received"]} messages', dict(counts)))

@@ -56,6 +56,9 @@ class FaultInjector:
 
     A reordered message is held until the next message passes, so it arrives after a newer
     one (or, with none for delay_s, goes out then); a delayed one goes out delay_s later.
+    counts['sent_late'] is how many went out behind a newer one: what a consumer that
+    orders by stamp must count as out of order (a held or delayed message that nothing
+    overtook - the next ones dropped, or none came in time - is not late).
     """
 
     def __init__(self, rates: FaultRates) -> None:
@@ -63,9 +66,9 @@ class FaultInjector:
         self.rates = rates
         self.counts = collections.Counter()
         self._random = random.Random(rates.seed)
-        self._held: Optional[Tuple[int, bytes]] = None  # (release deadline [ns], data)
-        self._delayed: List[Tuple[int, int, bytes]] = []  # heap of (due [ns], order, data)
-        self._order = 0
+        self._held: Optional[Tuple[int, int, bytes]] = None  # (release [ns], number, data)
+        self._delayed: List[Tuple[int, int, bytes]] = []  # heap of (due [ns], number, data)
+        self._newest_sent = 0  # arrival number of the newest message sent
 
     def _draw(self) -> str:
         roll, edge = self._random.random(), 0.0
@@ -75,9 +78,16 @@ class FaultInjector:
                 return name
         return 'pass'
 
+    def _send(self, out: List[bytes], number: int, data: bytes) -> None:
+        if number < self._newest_sent:
+            self.counts['sent_late'] += 1
+        self._newest_sent = max(self._newest_sent, number)
+        out.append(data)
+
     def offer(self, now_ns: int, data: bytes) -> List[bytes]:
         """One message in; what to send now."""
         self.counts['received'] += 1
+        number = self.counts['received']
         fault = self._draw()
         if fault == 'reorder' and self._held is not None:
             fault = 'pass'  # one held at a time: it must still go out after a newer one
@@ -85,28 +95,27 @@ class FaultInjector:
         out = self.due(now_ns)
         if fault == 'drop':
             return out
+        release_ns = now_ns + round(self.rates.delay_s * 1e9)
         if fault == 'reorder':
-            self._held = (now_ns + round(self.rates.delay_s * 1e9), data)
+            self._held = (release_ns, number, data)
             return out
         if fault == 'delay':
-            self._order += 1
-            heapq.heappush(self._delayed, (now_ns + round(self.rates.delay_s * 1e9),
-                                           self._order, data))
+            heapq.heappush(self._delayed, (release_ns, number, data))
             return out
-        out.append(data)
+        self._send(out, number, data)
         if fault == 'duplicate':
-            out.append(data)
+            self._send(out, number, data)
         if self._held is not None:  # the newer message is out: now the held one
-            out.append(self._held[1])
+            self._send(out, *self._held[1:])
             self._held = None
         return out
 
     def due(self, now_ns: int) -> List[bytes]:
         """Delayed messages whose time has come (and a held one waiting too long)."""
-        out = []
+        out: List[bytes] = []
         while self._delayed and self._delayed[0][0] <= now_ns:
-            out.append(heapq.heappop(self._delayed)[2])
+            self._send(out, *heapq.heappop(self._delayed)[1:])
         if self._held is not None and self._held[0] <= now_ns:
-            out.append(self._held[1])
+            self._send(out, *self._held[1:])
             self._held = None
         return out
