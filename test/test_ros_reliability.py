@@ -120,6 +120,24 @@ def test_a_lost_trajectory_gives_zero_commands_then_control_resumes(ros):
         _stop(spinner, nodes)
 
 
+def _fresh_participant_id(env: dict, folder, participant_id: int) -> dict:
+    """env for a process restarted after a SIGKILL: a DDS participant id of its own.
+
+    With the id of the killed process, Fast DDS 2.14 takes over its shared-memory port,
+    finds it a zombie and re-creates it, while the survivors' writers keep the old segment:
+    the restarted process matches but never receives (eProsima/Fast-DDS#5053; seen in CI
+    as a restarted sim that got no command for 8 s).
+    """
+    profile = folder / f'participant_{participant_id}.xml'
+    profile.write_text(
+        '<?xml version="1.0" encoding="UTF-8" ?>\n'
+        '<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">\n'
+        '  <participant profile_name="restarted" is_default_profile="true">\n'
+        f'    <rtps><participantID>{participant_id}</participantID></rtps>\n'
+        '  </participant>\n</profiles>\n')
+    return {**env, 'FASTRTPS_DEFAULT_PROFILES_FILE': str(profile)}
+
+
 def _env(domain_id: int) -> dict:
     return {**os.environ, 'ROS_DOMAIN_ID': str(domain_id),
             'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
@@ -157,13 +175,16 @@ NODE_ARGUMENTS = {
 def test_each_node_killed_and_restarted_the_loop_resumes(ros, tmp_path):
     env = _env(ros.domain_id)
     bags = iter(range(100))
+    restarts = iter(range(10, 30))  # ids no process of the test had, within discovery reach
 
-    def start(name):
+    def start(name, restarted=False):
         arguments = list(NODE_ARGUMENTS.get(name, []))
         if name == 'uwr_recorder':
             arguments += ['-p', f'output:={tmp_path / f"bag{next(bags)}"}']
         log = open(tmp_path / f'{name}.log', 'a')
-        return subprocess.Popen([console_script(name), '--ros-args', *arguments], env=env,
+        return subprocess.Popen([console_script(name), '--ros-args', *arguments],
+                                env=_fresh_participant_id(env, tmp_path, next(restarts))
+                                if restarted else env,
                                 stdout=log, stderr=subprocess.STDOUT)
 
     names = ['uwr_recorder', 'uwr_sim_node', 'uwr_trajectory_node', 'uwr_controller_node']
@@ -192,7 +213,7 @@ def test_each_node_killed_and_restarted_the_loop_resumes(ros, tmp_path):
                 assert spinner.wait_for(
                     lambda path=sim_log: 'thrust command 0' in path.read_text(), 5)
             assert all(processes[n].poll() is None for n in others), victim
-            processes[victim] = start(victim)
+            processes[victim] = start(victim, restarted=True)
             back = time.monotonic()
             assert spinner.wait_for(lambda b=back: probe.answers_since(b) > 50, 30), victim
     finally:
