@@ -61,6 +61,8 @@ class SerializedNode(Node):
         self.published: Dict[str, int] = collections.Counter()
         self._counted: list = []
         self._warned: Dict[str, list] = {}  # site -> [next time to log, held back since]
+        #: destroy_node leaves the DDS participant alone (run_node ends the process next)
+        self.keep_participant = False
         super().__init__(*args, **kwargs)
 
     def warn_throttled(self, site: str, text: str, period_s: float = 1.0) -> None:
@@ -92,9 +94,9 @@ class SerializedNode(Node):
     def destroy_node(self) -> None:
         """Publish a last report, let subscribers acknowledge what is out, then destroy.
 
-        In a node's own process (run_node under early_signals.run_entry) the node keeps its
-        DDS participant: its endpoints are destroyed (peers unmatch them at once) and
-        run_node then ends the process, because Fast DDS 2.14 can deadlock deleting a
+        With keep_participant (set by run_node when it ends a node's own process) only the
+        endpoints are destroyed (peers unmatch them at once) and the process then ends,
+        because Fast DDS 2.14 can deadlock deleting a
         participant while a discovery callback runs (a peer's reader going away at the same
         moment): the deleting thread spins at 100 % CPU for ever, holding the mutex that
         callback waits for. Seen with seven nodes stopped together.
@@ -106,7 +108,7 @@ class SerializedNode(Node):
                 for publisher in self._counted:
                     left = max(0.0, deadline - time.monotonic())
                     publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
-        if not early_signals.PROCESS_ENTRY.is_set():
+        if not self.keep_participant:
             super().destroy_node()
             return
         for entities, destroy in ((self.publishers, self.destroy_publisher),
@@ -395,6 +397,7 @@ def run_node(build: Callable[[], Node], args: Optional[Sequence[str]] = None,
     finally:
         executor.shutdown()
         if node is not None:
+            node.keep_participant = leave_process
             node.destroy_node()
         if leave_process:  # without deleting the DDS participant: see SerializedNode
             _remove_own_shm_segments()

@@ -24,7 +24,7 @@ from uwr_msgs_json.ros_support import (
     serialized,
     settings_from_node,
 )
-from uwr_sim.faults import FaultInjector, FaultRates
+from uwr_sim.faults import COUNTED, FAULTS, FaultInjector, FaultRates
 
 __all__ = ['FaultRelay', 'PRE_FAULT_SUFFIX', 'main']
 
@@ -81,8 +81,7 @@ class FaultRelay(SerializedNode):
     @serialized
     def report(self) -> None:
         counts = self.injector.counts
-        faults = sum(value for key, value in counts.items()
-                     if key not in ('received', 'passed', 'sent_late'))
+        faults = sum(counts[COUNTED[fault]] for fault in FAULTS)
         self._diagnostics_pub.publish(diagnostic_array(
             self, f'uwr_fault_relay: {self.spec.name}', 'WARN' if faults else 'OK',
             f'{faults} faults injected into {counts["received"]} messages', dict(counts)))

@@ -11,7 +11,7 @@ import heapq
 import random
 from typing import List, Optional, Tuple
 
-__all__ = ['FaultRates', 'FaultInjector', 'FAULTS']
+__all__ = ['FaultRates', 'FaultInjector', 'FAULTS', 'COUNTED']
 
 #: The faults, in the order the draw tries them.
 FAULTS = ('drop', 'duplicate', 'reorder', 'delay')
