@@ -91,31 +91,44 @@ def test_failsafe_zeroes_the_thrust_within_its_timeout():
     sock = socket.create_connection(('127.0.0.1', running.port))
     try:
         endpoint = _open(sock, 'realtime')
-        silent_from = time.monotonic()  # the last frame: no more commands, no heartbeats
         sock.sendall(endpoint.frame('command', 0, {'stamp_ns': 0, 'omega_ref': 60.0}))
         assert wait_for(lambda: running.emulator.command == 60.0)
         assert wait_for(lambda: running.emulator.command == 0.0, 2.0)
-        # within its timeout (plus the emulator's 10 ms loop and a noisy machine's slack)
-        assert 0.2 <= time.monotonic() - silent_from < 0.2 + 0.3
         assert running.emulator.failsafe_trips == 1
+        (held_at, held), (zeroed_at, zero) = running.emulator.command_events
+        assert (held, zero) == (60.0, 0.0)
+        # on the emulator's own clock: it tripped at the first check after the timeout
+        [(check_before, check)] = running.emulator.failsafe_checks
+        assert check == zeroed_at and check_before - held_at <= 0.2 < zeroed_at - held_at
     finally:
         sock.close()
         running.close()
 
 
-def _open(sock, mode='lockstep') -> Endpoint:
+def _open(sock, mode='lockstep', confirm=True) -> Endpoint:
+    """A session with the emulator on sock, as the bridge opens it (hello, heartbeat, echo)."""
     endpoint = Endpoint(KEY, 'bridge', mode)
     sock.sendall(endpoint.hello(0))
-    reader = FrameReader()
-    while endpoint.session is None:
-        for payload in reader.feed(sock.recv(4096), time.monotonic()):
-            if endpoint.session is None:
-                endpoint.accept(payload)
+    _receive(sock, endpoint, lambda: endpoint.session is not None)
+    if confirm:
+        sock.sendall(endpoint.frame('heartbeat', 0, {'sent_ns': 1, 'echo_ns': None}))
+        _receive(sock, endpoint, lambda: endpoint.confirmed)
     return endpoint
 
 
-def _signed(document) -> bytes:
-    return station.canonical({**document, 'mac': station._mac(KEY, document)})
+def _receive(sock, endpoint, done, timeout=5.0) -> list:
+    """Accept frames from sock until done() holds; return their (type, body)."""
+    reader, got = FrameReader(), []
+    sock.settimeout(timeout)
+    while not done():
+        for payload in reader.feed(sock.recv(4096), time.monotonic()):
+            got.append(endpoint.accept(payload)[:2])
+    return got
+
+
+def _signed(document, sender='bridge') -> bytes:
+    mac_key = station.direction_key(KEY, sender)
+    return station.canonical({**document, 'mac': station._mac(mac_key, document)})
 
 
 def test_bad_frames_are_counted_and_the_session_survives(lockstep):
@@ -123,10 +136,11 @@ def test_bad_frames_are_counted_and_the_session_survives(lockstep):
     try:
         endpoint = _open(sock)
         good = endpoint.frame('sync', 0, {})
-        bad = [b'{nonsense', station.canonical({'v': 2}),
-               station.canonical({'v': 1, 'type': 'sync', 'session': endpoint.session,
+        v = station.VERSION
+        bad = [b'{nonsense', station.canonical({'v': 1}),
+               station.canonical({'v': v, 'type': 'sync', 'session': endpoint.session,
                                   'seq': 99, 't_ns': 0, 'body': {}, 'mac': '0' * 64}),
-               _signed({'v': 1, 'type': 'sync', 'session': endpoint.session, 'seq': 99,
+               _signed({'v': v, 'type': 'sync', 'session': endpoint.session, 'seq': 99,
                         't_ns': 0, 'body': {'x': 1}})]
         for payload in bad:
             sock.sendall(len(payload).to_bytes(4, 'big') + payload)
@@ -199,3 +213,237 @@ def test_a_wrong_key_never_gets_a_session(lockstep):
         assert not link.up and lockstep.emulator.active is None
     finally:
         link.stop()
+
+
+DEEP = b'[' * 1100 + b']' * 1100  # 2.2 KB: a RecursionError in json.loads (v1 died of it)
+
+
+def _frame(payload: bytes) -> bytes:
+    return len(payload).to_bytes(4, 'big') + payload
+
+
+def test_a_deeply_nested_frame_is_a_refusal_and_the_session_goes_on(lockstep):
+    client = Client(lockstep.port)
+    attacker = socket.create_connection(('127.0.0.1', lockstep.port))
+    try:
+        attacker.sendall(_frame(DEEP))
+        counts = lockstep.emulator.counts
+        assert wait_for(lambda: counts.get('closed_rejected') == 1)
+        assert counts['rejected_malformed'] == 1 and lockstep.thread.is_alive()
+        assert attacker.recv(10) == b''  # that one connection closed, nothing else
+        client.link.send('sync', {})
+        assert wait_for(lambda: len(client.states) == 1) and client.link.up
+    finally:
+        client.link.stop()
+        attacker.close()
+
+
+class AttackingStation:
+    """A TCP server whose first `attacks` connections get `attack(sock)`; later ones are
+    forwarded to the real emulator at `port` (so a link that survives reconnects there)."""
+
+    def __init__(self, port: int, attack, attacks: int = 1) -> None:
+        """Listen on a free port; serve in a thread."""
+        self.target, self.attack, self.left = port, attack, attacks
+        self.listener = socket.create_server(('127.0.0.1', 0))
+        self.port = self.listener.getsockname()[1]
+        self.threads = []
+        threading.Thread(target=self._serve, daemon=True).start()
+
+    def _serve(self) -> None:
+        while True:
+            try:
+                sock, _ = self.listener.accept()
+            except OSError:
+                return
+            if self.left > 0:
+                self.left -= 1
+                thread = threading.Thread(target=self._attack, args=(sock,), daemon=True)
+            else:
+                thread = threading.Thread(target=self._forward, args=(sock,), daemon=True)
+            thread.start()
+            self.threads.append(thread)
+
+    def _attack(self, sock) -> None:
+        with sock:
+            try:
+                self.attack(sock)
+            except OSError:
+                pass
+
+    def _forward(self, sock) -> None:
+        upstream = socket.create_connection(('127.0.0.1', self.target))
+
+        def pump(source, sink):
+            try:
+                while data := source.recv(65536):
+                    sink.sendall(data)
+            except OSError:
+                pass
+            for end in (source, sink):
+                end.close()
+        threading.Thread(target=pump, args=(upstream, sock), daemon=True).start()
+        pump(sock, upstream)
+
+    def close(self) -> None:
+        """Stop listening."""
+        self.listener.close()
+
+
+def _as_station(sock, then) -> None:
+    """Open a genuine session as a key-holding station would, then call then(sock, endpoint)."""
+    endpoint = Endpoint(KEY, 'station')
+    _receive(sock, endpoint, lambda: endpoint.session is not None)
+    sock.sendall(endpoint.hello(0))
+    _receive(sock, endpoint, lambda: endpoint.confirmed)
+    sock.sendall(endpoint.frame('heartbeat', 0, {'sent_ns': 1, 'echo_ns': None}))
+    then(sock, endpoint)
+
+
+@pytest.mark.parametrize('attack', ['deep_json_first', 'surrogate_from_a_key_holder',
+                                    'huge_number_from_a_key_holder', 'reflected_hello'])
+def test_the_bridge_link_thread_survives_every_attack_and_reconnects(lockstep, attack):
+    def surrogate(sock, endpoint):
+        document = {'v': station.VERSION, 'type': 'error', 'session': endpoint.session,
+                    'seq': endpoint.sent_seq + 1, 't_ns': 0,
+                    'body': {'code': 'x', 'message': '\ud800'}}  # breaks a logger
+        sock.sendall(_frame(_signed(document, 'station')))
+        time.sleep(0.3)
+
+    def huge(sock, endpoint):
+        document = {'v': station.VERSION, 'type': 'state', 'session': endpoint.session,
+                    'seq': endpoint.sent_seq + 1, 't_ns': 0,
+                    'body': {'stamp_ns': 0, 'x': 10 ** 400, 'xdot': 0.0, 'omega': 0.0,
+                             'thrust_force': 0.0, 'sensors': {n: 'ok' for n in station.SENSORS}}}
+        sock.sendall(_frame(_signed(document, 'station')))
+        time.sleep(0.3)
+
+    def reflect(sock):
+        sock.sendall(Endpoint(KEY, 'bridge').hello(0))  # a bridge's hello, sent to a bridge
+        time.sleep(0.3)
+
+    attacks = {'deep_json_first': lambda sock: sock.sendall(_frame(DEEP)),
+               'surrogate_from_a_key_holder': lambda sock: _as_station(sock, surrogate),
+               'huge_number_from_a_key_holder': lambda sock: _as_station(sock, huge),
+               'reflected_hello': reflect}
+    fake = AttackingStation(lockstep.port, attacks[attack])
+    states, events = [], []
+    link = StationLink(KEY, LinkConfig(port=fake.port, reconnect_min=0.05, reconnect_max=0.1),
+                       lambda kind, body: states.append(body) if kind == 'state' else None,
+                       lambda up, why: events.append((up, why)))
+    link.start()
+    try:
+        # the attack is refused, the link thread lives on and the next connection is genuine
+        assert wait_for(lambda: link.up and link.counts['connects'] == (
+            2 if attack.endswith('key_holder') else 1), 10), (link.last_reason, events)
+        assert link._thread.is_alive()
+        refused = {key for key in link.counts if key.startswith('rejected_')}
+        expected = {'deep_json_first': 'rejected_malformed', 'reflected_hello': 'rejected_bad_mac',
+                    'surrogate_from_a_key_holder': 'rejected_malformed',
+                    'huge_number_from_a_key_holder': 'rejected_malformed'}[attack]
+        assert expected in refused, (refused, events)
+        link.send('sync', {})
+        assert wait_for(lambda: len(states) == 1)
+    finally:
+        link.stop()
+        fake.close()
+
+
+def test_a_replayed_hello_neither_takes_over_nor_keeps_the_thrust(capfd):
+    running = Running('realtime', failsafe_timeout=0.25)
+    client = Client(running.port, 'realtime')
+    replays = []
+    try:
+        hello = Endpoint(KEY, 'bridge', 'realtime').hello(0)  # a hello as captured on the wire
+        assert wait_for(lambda: running.emulator.active is not None)
+        legitimate = running.emulator.active
+        client.link.send('command', {'stamp_ns': 0, 'omega_ref': 60.0})
+        assert wait_for(lambda: running.emulator.command == 60.0)
+        deadline = time.monotonic() + 1.0
+        while time.monotonic() < deadline:  # replayed every 0.15 s from new connections
+            replay = socket.create_connection(('127.0.0.1', running.port))
+            replay.sendall(hello)
+            replays.append(replay)
+            time.sleep(0.15)
+        emulator = running.emulator
+        assert emulator.active is legitimate and client.link.up  # never replaced
+        assert emulator.counts['sessions'] == 1 and 'closed_replaced' not in emulator.counts
+        # the bridge kept heartbeating, the replays kept coming: the thrust was zeroed anyway
+        assert emulator.command == 0.0 and emulator.failsafe_trips == 1
+        assert client.link.counts['sent_heartbeat'] > 5
+        assert wait_for(lambda: emulator.counts.get('rejected_unconfirmed', 0)
+                        + emulator.counts.get('closed_evicted', 0) >= len(replays) - 4, 3)
+    finally:
+        client.link.stop()
+        for replay in replays:
+            replay.close()
+        running.close()
+    assert 'session from 127.0.0.1:' in capfd.readouterr().err
+
+
+def test_frames_reflected_to_the_station_are_refused(lockstep):
+    sock = socket.create_connection(('127.0.0.1', lockstep.port))
+    try:
+        endpoint = _open(sock)
+        sock.sendall(endpoint.frame('sync', 0, {}))
+        received = []
+        reader = FrameReader()
+        while not any(b'"type":"state"' in p for p in received):
+            received += reader.feed(sock.recv(4096), time.monotonic())
+        for payload in received:  # the station's own heartbeats and state, sent back
+            sock.sendall(_frame(payload))
+        counts = lockstep.emulator.counts
+        assert wait_for(lambda: counts.get('rejected_bad_mac', 0) == len(received))
+        assert counts['received_heartbeat'] == 1 and lockstep.emulator.step == 0
+        sock.sendall(endpoint.frame('sync', 0, {}))  # the session itself goes on
+        assert wait_for(lambda: counts.get('sent_state') == 2)
+    finally:
+        sock.close()
+
+
+def test_replayed_hellos_cannot_fill_every_place_and_lock_the_bridge_out(lockstep):
+    hello = Endpoint(KEY, 'bridge').hello(0)
+    squatters = []
+    for _ in range(8):  # twice the places, all unconfirmed
+        squatter = socket.create_connection(('127.0.0.1', lockstep.port))
+        squatter.sendall(hello)
+        squatters.append(squatter)
+    try:
+        counts = lockstep.emulator.counts
+        assert wait_for(lambda: counts.get('received_hello', 0) >= 4)
+        client = Client(lockstep.port)  # gets in: the oldest unconfirmed one gives way
+        try:
+            client.link.send('sync', {})
+            assert wait_for(lambda: len(client.states) == 1)
+            assert counts['closed_evicted'] >= 1
+        finally:
+            client.link.stop()
+    finally:
+        for squatter in squatters:
+            squatter.close()
+
+
+def test_a_second_key_holder_taking_over_is_logged_and_told(lockstep, capfd):
+    first = Client(lockstep.port)
+    errors = []
+    second = None
+    try:
+        first.link.on_frame = lambda kind, body: errors.append(body) if kind == 'error' else None
+        second = Client(lockstep.port)
+        assert wait_for(lambda: errors and errors[0]['code'] == 'replaced')
+        assert 'another session took over from 127.0.0.1:' in errors[0]['message']
+        err = capfd.readouterr().err
+        assert 'takes over from 127.0.0.1:' in err and 'warning' in err
+    finally:
+        first.link.stop()
+        if second is not None:
+            second.link.stop()
+
+
+def test_listening_beyond_loopback_is_warned_about(capfd):
+    emulator = StationEmulator(KEY, PlantConfig(), EmulatorConfig(), host='0.0.0.0', port=0)
+    emulator.listener.close()
+    assert 'not on loopback' in capfd.readouterr().err
+    assert station.is_loopback('127.0.0.1') and station.is_loopback('::1')
+    assert station.is_loopback('localhost') and not station.is_loopback('0.0.0.0')
+    assert not station.is_loopback('192.168.1.20') and not station.is_loopback('robot.local')

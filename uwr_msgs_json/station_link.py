@@ -1,9 +1,11 @@
 """The bridge's end of the station link: connect, authenticate, heartbeat, reconnect.
 
 A thread of its own owns the TCP connection: it connects with exponential backoff, opens
-the session (hello both ways), reads frames and hands each accepted one to on_frame, sends
-heartbeats, and declares the link down when nothing arrived for link_timeout. send() may be
-called from any thread. Pure (no rclpy).
+the session (hello both ways, then a heartbeat that the station must answer under the new
+session: only then is the link up), reads frames and hands each accepted one to on_frame,
+sends heartbeats, and declares the link down when nothing arrived for link_timeout. No
+exception ends the thread: whatever goes wrong drops the connection and it is made again.
+send() may be called from any thread. Pure (no rclpy).
 """
 
 import collections
@@ -102,6 +104,9 @@ class StationLink:
                 if isinstance(error, ProtocolError):
                     self.counts[f'rejected_{error.reason}'] += 1
                 self._went_down(reason)
+            except Exception as error:  # noqa: B902 - a fault must never end the link thread
+                self.counts['link_errors'] += 1
+                self._went_down(f'internal error: {error!r}')
             if self._stop.wait(backoff):
                 break
             backoff = min(backoff * 2.0, self.config.reconnect_max)
@@ -115,30 +120,49 @@ class StationLink:
         sock.settimeout(self.config.connect_timeout)
         endpoint = Endpoint(self.key, 'bridge', self.config.mode)
         reader = FrameReader(self.config.frame_timeout)
-        sock.sendall(endpoint.hello(time.time_ns()))
-        deadline = time.monotonic() + self.config.frame_timeout
-        while endpoint.session is None:
-            if time.monotonic() > deadline:
-                sock.close()
-                raise _LinkDown('no hello from the station')
-            ready, _, _ = select.select([sock], [], [], 0.05)
-            if not ready:
-                continue
-            data = sock.recv(65536)
-            if not data:
-                sock.close()
-                raise _LinkDown('the station closed the connection')
-            payloads = reader.feed(data, time.monotonic())
-            while payloads and endpoint.session is None:
-                endpoint.accept(payloads.pop(0))  # the first frame must be the station's hello
-        early = payloads  # frames that came in the same segment as the hello
+        try:
+            sock.sendall(endpoint.hello(time.time_ns()))
+            payloads = self._handshake(sock, endpoint, reader)
+        except BaseException:
+            sock.close()
+            raise
         with self._send_lock:
             self._sock, self._endpoint, self._reader = sock, endpoint, reader
             self.up = True
         self.counts['connects'] += 1
         self.last_reason = 'connected'
-        self.on_link(True, f'connected to {self.config.host}:{self.config.port}')
-        self._early = early
+        local, peer = sock.getsockname(), sock.getpeername()
+        self.on_link(True, f'connected from {local[0]}:{local[1]} to {peer[0]}:{peer[1]}, '
+                     f'session {endpoint.session[:8]}...')
+        self._early = payloads  # frames that came in the same segment as the confirmation
+
+    def _handshake(self, sock: socket.socket, endpoint: Endpoint, reader: FrameReader) -> list:
+        """Take the station's hello, confirm the session with a heartbeat and wait for the
+        station's first MAC'd frame under it (a replayed hello cannot give one); return
+        the payloads that came after it."""
+        deadline = time.monotonic() + self.config.frame_timeout
+        payloads: list = []
+        while not endpoint.confirmed:
+            if time.monotonic() > deadline:
+                raise _LinkDown('no hello from the station' if endpoint.session is None
+                                else 'the station did not confirm the session')
+            ready, _, _ = select.select([sock], [], [], 0.05)
+            if not ready:
+                continue
+            data = sock.recv(65536)
+            if not data:
+                raise _LinkDown('the station closed the connection')
+            payloads += reader.feed(data, time.monotonic())
+            while payloads and not endpoint.confirmed:
+                frame_type, body, _ = endpoint.accept(payloads.pop(0))
+                if frame_type == 'hello':  # the first frame must be the station's hello
+                    sock.sendall(endpoint.frame('heartbeat', time.time_ns(), {
+                        'sent_ns': time.time_ns(), 'echo_ns': None}))
+                    self.counts['sent_heartbeat'] += 1
+                else:
+                    self.counts[f'received_{frame_type}'] += 1
+                    self._dispatch(frame_type, body)
+        return payloads
 
     def _serve(self) -> None:
         sock, endpoint, reader = self._sock, self._endpoint, self._reader
@@ -172,7 +196,11 @@ class StationLink:
                         continue
                     last_heard = now
                     self.counts[f'received_{frame_type}'] += 1
-                    self._dispatch(frame_type, body)
+                    try:
+                        self._dispatch(frame_type, body)
+                    except Exception as error:  # noqa: B902 - the handler's fault: count it
+                        self.counts['handler_errors'] += 1
+                        self.last_reason = f'frame handler failed: {error!r}'
             else:
                 reader.check(now)
             if now - last_heard > self.config.link_timeout:

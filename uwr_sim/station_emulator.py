@@ -6,13 +6,20 @@ as uwr_sim_node and applies thruster commands. lockstep: one state per `sync` or
 answering the state it sent, advancing exactly one control period per command. realtime: it
 integrates against wall time at the control period, holding the last command.
 
-The fail-safe lives here, on the robot side: when no command and no heartbeat arrived for
-failsafe_timeout, the held thruster command becomes 0 (and stays 0 until a new command).
+A session drives the robot only once it is confirmed (a MAC'd frame under it arrived; a
+replayed hello confirms nothing); the newest confirmed session replaces the one before, and
+every change is logged with the peer's address. Anything a connection sends that does not
+parse is a refusal that may close that connection, never the emulator.
+
+The fail-safe lives here, on the robot side: when no command arrived for failsafe_timeout,
+the held thruster command becomes 0 (and stays 0 until a new command). Heartbeats keep the
+link alive but never the thrust: a dead controller behind a live bridge still trips it.
 """
 
 import argparse
 from dataclasses import dataclass, field
 import json
+import os
 import selectors
 import socket
 import sys
@@ -44,8 +51,8 @@ class EmulatorConfig:
     control_period: float = setting(0.01, 'control period [s]', 1e-4, 10.0)
     time_origin: float = setting(-1.0, "realtime: wall time [s] where eq. (29)'s time is 0; "
                                  '< 0: the first session', -1.0, 1e10)
-    failsafe_timeout: float = setting(0.25, 'no command nor heartbeat for this long [s]: '
-                                      'thrust command 0', 1e-3, 60.0)
+    failsafe_timeout: float = setting(0.25, 'no command for this long [s]: thrust command 0 '
+                                      '(heartbeats do not count)', 1e-3, 60.0)
     heartbeat_period: float = setting(0.1, 'heartbeat period [s]', 1e-3, 60.0)
     frame_timeout: float = setting(1.0, 'a frame (and the hello) must arrive complete '
                                    'within this [s]', 1e-3, 60.0)
@@ -61,6 +68,7 @@ class EmulatorConfig:
 @dataclass
 class _Client:
     sock: socket.socket
+    address: str
     endpoint: Endpoint
     reader: FrameReader
     opened: float
@@ -81,6 +89,9 @@ class StationEmulator:
         self.plant = make_plant(plant_config)
         self.sensor = make_sensor(plant_config)
         self.listener = socket.create_server((host, port), reuse_port=False)
+        if not station.is_loopback(host):
+            _log(f'warning: listening on {host}, not on loopback: any host that reaches it '
+                 'may connect (only the key keeps it out)')
         self.listener.setblocking(False)
         self.port = self.listener.getsockname()[1]
         self.selector = selectors.DefaultSelector()
@@ -92,7 +103,10 @@ class StationEmulator:
         self.failsafe_trips = 0
         self.counts: Dict[str, int] = {}
         self.latency = LatencyTracker(kept=100_000)
-        self._last_heard: Optional[float] = None
+        self.command_events: list = []  # (monotonic time, command now held) on each change
+        self.failsafe_checks: list = []  # per trip: (the check before, the check that tripped)
+        self._last_check: Optional[float] = None
+        self._last_command: Optional[float] = None
         self._next_heartbeat = 0.0
         self._next_tick: Optional[float] = None
         self._last_tick_ns: Optional[int] = None
@@ -113,8 +127,15 @@ class StationEmulator:
             for key, _ in self.selector.select(timeout=self._timeout()):
                 if key.fileobj is self.listener:
                     self._accept()
-                else:
-                    self._readable(self.clients.get(key.fileobj))
+                    continue
+                client = self.clients.get(key.fileobj)
+                try:
+                    self._readable(client)
+                except Exception as error:  # noqa: B902 - one connection's fault, not ours
+                    self._count('internal_errors')
+                    _log(f'error on the connection from {client.address}: {error!r}; '
+                         'closed')
+                    self._close(client, 'internal_error')
             self._timers(time.monotonic())
         for client in list(self.clients.values()):
             self._close(client, 'shutdown')
@@ -130,16 +151,25 @@ class StationEmulator:
 
     def _accept(self) -> None:
         try:
-            sock, _ = self.listener.accept()
-        except BlockingIOError:
+            sock, peer = self.listener.accept()
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError as error:  # e.g. out of file descriptors: refuse, keep serving
+            self._count('accept_failed')
+            _log(f'accept failed: {error}')
             return
         if len(self.clients) >= MAX_CLIENTS:
-            self._count('refused_connections')
-            sock.close()
-            return
+            # Unconfirmed connections (no MAC'd frame yet) give way to a new one, oldest
+            # first, so replayed hellos cannot fill every place and lock the bridge out.
+            pending = [c for c in self.clients.values() if not c.endpoint.confirmed]
+            if not pending:
+                self._count('refused_connections')
+                sock.close()
+                return
+            self._close(min(pending, key=lambda c: c.opened), 'evicted')
         sock.setblocking(False)
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        client = _Client(sock, Endpoint(self.key, 'station', self.config.mode),
+        client = _Client(sock, _address(peer), Endpoint(self.key, 'station', self.config.mode),
                          FrameReader(self.config.frame_timeout), time.monotonic())
         self.clients[sock] = client
         self.selector.register(sock, selectors.EVENT_READ)
@@ -154,6 +184,7 @@ class StationEmulator:
         self._count(f'closed_{reason}')
         if client is self.active:
             self.active = None
+            _log(f'session from {client.address} ended ({reason})')
 
     def _readable(self, client: Optional[_Client]) -> None:
         if client is None:
@@ -180,12 +211,32 @@ class StationEmulator:
             except ProtocolError as error:
                 self._count(f'rejected_{error.reason}')
                 client.rejections += 1
-                if client.rejections > MAX_REJECTIONS or client.endpoint.session is None:
+                if client.rejections > MAX_REJECTIONS or not client.endpoint.confirmed:
                     self._close(client, 'rejected')
                     return
                 continue
             self._count(f'received_{frame_type}')
+            if client is not self.active and client.endpoint.confirmed:
+                self._activate(client)
             self._handle(client, frame_type, body, now)
+            if client.sock not in self.clients:
+                return
+
+    def _activate(self, client: _Client) -> None:
+        """Let a confirmed session drive the robot, replacing the one before (logged)."""
+        previous = self.active
+        if previous is not None:
+            _log(f'warning: session from {client.address} takes over from {previous.address}')
+            self._send(previous, 'error', {'code': 'replaced', 'message':
+                                           f'another session took over from {client.address}'})
+            self._close(previous, 'replaced')
+        else:
+            _log(f'session from {client.address} active')
+        self.active = client
+        self._count('sessions')
+        self._next_heartbeat = 0.0  # answer at once: the bridge's link is up on this frame
+        if self.config.mode == 'realtime' and self._next_tick is None:
+            self._start_realtime()
 
     def _send(self, client: _Client, frame_type: str, body: dict) -> None:
         data = client.endpoint.frame(frame_type, time.time_ns(), body)
@@ -198,44 +249,46 @@ class StationEmulator:
 
     # frames -----------------------------------------------------------------------------
     def _handle(self, client: _Client, frame_type: str, body: dict, now: float) -> None:
-        if frame_type == 'hello':
+        if frame_type == 'hello':  # proves nothing yet: the session waits for a MAC'd frame
             try:
                 client.sock.sendall(client.endpoint.hello(time.time_ns()))
             except OSError:
                 self._close(client, 'send_failed')
-                return
-            if self.active is not None:
-                self._close(self.active, 'replaced')
-            self.active = client  # the newest authenticated session drives the robot
-            self._last_heard = now
-            if self.config.mode == 'realtime' and self._next_tick is None:
-                self._start_realtime()
             return
         if client is not self.active:
             return
         if frame_type == 'heartbeat':
-            self._last_heard = now
             if body['echo_ns'] is None:
                 self._send(client, 'heartbeat', {'sent_ns': time.time_ns(),
                                                  'echo_ns': body['sent_ns']})
         elif frame_type == 'command':
-            self._last_heard = now
+            self._last_command = now
             self._on_command(client, body, now)
+        elif frame_type == 'error':
+            self._count('bridge_errors')
+            _log(f'error from the bridge at {client.address}: {body["code"]!r} '
+                 f'{body["message"]!r}')
         elif frame_type == 'sync' and self.config.mode == 'lockstep':
             self._send_state(client, self.step * self.period_ns)
 
     def _on_command(self, client: _Client, body: dict, now: float) -> None:
         self.latency.answered(body['stamp_ns'], now)
         if self.config.mode == 'realtime':
-            self.command = body['omega_ref']
+            self._hold(body['omega_ref'], now)
             return
         if body['stamp_ns'] != self.step * self.period_ns:
             self._count('unexpected_commands')
             return
-        self.command = body['omega_ref']
+        self._hold(body['omega_ref'], now)
         self.plant.advance(self.command, self.period_ns * 1e-9)
         self.step += 1
         self._send_state(client, self.step * self.period_ns)
+
+    def _hold(self, command: float, now: float) -> None:
+        if command != self.command:
+            self.command_events.append((now, command))
+            del self.command_events[:-1000]
+        self.command = command
 
     def _send_state(self, client: _Client, stamp_ns: int) -> None:
         state = self.plant.state
@@ -263,17 +316,18 @@ class StationEmulator:
                 self._count(f'rejected_{error.reason}')
                 self._close(client, error.reason)
                 continue
-            if client.endpoint.session is None and now - client.opened > \
+            if not client.endpoint.confirmed and now - client.opened > \
                     self.config.frame_timeout:
-                self._count('rejected_no_hello')
-                self._close(client, 'no_hello')
-        if (self._last_heard is not None and self.command != 0.0
-                and now - self._last_heard > self.config.failsafe_timeout):
-            self.command = 0.0
+                reason = 'no_hello' if client.endpoint.session is None else 'unconfirmed'
+                self._count(f'rejected_{reason}')
+                self._close(client, reason)
+        if (self._last_command is not None and self.command != 0.0
+                and now - self._last_command > self.config.failsafe_timeout):
+            self._hold(0.0, now)
             self.failsafe_trips += 1
-            print(f'{PROGRAM}: fail-safe: no command or heartbeat for '
-                  f'{self.config.failsafe_timeout} s: thrust zeroed', file=sys.stderr,
-                  flush=True)
+            self.failsafe_checks.append((self._last_check, now))
+            _log(f'fail-safe: no command for {self.config.failsafe_timeout} s: thrust zeroed')
+        self._last_check = now
         if self.active is not None and now >= self._next_heartbeat:
             self._next_heartbeat = now + self.config.heartbeat_period
             self._send(self.active, 'heartbeat', {'sent_ns': time.time_ns(), 'echo_ns': None})
@@ -293,15 +347,27 @@ class StationEmulator:
             self._send_state(self.active, now_ns)
 
 
+def _address(peer) -> str:
+    host, port = peer[:2]
+    return f'[{host}]:{port}' if ':' in host else f'{host}:{port}'
+
+
+def _log(message: str) -> None:
+    print(f'{PROGRAM}: {message}', file=sys.stderr, flush=True)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The uwr_station_emulator argument parser."""
     parser = argparse.ArgumentParser(
         prog=PROGRAM, formatter_class=argparse.ArgumentDefaultsHelpFormatter,
         description='The robot side of the station protocol, on the UWR plant model.')
     parser.add_argument('--key-file', required=True,
-                        help='pre-shared key (hex or raw, >= 32 bytes, mode 600)')
+                        help='pre-shared key file: 64 to 256 hex digits, owned by you, '
+                        'mode 600')
     parser.add_argument('--host', default='127.0.0.1', help='address to listen on')
     parser.add_argument('--port', type=int, default=DEFAULT_PORT, help='TCP port; 0: any')
+    parser.add_argument('--port-file', help='write the port listened on here once bound '
+                        '(with --port 0: the one picked)')
     parser.add_argument('--stats', help='write counters and latency as JSON here on exit')
     add_settings_options(parser, EmulatorConfig, choices={'mode': station.MODES})
     add_settings_options(parser, PlantConfig)
@@ -322,6 +388,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                                    settings_from_args(args, EmulatorConfig), args.host,
                                    args.port)
         early_signals.install()
+        if args.port_file:
+            partial = args.port_file + '.partial'
+            with open(partial, 'w') as stream:
+                stream.write(f'{emulator.port}\n')
+            os.replace(partial, args.port_file)  # whole or absent for a reader
         print(f'{PROGRAM}: listening on {args.host}:{emulator.port} ({emulator.config.mode})',
               flush=True)
         emulator.serve(stop)
