@@ -107,10 +107,11 @@ uwr_station_bridge:
     min_state_subscribers: 1  # lockstep: matched /uwr/state subscribers needed to start
     min_clock_subscribers: 0  # lockstep: matched /clock subscribers needed to start
     step_timeout: 1.0         # s of wall time before the station is asked for the step again
+    command_timeout: 0.25     # s: realtime, no command for this long sends the station thrust 0
     realtime_priority: 0      # SCHED_FIFO priority 1-99 of every thread; 0: normal scheduling
     station_host: 127.0.0.1   # station address (loopback by default)
     station_port: 7788        # station TCP port
-    key_file: ''              # pre-shared key file (mode 600, >= 32 bytes); required
+    key_file: ''              # pre-shared key file: 64-256 hex digits, yours, mode 600; required
     heartbeat_period: 0.1     # s between heartbeats
     link_timeout: 0.5         # s without any frame from the station: link down
     connect_timeout: 1.0      # s, TCP connect timeout

@@ -19,6 +19,7 @@ import yaml
 from uwr_bag.recorder_node import RecorderNode
 from uwr_control.controller_node import ControllerNode
 from uwr_control.trajectory_node import TrajectoryNode
+from uwr_msgs_json.station import create_key_file
 from uwr_sim.fault_relay_node import FaultRelay
 from uwr_sim.sim_node import SimNode
 from uwr_sim.station_bridge_node import StationBridge
@@ -34,8 +35,7 @@ ROS_OWN = {'use_sim_time', 'start_type_description_service'}
 def test_config_file_mirrors_every_declared_default(ros, node_type, tmp_path):
     # the recorder opens its bag at once, the bridge needs its key: give them theirs
     key = tmp_path / 'key'
-    key.write_text('ab' * 32)
-    key.chmod(0o600)
+    create_key_file(str(key))
     required = {RecorderNode: ('output', str(tmp_path / 'bag'), ''),
                 StationBridge: ('key_file', str(key), '')}.get(node_type)
     overrides = [Parameter(required[0], value=required[1])] if required else []
@@ -132,8 +132,7 @@ def test_invalid_params_file_stops_the_node_with_one_line(tmp_path, line, reason
 def _required(node_type, tmp_path):
     """What a node needs to be built at all (the recorder's bag, the bridge's key)."""
     key = tmp_path / 'key'
-    key.write_text('ab' * 32)
-    key.chmod(0o600)
+    create_key_file(str(key))
     return {RecorderNode: [Parameter('output', value=str(tmp_path / 'bag'))],
             StationBridge: [Parameter('key_file', value=str(key))]}.get(node_type, [])
 

@@ -4,9 +4,10 @@ import json
 import os
 import signal
 import subprocess
+import threading
 import time
 
-from conftest import console_script
+from conftest import console_script, wait_for
 import numpy as np
 import pytest
 from rclpy.executors import SingleThreadedExecutor
@@ -17,7 +18,9 @@ from uwr_bag.analysis import load_loop
 from uwr_msgs_json import contract
 from uwr_msgs_json.codec import encode_command
 from uwr_msgs_json.ros_support import qos_profile
-from uwr_sim.closed_loop import ExperimentConfig, run_experiment
+from uwr_msgs_json.station import create_key_file, load_key
+from uwr_sim.closed_loop import ExperimentConfig, PlantConfig, run_experiment
+from uwr_sim.station_emulator import EmulatorConfig, StationEmulator
 
 pytestmark = pytest.mark.ros
 
@@ -93,7 +96,7 @@ def test_link_loss_trips_the_watchdog_and_the_loop_resumes(tmp_path):
     key = tmp_path / 'station.key'
     key.write_text(os.urandom(32).hex())
     os.chmod(key, 0o600)
-    port = _free_port()
+    port_file = tmp_path / 'station.port'
     ros = RosContext()
     env = _env(ros.domain_id)
     logs = {}
@@ -103,10 +106,14 @@ def test_link_loss_trips_the_watchdog_and_the_loop_resumes(tmp_path):
         return subprocess.Popen([console_script(name), *arguments], env=env,
                                 stdout=logs[name], stderr=subprocess.STDOUT)
 
-    emulator_args = ('--key-file', str(key), '--port', str(port), '--mode', 'realtime',
-                     '--failsafe-timeout', '0.25')
+    emulator_args = ['--key-file', str(key), '--port', '0', '--port-file', str(port_file),
+                     '--mode', 'realtime', '--failsafe-timeout', '0.25']
+    first_emulator = start('uwr_station_emulator', *emulator_args)
+    assert wait_for(port_file.exists, 30), 'the emulator did not start'
+    port = int(port_file.read_text())
+    emulator_args[3] = str(port)  # restarted on the port the bridge knows, as a station is
     processes = {
-        'uwr_station_emulator': start('uwr_station_emulator', *emulator_args),
+        'uwr_station_emulator': first_emulator,
         'uwr_station_bridge': start('uwr_station_bridge', '--ros-args', '-p', 'mode:=realtime',
                                     '-p', f'station_port:={port}', '-p', f'key_file:={key}',
                                     '-p', 'reconnect_max:=0.3'),
@@ -137,7 +144,7 @@ def test_link_loss_trips_the_watchdog_and_the_loop_resumes(tmp_path):
         log = tmp_path / 'uwr_station_emulator.log'
         while 'fail-safe' not in log.read_text() and time.monotonic() < deadline:
             time.sleep(0.05)
-        assert 'fail-safe: no command or heartbeat for 0.25 s: thrust zeroed' in log.read_text()
+        assert 'fail-safe: no command for 0.25 s: thrust zeroed' in log.read_text()
     finally:
         spinner.stop()
         probe.destroy_node()
@@ -151,20 +158,70 @@ def test_link_loss_trips_the_watchdog_and_the_loop_resumes(tmp_path):
             stream.close()
 
 
-def _free_port() -> int:
-    import socket
-    with socket.socket() as probe:
-        probe.bind(('127.0.0.1', 0))
-        return probe.getsockname()[1]
+def test_a_killed_controller_gets_zero_thrust_on_the_robot_side_through_the_bridge(tmp_path):
+    """The bridge heartbeats on after the controller dies; it sends zero itself after its
+    command_timeout (the robot's own fail-safe, set to 30 s here, never trips)."""
+    key = tmp_path / 'station.key'
+    create_key_file(str(key))
+    emulator = StationEmulator(load_key(str(key)), PlantConfig(),
+                               EmulatorConfig(mode='realtime', failsafe_timeout=30.0), port=0)
+    stop = threading.Event()
+    serving = threading.Thread(target=emulator.serve, args=(stop,), daemon=True)
+    serving.start()
+    env = _env(next_domain_id())
+    logs = {}
+
+    def start(name, *arguments):
+        logs[name] = open(tmp_path / f'{name}.log', 'w')
+        return subprocess.Popen([console_script(name), '--ros-args', *arguments], env=env,
+                                stdout=logs[name], stderr=subprocess.STDOUT)
+
+    processes = {
+        'uwr_station_bridge': start('uwr_station_bridge', '-p', 'mode:=realtime', '-p',
+                                    f'station_port:={emulator.port}', '-p', f'key_file:={key}'),
+        'uwr_trajectory_node': start('uwr_trajectory_node'),
+        'uwr_controller_node': start('uwr_controller_node'),
+    }
+    try:
+        assert wait_for(lambda: emulator.counts.get('received_command', 0) > 100, 60), 'no loop'
+        processes['uwr_controller_node'].send_signal(signal.SIGKILL)
+        killed = time.monotonic()
+        processes['uwr_controller_node'].wait(timeout=10)
+        assert wait_for(lambda: emulator.command == 0.0, 5)
+        events = list(emulator.command_events)
+        index = next(i for i, (t, value) in enumerate(events) if t > killed and value == 0.0)
+        (last_at, last), (zeroed_at, _) = events[index - 1], events[index]
+        assert last != 0.0 and zeroed_at - last_at <= 0.25 + 0.3, zeroed_at - last_at
+        assert emulator.failsafe_trips == 0  # the bridge's doing, not the robot's
+        assert emulator.counts['received_heartbeat'] > 0 and emulator.active is not None
+    finally:
+        for process in processes.values():
+            if process.poll() is None:
+                process.send_signal(signal.SIGINT)
+        for process in processes.values():
+            process.wait(timeout=20)
+        for stream in logs.values():
+            stream.close()
+        stop.set()
+        serving.join(timeout=5)
+    bridge_log = (tmp_path / 'uwr_station_bridge.log').read_text()
+    assert 'no command for command_timeout: zero thrust sent to the station' in bridge_log
+    assert 'link up: connected from 127.0.0.1:' in bridge_log
 
 
 @pytest.mark.parametrize('program', ['uwr_station_emulator', 'uwr_station_bridge'])
-@pytest.mark.parametrize('problem', ['none', 'missing', 'readable'])
+@pytest.mark.parametrize('problem', ['none', 'missing', 'readable', 'weak', 'link', 'raw'])
 def test_no_key_or_an_unsafe_one_refuses_to_start(tmp_path, program, problem):
     key = tmp_path / 'key'
-    if problem == 'readable':
-        key.write_text(os.urandom(32).hex())
-        os.chmod(key, 0o644)
+    if problem in ('readable', 'weak', 'link', 'raw'):
+        real = tmp_path / 'real'
+        real.write_bytes({'weak': b'00' * 32, 'raw': os.urandom(32)}.get(
+            problem, os.urandom(32).hex().encode()))
+        os.chmod(real, 0o644 if problem == 'readable' else 0o600)
+        if problem == 'link':
+            key.symlink_to(real)
+        else:
+            real.rename(key)
     path = '' if problem == 'none' else str(key)
     if program == 'uwr_station_emulator':
         arguments = ['--key-file', path, '--port', '0']

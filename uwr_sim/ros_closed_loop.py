@@ -11,9 +11,7 @@ import ctypes
 import dataclasses
 import json
 import os
-import secrets
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -40,6 +38,7 @@ from uwr_msgs_json.ros_support import (
     make_executor,
     qos_profile,
 )
+from uwr_msgs_json.station import KeyFileError, create_key_file
 from uwr_msgs_json.status import decode_status
 from uwr_sim.closed_loop import PlantConfig, period_nanoseconds
 from uwr_sim.sim_node import MODES
@@ -211,10 +210,16 @@ def _start_process(name: str, arguments: List[str], logs: str, env: dict) -> sub
                             preexec_fn=_die_with_parent)
 
 
-def _free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(('127.0.0.1', 0))
-        return probe.getsockname()[1]
+def _emulator_port(process: subprocess.Popen, port_file: str, timeout: float = 30.0) -> int:
+    """The port the emulator bound (it picks a free one and writes it to port_file)."""
+    deadline = time.monotonic() + timeout
+    while not os.path.exists(port_file):
+        if process.poll() is not None or time.monotonic() > deadline or STOP.is_set():
+            raise ValueError(f'{EMULATOR} did not start (exit code {process.poll()}); see '
+                             'its log')
+        time.sleep(0.01)
+    with open(port_file) as stream:
+        return int(stream.read())
 
 
 def _station_key(path: Optional[str], out: str) -> str:
@@ -222,17 +227,17 @@ def _station_key(path: Optional[str], out: str) -> str:
     if path:
         return os.path.abspath(path)
     key = os.path.abspath(os.path.join(out, 'station.key'))
-    descriptor = os.open(key, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    with os.fdopen(descriptor, 'w') as stream:
-        stream.write(secrets.token_hex(32) + '\n')
-    os.chmod(key, 0o600)
+    try:
+        create_key_file(key)
+    except KeyFileError as error:
+        raise ValueError(str(error)) from None
     return key
 
 
 def _emulator_arguments(sim_params: dict, mode: str, period_s: float, origin_ns: int,
-                        key: str, port: int, stats: str) -> List[str]:
+                        key: str, port_file: str, stats: str) -> List[str]:
     """uwr_station_emulator's command line: the sim node's plant parameters as options."""
-    arguments = ['--key-file', key, '--port', str(port), '--mode', mode,
+    arguments = ['--key-file', key, '--port', '0', '--port-file', port_file, '--mode', mode,
                  '--control-period', repr(period_s), '--stats', stats]
     if mode == 'realtime':
         arguments += ['--time-origin', repr(origin_ns * 1e-9)]
@@ -382,13 +387,15 @@ def run(args: argparse.Namespace) -> dict:
     nodes = NODES
     emulator_arguments = None
     if args.plant == 'bridge':
-        key, port = _station_key(args.key_file, args.out), _free_port()
+        key = _station_key(args.key_file, args.out)
+        port_file = os.path.abspath(os.path.join(args.out, 'station.port'))
+        if os.path.exists(port_file):
+            os.unlink(port_file)
         overrides[BRIDGE] = {**{name: value for name, value in overrides['uwr_sim_node'].items()
-                                if name != 'time_origin'},
-                             'station_port': port, 'key_file': key}
+                                if name != 'time_origin'}, 'key_file': key}
         nodes = (BRIDGE, *NODES[1:])
         emulator_arguments = _emulator_arguments(
-            sim_params, args.mode, period_ns * 1e-9, origin_ns, key, port,
+            sim_params, args.mode, period_ns * 1e-9, origin_ns, key, port_file,
             os.path.abspath(os.path.join(args.out, 'station_stats.json')))
 
     context = Context()
@@ -406,6 +413,7 @@ def run(args: argparse.Namespace) -> dict:
         logs = os.path.join(args.out, 'logs')
         if emulator_arguments is not None:
             processes[EMULATOR] = _start_process(EMULATOR, emulator_arguments, logs, env)
+            overrides[BRIDGE]['station_port'] = _emulator_port(processes[EMULATOR], port_file)
         for node in ((RECORDER,) if record else ()) + nodes:
             processes[node] = _start(node, params_file, overrides[node], logs, env)
         deadline = time.monotonic() + args.timeout

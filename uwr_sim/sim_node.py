@@ -48,6 +48,9 @@ def declare_loop_parameters(node) -> Tuple[str, int, Optional[int]]:
     declare_parameter(node, 'step_timeout', 1.0,
                       'lockstep: wall time [s] before the current step is sent again',
                       1e-3, 3600.0)
+    declare_parameter(node, 'command_timeout', 0.25,
+                      'realtime: no command for this long [s] of wall time: thrust '
+                      'command 0 (the plant-side fail-safe, as on the robot)', 1e-3, 60.0)
     declare_realtime_priority(node)
     mode = node.get_parameter('mode').value
     if mode not in MODES:
@@ -108,9 +111,6 @@ class SimNode(SerializedNode):
         super().__init__('uwr_sim_node', **kwargs)
         declare_settings(self, PlantConfig, read_only=True)
         self.mode, self.period_ns, self.total_steps = declare_loop_parameters(self)
-        declare_parameter(self, 'command_timeout', 0.25,
-                          'realtime: no command for this long [s] of wall time: thrust '
-                          'command 0 (the plant-side fail-safe, as on the robot)', 1e-3, 60.0)
         declare_parameter(self, 'time_origin', -1.0,
                           'realtime: ROS time [s] where the scenario time of eq. (29) is 0; '
                           '< 0: the first tick', -1.0, 1e10, read_only=True)
@@ -268,7 +268,9 @@ class SimNode(SerializedNode):
             level, message = 'WARN', 'lockstep: waiting for participants'
         if self.counts['rejected_commands']:
             level = 'WARN'
-        values = {'step': self.step, **self.counts, **self.latency.percentiles()}
+        values = {'step': self.step, 'command_publishers':
+                  self._command_sub.get_publisher_count(), **self.counts,
+                  **self.latency.percentiles()}
         if self._run_wall_s:
             values['steps_per_s'] = self.step / self._run_wall_s
         self._diagnostics_pub.publish(diagnostic_array(self, 'uwr_sim_node: plant', level,

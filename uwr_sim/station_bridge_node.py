@@ -5,6 +5,8 @@ diagnostics out; commands in — so swapping the sim for the robot changes nothi
 link (uwr_msgs_json.station_link) runs in a thread of its own; states are published as they
 arrive, commands forwarded as they come. On link loss nothing is published (no stale state:
 the controller's watchdog trips) and the diagnostics say ERROR until the link is back.
+Realtime: when no command came for command_timeout (the controller died, the DDS path broke)
+the bridge itself sends the station a zero command, as uwr_sim_node zeroes its thrust.
 """
 
 import collections
@@ -25,7 +27,7 @@ from uwr_msgs_json.ros_support import (
     run_node,
     serialized,
 )
-from uwr_msgs_json.station import load_key
+from uwr_msgs_json.station import is_loopback, load_key
 from uwr_msgs_json.station_link import LinkConfig, StationLink
 from uwr_sim.sim_node import accept_command, declare_loop_parameters, state_sent
 
@@ -45,8 +47,9 @@ class StationBridge(SerializedNode):
                           read_only=True)
         declare_parameter(self, 'station_port', 7788, 'station TCP port', 1, 65535,
                           read_only=True)
-        declare_parameter(self, 'key_file', '', 'pre-shared key file (mode 600, >= 32 bytes); '
-                          'required, there is no default key', read_only=True)
+        declare_parameter(self, 'key_file', '', 'pre-shared key file (64 to 256 hex digits, '
+                          'owned by this user, mode 600); required, there is no default key',
+                          read_only=True)
         declare_parameter(self, 'heartbeat_period', 0.1, 'heartbeat period [s]', 1e-3, 60.0,
                           read_only=True)
         declare_parameter(self, 'link_timeout', 0.5, 'nothing from the station for this long '
@@ -85,10 +88,18 @@ class StationBridge(SerializedNode):
             heartbeat_period=value('heartbeat_period'), link_timeout=value('link_timeout'),
             connect_timeout=value('connect_timeout'), reconnect_min=value('reconnect_min'),
             reconnect_max=value('reconnect_max')), self._on_frame, self._on_link)
+        self._last_command_wall: Optional[float] = None
+        self._held_command = 0.0  # the last omega_ref sent to the station (realtime)
         if self.mode == 'lockstep':
             self._start_timer = self.every(0.01, self._try_start, steady=True)
             self.every(value('step_timeout'), self._resend, steady=True)
+        else:
+            self.every(min(0.01, value('command_timeout') / 4), self._check_commands,
+                       steady=True)
         self.every(1.0, self.report, steady=True)
+        if not is_loopback(value('station_host')):
+            self.get_logger().info(f'station at {value("station_host")}:'
+                                   f'{value("station_port")} (not loopback)')
         self.link.start()
 
     # the link (its own thread) -----------------------------------------------------------
@@ -110,7 +121,8 @@ class StationBridge(SerializedNode):
             self._on_state(body)
         elif frame_type == 'error':
             self.counts['station_errors'] += 1
-            self.get_logger().error(f'station error {body["code"]}: {body["message"]}')
+            # repr: the station's text is not ours to print as it is (control characters)
+            self.get_logger().error(f'station error {body["code"]!r}: {body["message"]!r}')
 
     @serialized
     def _on_state(self, body: dict) -> None:
@@ -165,9 +177,8 @@ class StationBridge(SerializedNode):
             return
         command, watchdog = accepted
         if self.mode == 'realtime':  # the station holds it; watchdog zeros go through too
-            stamp = self._station_stamp.get(command.stamp_ns, (self._last_state or {}).get(
-                'stamp_ns', 0))
-            self.link.send('command', {'stamp_ns': stamp, 'omega_ref': command.omega_ref})
+            self._last_command_wall = time.monotonic()
+            self._forward(self._station_stamp.get(command.stamp_ns, None), command.omega_ref)
             return
         if watchdog or self.finished or command.stamp_ns != self._awaiting_ns:
             if not watchdog:
@@ -184,6 +195,25 @@ class StationBridge(SerializedNode):
             self.get_logger().info(f'lockstep: {self.step} steps done in '
                                    f'{self._run_wall_s:.3f} s')
             self.report()
+
+    def _forward(self, station_stamp: Optional[int], omega_ref: float) -> None:
+        """Send a realtime command (stamped with the station's stamp of its state)."""
+        if station_stamp is None:
+            station_stamp = (self._last_state or {}).get('stamp_ns', 0)
+        if self.link.send('command', {'stamp_ns': station_stamp, 'omega_ref': omega_ref}):
+            self._held_command = omega_ref
+
+    @serialized
+    def _check_commands(self) -> None:
+        """Realtime fail-safe: no command for command_timeout -> zero to the station."""
+        if (self._held_command != 0.0 and self._last_command_wall is not None
+                and time.monotonic() - self._last_command_wall
+                > self.get_parameter('command_timeout').value):
+            self._forward(None, 0.0)
+            if self._held_command == 0.0:
+                self.counts['command_timeouts'] += 1
+                self.get_logger().error('no command for command_timeout: zero thrust sent to '
+                                        'the station')
 
     # diagnostics -------------------------------------------------------------------------
     @serialized
