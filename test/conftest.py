@@ -4,6 +4,7 @@ import os
 import sys
 import time
 
+import domains
 import pytest
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -29,6 +30,13 @@ def wait_for(predicate, timeout: float) -> bool:
             return True
         time.sleep(0.005)
     return predicate()
+
+
+@pytest.fixture(autouse=True)
+def _release_domain_ids():
+    """ROS domain ids a test reserved are its own until it ends (after its fixtures)."""
+    yield
+    domains.release_all()
 
 
 @pytest.fixture

@@ -1,12 +1,12 @@
 """Helpers for tests over real rclpy and DDS: isolated contexts, spinning, collecting."""
 
-import itertools
 import json
 import os
 import subprocess
 import time
 
 from conftest import console_script, wait_for
+import domains
 from nav_msgs.msg import Odometry
 import rclpy
 from rclpy.context import Context
@@ -31,13 +31,9 @@ def run_closed_loop(tmp_path, *arguments, timeout=240):
     return done, metrics, out
 
 
-# Each test process takes a block of domain ids of its own; each use takes the next one.
-_DOMAINS = itertools.count(20 + (os.getpid() % 8) * 10)
-
-
 def next_domain_id() -> int:
-    """A ROS domain id no other test in this run uses."""
-    return next(_DOMAINS) % 230 + 1
+    """A ROS domain id no other process holds, until the end of the test (domains.py)."""
+    return domains.reserve()
 
 
 class RosContext:

@@ -17,10 +17,8 @@ pytestmark = pytest.mark.ros
 
 
 def test_run_all_quick_measures_every_figure_and_renders_the_table(tmp_path):
-    from ros_helpers import next_domain_id
-    first = next_domain_id()
-    for _ in range(9):
-        next_domain_id()  # run_all takes ten consecutive domain ids
+    import domains
+    first = domains.reserve(10)  # run_all takes ten consecutive domain ids
     figures_file = tmp_path / 'figures.json'
     done = subprocess.run([sys.executable, os.path.join(REPO, 'benchmarks', 'run_all.py'),
                            '--quick', '--json', str(figures_file), '--domain-id', str(first)],

@@ -29,7 +29,7 @@ def test_counts_match_the_rates_and_what_comes_out():
     for key, rate in (('dropped', 0.1), ('duplicated', 0.05), ('reordered', 0.05),
                       ('delayed', 0.05)):
         assert abs(counts[key] / 20_000 - rate) < 0.01, key
-    assert len(out) == 20_000 - counts['dropped'] + counts['duplicated']
+    assert len(out) == counts['sent'] == 20_000 - counts['dropped'] + counts['duplicated']
     assert len(set(out)) == 20_000 - counts['dropped']  # nothing invented, nothing lost twice
 
 

@@ -78,10 +78,8 @@ def test_timestamps_are_monotonic_and_contents_equal_the_offline_run(recorded_ru
                                               duration=duration)).trace
     record = load_loop(bag)
     assert record.steps == len(offline['x']) == round(duration / period)
-    np.testing.assert_allclose(record.columns['x'], offline['x'], rtol=0, atol=1e-12)
-    np.testing.assert_allclose(record.columns['omega_ref'], offline['omega_ref'], rtol=0,
-                               atol=1e-9)
-    np.testing.assert_allclose(record.columns['x_d'], offline['x_d'], rtol=0, atol=1e-12)
+    for column in ('x', 'omega_ref', 'x_d'):  # to the last bit
+        np.testing.assert_array_equal(record.columns[column], offline[column], err_msg=column)
 
 
 def test_analysis_of_the_bag_gives_the_runs_metrics(recorded_run, tmp_path):

@@ -30,8 +30,7 @@ def lockstep_metrics(tmp_path_factory):
 def test_lockstep_across_processes_equals_uwr_experiment(lockstep_metrics):
     offline = run_experiment(ExperimentConfig()).metrics
     assert lockstep_metrics['steps'] == offline['steps'] == 2000
-    for key, value in offline.items():
-        assert lockstep_metrics[key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
+    assert lockstep_metrics == offline  # to the last bit
 
 
 def test_realtime_rms_is_within_20_percent_of_lockstep(tmp_path, lockstep_metrics):
@@ -61,8 +60,7 @@ def test_nmpc_runs_in_the_ros_loop_like_offline(tmp_path):
     assert done.returncode == 0, done.stderr
     offline = run_experiment(ExperimentConfig(
         duration=1.0, controller=ControllerSettings(controller='nmpc'))).metrics
-    for key, value in offline.items():
-        assert metrics[key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
+    assert metrics == offline  # to the last bit
     run = json.loads((out / 'run.json').read_text())
     from uwr_bag.msgdefs import typestore
     from uwr_bag.reader import BagReader

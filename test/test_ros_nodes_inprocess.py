@@ -60,6 +60,5 @@ def test_lockstep_equals_offline_step_for_step(executor_type, controller, durati
     for k, stamp in enumerate(stamps):
         assert stamp == k * 10_000_000
         state = probe.states[stamp]
-        assert abs(state.x - offline['x'][k]) <= 1e-9
-        assert abs(state.xdot - offline['xdot'][k]) <= 1e-9
-        assert abs(probe.commands[stamp].omega_ref - offline['omega_ref'][k]) <= 1e-9
+        assert (state.x, state.xdot, probe.commands[stamp].omega_ref) == (
+            offline['x'][k], offline['xdot'][k], offline['omega_ref'][k])  # to the last bit

@@ -11,6 +11,7 @@ import sys
 import time
 
 from conftest import REPO, console_script, wait_for
+import numpy as np
 import pytest
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -19,12 +20,14 @@ from ros_helpers import LoopProbe, SpinningExecutor, next_domain_id
 from rosgraph_msgs.msg import Clock
 from test_ros_safety import Injector
 
+from uwr_bag.decode import decode_columns
 from uwr_bag.reader import BagReader
 from uwr_control.controller_node import ControllerNode
 from uwr_control.trajectory import CosinePath
 from uwr_msgs_json import contract
 from uwr_msgs_json.codec import encode_clock, encode_reference, encode_state
 from uwr_msgs_json.ros_support import qos_profile
+from uwr_msgs_json.station import create_key_file
 from uwr_sim.fault_relay_node import PRE_FAULT_SUFFIX
 from uwr_sim.parameters import INPUT_LIMIT
 
@@ -144,17 +147,31 @@ def _env(domain_id: int) -> dict:
 
 
 class Commands(Node):
-    """Commands as they arrive (wall time, watchdog or not)."""
+    """Commands as they arrive (wall time, watchdog or not), every state's stamp, and the
+    nodes' own reports."""
 
     def __init__(self, context) -> None:
-        """Subscribe to the command."""
+        """Subscribe to the command, the state and /diagnostics."""
         super().__init__('reliability_probe', context=context)
         self.received = []
+        self.states = []  # (arrival, stamp [ns]) of every state, in order
+        self.reports = []  # (arrival, status name, values)
+        from diagnostic_msgs.msg import DiagnosticArray
+        from nav_msgs.msg import Odometry
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import JointState
         self.create_subscription(
             JointState, contract.COMMAND.name, lambda m: self.received.append(
                 (time.monotonic(), m.header.frame_id == contract.WATCHDOG_FRAME_ID)),
             qos_profile(contract.COMMAND, 'consumer'))
+        self.create_subscription(  # all of them: the bag is compared with this
+            Odometry, contract.STATE.name, lambda m: self.states.append(
+                (time.monotonic(), m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)),
+            QoSProfile(depth=100_000, reliability=ReliabilityPolicy.RELIABLE))
+        self.create_subscription(DiagnosticArray, contract.DIAGNOSTICS.name, lambda m: [
+            self.reports.append((time.monotonic(), status.name,
+                                 {pair.key: pair.value for pair in status.values}))
+            for status in m.status], qos_profile(contract.DIAGNOSTICS, 'consumer'))
 
     def answers_since(self, since: float) -> int:
         """Commands answering a state since since."""
@@ -164,12 +181,27 @@ class Commands(Node):
         """Watchdog zero commands since since."""
         return sum(1 for t, zero in self.received if t > since and zero)
 
+    def newest_report(self, name: str) -> dict:
+        """The values of the newest report of name."""
+        return next(values for _, got, values in reversed(self.reports) if got == name)
+
+    def reported_since(self, name: str, key: str, since: float) -> int:
+        """The largest count `key` in the reports of `name` that arrived after since (-1)."""
+        return max((int(values.get(key, 0)) for t, got, values in self.reports
+                    if got == name and t > since), default=-1)
+
 
 NODE_ARGUMENTS = {
     'uwr_sim_node': ['-p', 'mode:=realtime'],
     'uwr_trajectory_node': [],
     'uwr_controller_node': ['-p', 'state_timeout:=0.2'],
 }
+CHUNK_S = 1.0  # the recorder's chunk_duration: what a SIGKILL may lose
+# A node restarted after a SIGKILL matches at once, but Fast DDS 2.14 may deliver nothing
+# from a surviving writer to its readers for a while (measured: 1 to 26 s, always healing;
+# a participant id of its own and a 2 s lease shorten neither): what a restarted node takes
+# part in is waited for, as its own report says it, up to this long.
+REJOIN_S = 45.0
 
 
 def test_each_node_killed_and_restarted_the_loop_resumes(ros, tmp_path):
@@ -180,7 +212,8 @@ def test_each_node_killed_and_restarted_the_loop_resumes(ros, tmp_path):
     def start(name, restarted=False):
         arguments = list(NODE_ARGUMENTS.get(name, []))
         if name == 'uwr_recorder':
-            arguments += ['-p', f'output:={tmp_path / f"bag{next(bags)}"}']
+            arguments += ['-p', f'output:={tmp_path / f"bag{next(bags)}"}', '-p',
+                          f'chunk_duration:={CHUNK_S}']
         log = open(tmp_path / f'{name}.log', 'a')
         return subprocess.Popen([console_script(name), '--ros-args', *arguments],
                                 env=_fresh_participant_id(env, tmp_path, next(restarts))
@@ -194,20 +227,36 @@ def test_each_node_killed_and_restarted_the_loop_resumes(ros, tmp_path):
     executor.add_node(probe)
     spinner = SpinningExecutor(executor)
     safe_after = {}
+    recorder_killed = None
+    commands_at_sim = 'uwr_sim_node: plant', 'commands'
+    controller_trips = 'uwr_controller_node: control', 'trips'
+    sim_started = 0.0
     try:
         assert spinner.wait_for(lambda: probe.answers_since(0) > 100, 30), 'no loop'
+        assert spinner.wait_for(lambda: probe.reported_since(*commands_at_sim, 0) > 0, 10)
         for victim in names:
+            if victim == 'uwr_recorder':  # it wrote (its own word), and a chunk closed since
+                assert spinner.wait_for(lambda: probe.reported_since(
+                    'uwr_recorder: bag', 'messages_written', 0) > 0, 30), 'nothing recorded'
+                time.sleep(CHUNK_S + 0.3)
             processes[victim].send_signal(signal.SIGKILL)
             killed = time.monotonic()
             processes[victim].wait(timeout=10)
+            if victim == 'uwr_recorder':
+                recorder_killed = killed
             others = [n for n in names if n != victim]
             if victim in ('uwr_sim_node', 'uwr_trajectory_node'):
-                # the controller goes to zero within its watchdog time
+                # the controller goes to zero: at its first watchdog check past state_timeout
+                # (0.2 s) since it last answered a state, as its own report says
                 assert spinner.wait_for(lambda k=killed: probe.zeros_since(k) > 0, 5), victim
                 first = next(t for t, zero in probe.received if t > killed and zero)
-                safe_after[victim] = first - killed
-                # state_timeout 0.2 s (+ 0.1 s of preview points when the trajectory dies)
-                assert safe_after[victim] <= 0.2 + 0.1 + 0.15, (victim, safe_after[victim])
+                safe_after[victim] = first - killed  # the README's figure (this machine's)
+                trips = probe.reported_since(*controller_trips, 0)
+                assert spinner.wait_for(lambda k=killed, n=trips: probe.reported_since(
+                    *controller_trips, k) > n, 5), victim
+                values = probe.newest_report('uwr_controller_node: control')
+                assert (float(values['last_trip_check_before_s']) <= 0.2
+                        < float(values['last_trip_after_s'])), (victim, values)
             if victim == 'uwr_controller_node':  # the sim's own fail-safe zeroes the thrust
                 sim_log = tmp_path / 'uwr_sim_node.log'
                 assert spinner.wait_for(
@@ -215,7 +264,14 @@ def test_each_node_killed_and_restarted_the_loop_resumes(ros, tmp_path):
             assert all(processes[n].poll() is None for n in others), victim
             processes[victim] = start(victim, restarted=True)
             back = time.monotonic()
-            assert spinner.wait_for(lambda b=back: probe.answers_since(b) > 50, 30), victim
+            if victim == 'uwr_sim_node':
+                sim_started = back
+            # the loop resumes: commands answer states, and reach the plant again
+            assert spinner.wait_for(lambda b=back: probe.answers_since(b) > 50, REJOIN_S), \
+                victim
+            applied = max(0, probe.reported_since(*commands_at_sim, sim_started))  # so far
+            assert spinner.wait_for(lambda b=back, n=applied: probe.reported_since(
+                *commands_at_sim, b) > n, REJOIN_S), f'{victim}: no command reaches the plant'
     finally:
         spinner.stop()
         probe.destroy_node()
@@ -228,7 +284,19 @@ def test_each_node_killed_and_restarted_the_loop_resumes(ros, tmp_path):
     recordings = sorted(tmp_path.glob('bag*'))
     assert len(recordings) == 2  # the killed recorder's bag and the restarted one's
     killed_bag = BagReader(str(recordings[0]))
-    assert sum(1 for _ in killed_bag.messages()) > 0 and not killed_bag.complete
+    assert not killed_bag.complete
+    kept = [m.data for m in killed_bag.messages([contract.STATE.name])]
+    header = decode_columns(contract.STATE.type_name, kept, ['header'])
+    stamps = list(header['header.stamp.sec'].astype(np.int64) * 10**9
+                  + header['header.stamp.nanosec'])
+    assert stamps, 'the killed recorder kept nothing'
+    seen = [stamp for _, stamp in probe.states]
+    both = [stamp for stamp in stamps if stamp >= seen[0]]  # (the recorder may match first)
+    first = seen.index(both[0])
+    assert seen[first:first + len(both)] == both  # every state in between: no gap
+    due = [stamp for t, stamp in probe.states
+           if t < recorder_killed - CHUNK_S - 0.3 and stamp >= both[0]]
+    assert len(both) >= len(due) > 0  # all but the open chunk
     assert BagReader(str(recordings[1])).scan().problems == []
     for name in names:
         assert 'Traceback' not in (tmp_path / f'{name}.log').read_text(), name
@@ -243,12 +311,17 @@ def test_signals_at_random_moments_stop_the_launcher_cleanly(tmp_path, signum):
             [console_script('uwr_closed_loop'), '--out', str(out), '--quiet', '--duration',
              '60', '--domain-id', str(next_domain_id())], env=_env(0),
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        time.sleep(rng.uniform(0.5, 6.0))
+        # from the moment its entry point took the signals (only the interpreter's own
+        # start-up is before): while importing, starting the nodes, running
+        assert wait_for(lambda p=process: _handles_sigterm(p.pid), 30)
+        time.sleep(rng.uniform(0.0, 5.0))
         process.send_signal(signum)
         stdout, stderr = process.communicate(timeout=60)
         assert process.returncode == 0, stderr
-        assert 'Traceback' not in stderr and 'interrupted' in stderr
-        for log in (out / 'logs').iterdir():
+        assert 'Traceback' not in stderr and 'interrupted' in stderr, stderr
+        assert stdout == ''  # no metrics
+        logs = out / 'logs'
+        for log in (logs.iterdir() if logs.exists() else ()):  # none if no node had started
             assert 'Traceback' not in log.read_text(), log
         bags = list(out.glob('bag-*'))
         if bags:  # the recorder had started: its bag is closed
@@ -341,6 +414,7 @@ class FaultProbe(Node):
         from sensor_msgs.msg import JointState
         self.commands = []  # (stamp [ns], omega_ref, watchdog)
         self.diagnostics = {}
+        self.reported_at = {}  # status name -> arrival of its newest report
         self.create_subscription(
             JointState, contract.COMMAND.name + PRE_FAULT_SUFFIX,
             lambda m: self.commands.append((m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec,
@@ -353,10 +427,24 @@ class FaultProbe(Node):
     def _on_diagnostics(self, message) -> None:
         for status in message.status:
             self.diagnostics[status.name] = {pair.key: pair.value for pair in status.values}
+            self.reported_at[status.name] = time.monotonic()
 
     def count(self, status: str, key: str) -> int:
         """One counter of one node's latest diagnostics (0 if not reported)."""
         return int(self.diagnostics.get(status, {}).get(key, 0))
+
+    def arrivals(self, spinner, since: float) -> dict:
+        """Per faulted input of the controller: (what its relay sent, what it received), from
+        reports made after since (the sources stopped then: nothing more comes)."""
+        control = 'uwr_controller_node: control'
+        pairs = {'state': 'states_received', 'reference': 'references_received'}
+        names = [control, *(f'uwr_fault_relay: {topic}' for topic, short in FAULTED.items()
+                            if short in pairs)]
+        assert spinner.wait_for(lambda: all(self.reported_at.get(name, 0) > since
+                                            for name in names), 10.0), self.reported_at
+        return {short: (self.count(f'uwr_fault_relay: {topic}', 'sent'),
+                        self.count(control, pairs[short]))
+                for topic, short in FAULTED.items() if short in pairs}
 
 
 FAULTED = {contract.STATE.name: 'state', contract.REFERENCE.name: 'reference',
@@ -404,11 +492,18 @@ def test_dropped_duplicated_reordered_delayed_messages_are_refused_and_counted(r
         time.sleep(8.0)
         set_rates({key: 0.0 for key in RATES})
         time.sleep(0.5)  # every held and delayed message is out
+        for source in ('uwr_sim_node', 'uwr_trajectory_node'):  # then nothing more comes
+            processes[source].send_signal(signal.SIGINT)
+            processes[source].wait(timeout=20)
+        # The controller keeps only its newest 10 states and 20 references: one that fell
+        # behind under load loses the oldest unseen. What was sent and what it received,
+        # as the relays' and its own reports say once both are final:
+        arrived = probe.arrivals(spinner, since=time.monotonic() + 0.1)
     finally:
         for process in processes.values():
-            process.send_signal(signal.SIGINT)
+            if process.poll() is None:
+                process.send_signal(signal.SIGINT)
         codes = {name: process.wait(timeout=20) for name, process in processes.items()}
-        time.sleep(0.5)  # the final reports
         spinner.stop()
         probe.destroy_node()
     assert codes == {name: 0 for name in processes}
@@ -429,10 +524,18 @@ def test_dropped_duplicated_reordered_delayed_messages_are_refused_and_counted(r
         assert counts['sent_late'] >= 0.9 * (counts['reordered'] + counts['delayed'])
 
     control = 'uwr_controller_node: control'
-    assert probe.count(control, 'duplicate_states') == faults['state']['duplicated']
-    assert probe.count(control, 'out_of_order_states') == faults['state']['sent_late']
-    assert probe.count(control, 'duplicate_references') == faults['reference']['duplicated']
-    assert probe.count(control, 'late_references') == faults['reference']['sent_late']
+    print(f'sent and received by the controller: {arrived}')
+    for short, duplicates, late in (('state', 'duplicate_states', 'out_of_order_states'),
+                                    ('reference', 'duplicate_references', 'late_references')):
+        sent, received = arrived[short]
+        lost = sent - received
+        assert lost >= 0, arrived
+        counted = probe.count(control, duplicates), probe.count(control, late)
+        injected = faults[short]['duplicated'], faults[short]['sent_late']
+        if lost == 0:  # all it was sent it saw: every fault counted, exactly
+            assert counted == injected, (short, counted, injected)
+        else:  # each lost message hides at most one fault (and may reorder two)
+            assert all(i - 2 * lost <= c <= i for c, i in zip(counted, injected)), short
     # the sim applies only commands newer than the last: every late or repeated one is refused
     sim = 'uwr_sim_node: plant'
     assert (probe.count(sim, 'out_of_order_commands') + probe.count(sim, 'duplicate_commands')
@@ -474,11 +577,11 @@ def test_time_jumping_ahead_resets_the_controller_without_a_burst(ros):
 
 
 def _node_commands(tmp_path, attempt: int) -> dict:
-    """Every node of the system, realtime, wired as in a run (the bridge to the emulator)."""
+    """Every node of the system, realtime, wired as in a run; the bridge's command is a
+    function of the port the emulator picked (None: it never got to bind one)."""
     key = tmp_path / 'key'
-    key.write_text('cd' * 32)
-    key.chmod(0o600)
-    port = 20000 + random.Random(attempt).randrange(20000)
+    create_key_file(str(key))
+    port_file = tmp_path / f'station{attempt}.port'
     return {
         'uwr_sim_node': ['--ros-args', '-p', 'mode:=realtime'],
         'uwr_trajectory_node': ['--ros-args'],
@@ -487,10 +590,12 @@ def _node_commands(tmp_path, attempt: int) -> dict:
                          '-p', 'chunk_size:=16384'],
         'uwr_fault_relay': ['--ros-args', '-p', 'topic:=/uwr/thruster/state', '-p',
                             'drop:=0.1'],
-        'uwr_station_emulator': ['--key-file', str(key), '--port', str(port), '--mode',
-                                 'realtime'],
-        'uwr_station_bridge': ['--ros-args', '-r', '__ns:=/station', '-p', 'mode:=realtime',
-                               '-p', f'key_file:={key}', '-p', f'station_port:={port}'],
+        'uwr_station_emulator': ['--key-file', str(key), '--port', '0', '--port-file',
+                                 str(port_file), '--mode', 'realtime'],
+        'uwr_station_bridge': lambda port: [
+            '--ros-args', '-r', '__ns:=/station', '-p', 'mode:=realtime', '-p',
+            f'key_file:={key}', '-p', f'station_port:={port or 1}'],  # 1: refused, retried
+        'port_file': port_file,
     }
 
 
@@ -514,10 +619,20 @@ def test_signals_at_random_moments_end_every_node_cleanly(tmp_path, signum):
     for attempt in range(2):
         delays = {}
         processes = {}
-        for name, arguments in _node_commands(tmp_path, attempt).items():
+        commands = _node_commands(tmp_path, attempt)
+        port_file = commands.pop('port_file')
+
+        bridge = commands.pop('uwr_station_bridge')
+        for name in [*commands, 'uwr_station_bridge']:  # the bridge last, where it listens
+            if name == 'uwr_station_bridge':
+                emulator = processes['uwr_station_emulator']
+                assert wait_for(lambda e=emulator, f=port_file: f.exists()
+                                or e.poll() is not None, 30)
+                commands[name] = bridge(int(port_file.read_text()) if port_file.exists()
+                                        else None)
             delays[name] = rng.uniform(0.0, 3.0)
             processes[name] = subprocess.Popen(
-                [console_script(name), *arguments], env=env, stdout=subprocess.PIPE,
+                [console_script(name), *commands[name]], env=env, stdout=subprocess.PIPE,
                 stderr=subprocess.STDOUT, text=True)
         ready = {}
         deadline = time.monotonic() + 30

@@ -8,7 +8,7 @@ import signal
 import subprocess
 import time
 
-from conftest import console_script
+from conftest import console_script, wait_for
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from nav_msgs.msg import Odometry
 import pytest
@@ -51,11 +51,10 @@ def test_watchdog_commands_zero_within_two_periods_after_the_timeout(ros):
         spinner.stop()
         for node in (probe, trajectory, control):
             node.destroy_node()
-    last_state = probe.state_arrivals[-1]
-    first_zero = next(arrival for arrival, _ in probe.watchdog_commands[before:])
     timeout = control.get_parameter('state_timeout').value
-    assert first_zero - last_state <= timeout + 2 * 0.01
-    assert first_zero - last_state >= timeout
+    # on the controller's own clock: it tripped at its first check past the timeout
+    check_before, tripped_at, last_answer = control.trip_checks[-1]
+    assert check_before - last_answer <= timeout < tripped_at - last_answer
     assert all(sample.omega_ref == 0.0 for _, sample in probe.watchdog_commands[before:])
     assert control.tripped
 
@@ -233,7 +232,7 @@ def test_signals_end_each_node_with_exit_code_0(executable, signum):
            'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
     process = subprocess.Popen([console_script(executable)], stdout=subprocess.PIPE,
                                stderr=subprocess.PIPE, text=True, env=env)
-    time.sleep(1.5)
+    assert wait_for(lambda: process.poll() is not None or _own_shm_segments(process.pid), 30)
     assert process.poll() is None
     segments = _own_shm_segments(process.pid)
     assert len(segments) == 1, segments  # its participant's, with its lock file

@@ -44,21 +44,20 @@ def test_lockstep_through_the_bridge_equals_the_sim_step_by_step(tmp_path):
     run = closed_loop(tmp_path, '--duration', '10')
     config = ExperimentConfig(duration=10.0)
     offline = run_experiment(config)
-    for key, value in offline.metrics.items():
-        assert run['metrics'][key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
+    assert run['metrics'] == offline.metrics  # to the last bit
     record = load_loop(run['bag'])
     assert record.steps == 1000
     for column in ('x', 'xdot', 'omega', 'omega_ref'):
-        np.testing.assert_allclose(record.columns[column], offline.trace[column], rtol=0,
-                                   atol=1e-9, err_msg=column)
+        np.testing.assert_array_equal(record.columns[column], offline.trace[column],
+                                      err_msg=column)
     assert run['station']['step'] == 1000 and run['station']['failsafe_trips'] <= 1
     assert set(run['exit_codes'].values()) == {0}
 
 
 def test_realtime_through_the_bridge_is_within_20_percent(tmp_path):
-    run = closed_loop(tmp_path, '--mode', 'realtime', '--no-record')
-    lockstep = run_experiment(ExperimentConfig()).metrics
-    assert run['metrics']['steps'] > 1900
+    run = closed_loop(tmp_path, '--mode', 'realtime', '--no-record', '--duration', '10')
+    lockstep = run_experiment(ExperimentConfig(duration=10.0)).metrics  # one path period
+    assert run['metrics']['steps'] > 950
     assert run['metrics']['rms_error_m'] == pytest.approx(lockstep['rms_error_m'], rel=0.2)
 
 

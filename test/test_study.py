@@ -44,8 +44,8 @@ def test_shrinking_s_lim_keeps_the_error_and_raises_the_control_variation(bound)
 
 
 def test_study_writes_plots_tables_and_json(tmp_path):
-    results = run_study(str(tmp_path), duration=20.0, plots=True, monte_carlo_runs=60,
-                        nmpc_runs=2, sweep_runs=10)
+    results = run_study(str(tmp_path), duration=2.0, plots=True, monte_carlo_runs=60,
+                        nmpc_runs=1, sweep_runs=3)  # the layout; the README's figures: above
     names = sorted(os.listdir(tmp_path))
     for stem in ('fig3_pi_nominal', 'fig4_pi_paper', 'fig5_smc_paper', 'fig6_npc_paper',
                  'fig7_rnpc_paper', 'slim_sweep', 'sweep'):
@@ -63,3 +63,51 @@ def test_study_writes_plots_tables_and_json(tmp_path):
         'rnpc', 'rnpc_ct', 'smc', 'npc', 'pi']
     assert len(stored['sweep']) == 20 and (tmp_path / 'sweep.csv').exists()
     assert len(TRACE_COLUMNS) == 15
+
+
+def _readme_study_block() -> str:
+    from conftest import REPO
+    with open(os.path.join(REPO, 'README.md')) as stream:
+        text = stream.read()
+    return text[text.index('<!-- study-table:start -->'):text.index('<!-- study-table:end -->')]
+
+
+def _without_timing(line: str) -> str:
+    return line.rsplit(' | ', 1)[0]  # the loop µs/step column is this machine's
+
+
+def test_the_readme_study_tables_and_findings_are_what_the_code_computes_now():
+    """Every row of the README's case and s_lim tables (NMPC's aside: benchmarks/
+    study_check.py) and the findings stated under them, recomputed."""
+    from uwr_sim.study import CASES, markdown_table, sweep_table
+    block = _readme_study_block()
+    readme_rows = {line.split(' | ')[0][2:]: line for line in block.splitlines()
+                   if line.startswith('| ')}
+    metrics = {}
+    for label, controller, scenario, settings in CASES:
+        if controller == 'nmpc':
+            continue
+        metrics[label] = run_case(controller, scenario, **settings).metrics
+        row = markdown_table([{'case': label, **metrics[label]}]).splitlines()[-1]
+        assert _without_timing(readme_rows[label]) == _without_timing(row), label
+    sweep = {bound: [dict(s_lim=s_lim, **run_case('rnpc', 'paper', s_lim=s_lim,
+                                                  bound=bound).metrics)
+                     for s_lim in S_LIM_SWEEP] for bound in ('paper', 'rigorous')}
+    assert sweep_table(sweep) in block
+    rms = {label: m['rms_error_m'] * 1e3 for label, m in metrics.items()}
+    pi, npc, smc = rms['PI, eq. 29 (Fig. 4)'], rms['NPC, eq. 29 (Fig. 6)'], rms[
+        'sliding mode, eq. 29 (Fig. 5)']
+    rnpc, rigorous = rms['RNPC paper bound, eq. 29 (Fig. 7)'], rms['RNPC rigorous bound, eq. 29']
+    assert pi < npc and rigorous < smc < rnpc  # PI beats NPC; rigorous RNPC beats SMC
+    with open(os.path.join(os.path.dirname(os.path.dirname(__file__)), 'README.md')) as stream:
+        text = ' '.join(stream.read().split())
+    for claim in (f'({npc / smc:.1f}× the sliding-mode error)',
+                  f'(RNPC {npc / rnpc:.1f}× better than NPC)', f'({rnpc / smc:.2f}× its RMS',
+                  f'({rigorous:.1f} mm against {smc:.1f} mm)',
+                  f'({rms["PI, nominal (Fig. 3)"]:.1f} → {pi:.1f} mm)',
+                  f'({pi:.1f} against {npc:.1f} mm)'):
+        assert claim in text, claim
+    for bound in ('paper', 'rigorous'):  # the five-fold chattering jump, 1e-4 -> 1e-5
+        tv = {row['s_lim']: row['control_total_variation'] for row in sweep[bound]}
+        assert tv[1e-5] >= 5 * tv[1e-4], (bound, tv)
+    assert 'jumps five-fold already between 1e-4 and 1e-5' in text

@@ -94,7 +94,7 @@ class BagReader:
         self.topics: Dict[str, TopicInfo] = {}
         self.file_summaries: List[FileInfo] = []
         self.topic_counts: Dict[str, int] = {}  # per topic, as the first full pass found
-        self.complete = True
+        self._complete = True
         self._scanned = False
 
     def messages(self, topics: Optional[Sequence[str]] = None) -> Iterator[BagMessage]:
@@ -102,13 +102,19 @@ class BagReader:
         wanted = set(topics) if topics is not None else None
         fresh = not self._scanned
         if fresh:  # (again, if an earlier pass was not read to the end)
-            self._scan_problems, self.file_summaries, self.complete = [], [], True
+            self._scan_problems, self.file_summaries, self._complete = [], [], True
             self.topic_counts = {}
         for name in self.files:
             yield from self._scan(name, wanted, fresh)
         if fresh:
             self._scanned = True
             self._check_counts()
+
+    @property
+    def complete(self) -> bool:
+        """Whether every file was closed properly (read once to find out, if not yet)."""
+        self.scan()
+        return self._complete
 
     @property
     def problems(self) -> List[str]:
@@ -178,13 +184,13 @@ class BagReader:
                 if isinstance(error, BagError):
                     raise
                 if fresh:
-                    self.complete = False
+                    self._complete = False
                     self._scan_problems.append(
                         f'{os.path.basename(name)}: cut short after {count} messages '
                         f'({error.__class__.__name__}; the chunk open at the crash is lost)')
         if fresh:
-            if footer is False and self.complete:
-                self.complete = False
+            if footer is False and self._complete:
+                self._complete = False
                 self._scan_problems.append(f'{os.path.basename(name)}: no summary')
             self.file_summaries.append(FileInfo(os.path.basename(name), start or 0,
                                                 max(0, end - (start or 0)), count))

@@ -73,6 +73,8 @@ class ControllerNode(SerializedNode):
         self._last_answer_wall: Optional[float] = None
         self.tripped = False
         self.trip_reason = ''
+        self.trip_checks: list = []  # per trip: (check before it, check that tripped, answer)
+        self._last_check: Optional[float] = None
         # a bag replayed in a loop or a restarted sim sends time back: start afresh
         self._jump_handle = self.get_clock().create_jump_callback(
             JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1),
@@ -104,6 +106,7 @@ class ControllerNode(SerializedNode):
     # inputs --------------------------------------------------------------------------
     @serialized
     def _on_state(self, data: bytes) -> None:
+        self.counts['states_received'] += 1
         try:
             sample = cdr.decode_state(data)
         except ContractError as error:
@@ -127,6 +130,7 @@ class ControllerNode(SerializedNode):
 
     @serialized
     def _on_reference(self, data: bytes) -> None:
+        self.counts['references_received'] += 1
         try:
             window = cdr.decode_reference(data)
         except ContractError as error:
@@ -172,6 +176,7 @@ class ControllerNode(SerializedNode):
         # stale ones, or fresh states without a reference to track (trajectory lost).
         timeout = self.get_parameter('state_timeout').value
         now = time.monotonic()
+        previous, self._last_check = self._last_check, now
         if self._last_answer_wall is not None and now - self._last_answer_wall <= timeout:
             return
         fresh = self._last_state_wall is not None and now - self._last_state_wall <= timeout
@@ -179,6 +184,9 @@ class ControllerNode(SerializedNode):
                   else 'no fresh state: commanding 0')
         if not self.tripped or reason != self.trip_reason:
             self.get_logger().error(reason)
+        if not self.tripped:
+            self.trip_checks.append((previous, now, self._last_answer_wall))
+            del self.trip_checks[:-100]
         self.tripped, self.trip_reason = True, reason
         self._command_pub.publish(cdr.encode_command(max(0, self.get_clock().now().nanoseconds),
                                                      0.0, contract.WATCHDOG_FRAME_ID))
@@ -202,9 +210,13 @@ class ControllerNode(SerializedNode):
             level, message = 'WARN', f'{self.loop.controller.name}: {rejected} inputs refused'
         else:
             level, message = 'OK', f'{self.loop.controller.name}: running'
+        values = {**self.counts, 'gap_resets': self.loop.gap_resets}
+        if self.trip_checks and self.trip_checks[-1][2] is not None:
+            before, tripped_at, answered = self.trip_checks[-1]  # on this node's clock
+            values.update(trips=len(self.trip_checks), last_trip_after_s=tripped_at - answered,
+                          last_trip_check_before_s=(before - answered) if before else 0.0)
         self._diagnostics_pub.publish(diagnostic_array(
-            self, 'uwr_controller_node: control', level, message,
-            {**self.counts, 'gap_resets': self.loop.gap_resets}))
+            self, 'uwr_controller_node: control', level, message, values))
 
 
 def main(args=None) -> int:

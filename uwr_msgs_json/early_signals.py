@@ -28,7 +28,8 @@ def install() -> dict:
 
 
 def run_entry(module: str) -> int:
-    """Install the handlers, import module, run its main() unless a signal came meanwhile.
+    """Install the handlers, import module, run its main() unless a signal came meanwhile
+    (then its interrupted_at_start(), where it has one, says so: exit code 0 either way).
 
     Once main has returned the process is on its way out: further signals (a launcher
     repeating its SIGINT) are ignored, not left to kill the interpreter's tear-down.
@@ -36,8 +37,10 @@ def run_entry(module: str) -> int:
     install()
     PROCESS_ENTRY.set()
     try:
-        main = importlib.import_module(module).main
-        return 0 if STOP.is_set() else main()
+        loaded = importlib.import_module(module)
+        if STOP.is_set():
+            return getattr(loaded, 'interrupted_at_start', lambda: 0)()
+        return loaded.main()
     finally:
         for signum in (signal.SIGINT, signal.SIGTERM):
             signal.signal(signum, signal.SIG_IGN)

@@ -79,6 +79,7 @@ class FaultInjector:
         return 'pass'
 
     def _send(self, out: List[bytes], number: int, data: bytes) -> None:
+        self.counts['sent'] += 1
         if number < self._newest_sent:
             self.counts['sent_late'] += 1
         self._newest_sent = max(self._newest_sent, number)

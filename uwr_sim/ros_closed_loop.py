@@ -495,6 +495,12 @@ def _analyze_bag(bag: str, plot: str) -> dict:
 STOP = early_signals.STOP
 
 
+def interrupted_at_start() -> int:
+    """A signal came while the launcher was still importing: nothing started, say so."""
+    print(f'{PROGRAM}: interrupted before any node started', file=sys.stderr)
+    return 0
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of uwr_closed_loop (launch_scripts/closed_loop)."""
     args = build_parser().parse_args(argv)

@@ -10,7 +10,8 @@ from uwr_control.controllers import ControllerSettings
 from uwr_sim.cli import run_cli
 from uwr_sim.closed_loop import ExperimentConfig, ExperimentResult, PlantConfig, run_experiment
 
-__all__ = ['FIGURES', 'S_LIM_SWEEP', 'run_case', 'run_study', 'markdown_table', 'main']
+__all__ = ['FIGURES', 'S_LIM_SWEEP', 'CASES', 'run_case', 'run_study', 'markdown_table',
+           'sweep_table', 'render_markdown', 'main']
 
 PROGRAM = 'uwr_reproduce_paper'
 
@@ -24,6 +25,16 @@ FIGURES = (
      [('rnpc', 'paper'), ('smc', 'paper'), ('npc', 'paper')]),
 )
 S_LIM_SWEEP = (1e-3, 1e-4, 1e-5, 1e-6, 1e-7)
+#: The study table's rows: (label, controller, scenario, settings).
+CASES = (('PI, nominal (Fig. 3)', 'pi', 'nominal', {}),
+         ('PI, eq. 29 (Fig. 4)', 'pi', 'paper', {}),
+         ('sliding mode, eq. 29 (Fig. 5)', 'smc', 'paper', {}),
+         ('NPC, eq. 29 (Fig. 6)', 'npc', 'paper', {}),
+         ('RNPC paper bound, eq. 29 (Fig. 7)', 'rnpc', 'paper', {}),
+         ('RNPC rigorous bound, eq. 29', 'rnpc', 'paper', {'bound': 'rigorous'}),
+         ('RNPC covering C_T (rnpc_ct), eq. 29', 'rnpc_ct', 'paper', {}),
+         ('RNPC, h = 0.1 s, eq. 29', 'rnpc', 'paper', {'h': 0.1}),
+         ('NMPC (IPOPT, 1 s horizon), eq. 29', 'nmpc', 'paper', {}))
 
 
 def run_case(controller: str, scenario: str, duration: float = 20.0,
@@ -67,16 +78,7 @@ def run_study(out: str, duration: float = 20.0, plots: bool = True,
         return cases[key]
 
     rows = []
-    labels = [('PI, nominal (Fig. 3)', 'pi', 'nominal', {}),
-              ('PI, eq. 29 (Fig. 4)', 'pi', 'paper', {}),
-              ('sliding mode, eq. 29 (Fig. 5)', 'smc', 'paper', {}),
-              ('NPC, eq. 29 (Fig. 6)', 'npc', 'paper', {}),
-              ('RNPC paper bound, eq. 29 (Fig. 7)', 'rnpc', 'paper', {}),
-              ('RNPC rigorous bound, eq. 29', 'rnpc', 'paper', {'bound': 'rigorous'}),
-              ('RNPC covering C_T (rnpc_ct), eq. 29', 'rnpc_ct', 'paper', {}),
-              ('RNPC, h = 0.1 s, eq. 29', 'rnpc', 'paper', {'h': 0.1}),
-              ('NMPC (IPOPT, 1 s horizon), eq. 29', 'nmpc', 'paper', {})]
-    for label, controller, scenario, settings in labels:
+    for label, controller, scenario, settings in CASES:
         result = case(controller, scenario, **settings)
         rows.append({'case': label, 'controller': controller, 'scenario': scenario,
                      **settings, **result.metrics,
@@ -144,18 +146,22 @@ def _mc_rows(summary: List[dict]) -> List[str]:
     return lines
 
 
-def render_markdown(results: dict) -> str:
-    """The study's tables as markdown: the figures' cases, then the s_lim sweep."""
-    lines = [markdown_table(results['cases']), '',
-             '| s_lim | RMS paper bound [mm] | TV paper bound [rad/s] | '
-             'RMS rigorous [mm] | TV rigorous [rad/s] |',
-             '|---:|---:|---:|---:|---:|']
-    for paper, rigorous in zip(results['s_lim_sweep']['paper'],
-                               results['s_lim_sweep']['rigorous']):
+def sweep_table(sweep: dict) -> str:
+    """The s_lim sweep ({'paper': rows, 'rigorous': rows}) as a markdown table."""
+    lines = ['| s_lim | RMS paper bound [mm] | TV paper bound [rad/s] | '
+             'RMS rigorous [mm] | TV rigorous [rad/s] |', '|---:|---:|---:|---:|---:|']
+    for paper, rigorous in zip(sweep['paper'], sweep['rigorous']):
         lines.append(f'| {paper["s_lim"]:.0e} | {paper["rms_error_m"] * 1000:.3f} | '
                      f'{paper["control_total_variation"]:.1f} | '
                      f'{rigorous["rms_error_m"] * 1000:.3f} | '
                      f'{rigorous["control_total_variation"]:.1f} |')
+    return '\n'.join(lines)
+
+
+def render_markdown(results: dict) -> str:
+    """The study's tables as markdown: the figures' cases, the s_lim sweep, the Monte
+    Carlo and its regions."""
+    lines = [markdown_table(results['cases']), '', sweep_table(results['s_lim_sweep'])]
     mc = results.get('monte_carlo')
     if mc:
         header = ('| controller | RMS median [mm] | RMS p95 [mm] | RMS worst [mm] | '

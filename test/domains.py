@@ -1,0 +1,67 @@
+"""ROS domain ids reserved across processes: a lock file per id, held while a test uses it.
+
+Two test runs on one machine (or two pytest workers) never share a domain: an id is taken
+only by the process that holds the exclusive flock on its file, and the lock goes with the
+file descriptor (released by release_all(), or by the kernel when the process dies).
+No rclpy here: conftest imports it.
+"""
+
+import fcntl
+import os
+import random
+import tempfile
+from typing import Dict
+
+__all__ = ['DOMAIN_IDS', 'reserve', 'release_all']
+
+# Fast DDS puts domain d on UDP ports 7400 + 250 d + ...: ids up to 101 stay below Linux's
+# ephemeral port range (32768-60999), ids from 215 above it, so no client socket takes them.
+DOMAIN_IDS = tuple(range(1, 102)) + tuple(range(215, 233))
+LOCK_DIR = os.environ.get('UWR_DOMAIN_LOCK_DIR') or os.path.join(tempfile.gettempdir(),
+                                                                  'uwr-ros-domain-locks')
+
+_held: Dict[int, int] = {}  # domain id -> descriptor holding its lock
+_order = list(DOMAIN_IDS)
+random.Random(os.getpid()).shuffle(_order)  # runs started together try different ids first
+
+
+def _lock(domain_id: int):
+    """The descriptor of domain_id's lock file, locked by us; None when someone holds it."""
+    os.makedirs(LOCK_DIR, mode=0o1777, exist_ok=True)
+    descriptor = os.open(os.path.join(LOCK_DIR, f'{domain_id}.lock'),
+                         os.O_RDWR | os.O_CREAT | getattr(os, 'O_CLOEXEC', 0), 0o666)
+    try:
+        fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(descriptor)
+        return None
+    return descriptor
+
+
+def reserve(count: int = 1) -> int:
+    """The first of count consecutive domain ids now held by this process alone."""
+    for first in _order:
+        block = range(first, first + count)
+        if any(domain_id not in DOMAIN_IDS or domain_id in _held for domain_id in block):
+            continue
+        taken = {}
+        for domain_id in block:
+            descriptor = _lock(domain_id)
+            if descriptor is None:
+                break
+            taken[domain_id] = descriptor
+        else:
+            _held.update(taken)
+            _order.remove(first)
+            _order.append(first)  # used last: the next reservations try others first
+            return first
+        for descriptor in taken.values():
+            os.close(descriptor)
+    raise RuntimeError(f'no {count} free consecutive ROS domain ids in {LOCK_DIR}')
+
+
+def release_all() -> None:
+    """Give back every domain id this process holds."""
+    for descriptor in _held.values():
+        os.close(descriptor)
+    _held.clear()
