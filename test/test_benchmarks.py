@@ -16,6 +16,7 @@ import pytest
 pytestmark = pytest.mark.ros
 
 
+@pytest.mark.slow
 def test_run_all_quick_measures_every_figure_and_renders_the_table(tmp_path):
     import domains
     first = domains.reserve(10)  # run_all takes ten consecutive domain ids

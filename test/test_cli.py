@@ -64,6 +64,7 @@ def test_unwritable_trace_is_refused_before_running(tmp_path, capsys):
     assert not target.parent.exists()
 
 
+@pytest.mark.slow
 def test_installed_console_scripts_run(tmp_path):
     done = subprocess.run([console_script('uwr_experiment'), '--json', '--duration', '1'],
                           capture_output=True, text=True, timeout=60, check=True)
@@ -72,7 +73,7 @@ def test_installed_console_scripts_run(tmp_path):
                             capture_output=True, text=True, timeout=60)
     assert failed.returncode == 2 and 'Traceback' not in failed.stderr
     study = subprocess.run([console_script('uwr_reproduce_paper'), '--out', str(tmp_path),
-                            '--no-plots', '--duration', '10', '--monte-carlo', '20',
+                            '--no-plots', '--duration', '2', '--monte-carlo', '20',
                             '--nmpc-runs', '1', '--sweep-runs', '5'],
                            capture_output=True, text=True, timeout=120, check=True)
     assert '| RNPC paper bound, eq. 29 (Fig. 7) |' in study.stdout

@@ -22,7 +22,8 @@ from uwr_msgs_json.codec import encode_state
 from uwr_msgs_json.ros_support import qos_profile
 from uwr_sim.closed_loop import ExperimentConfig, run_experiment
 
-pytestmark = pytest.mark.ros
+# one pytest-xdist worker runs the module: its fixtures are made once
+pytestmark = [pytest.mark.ros, pytest.mark.xdist_group('ros_bag')]
 
 RUNS = {'100Hz': (0.01, 10.0), '1kHz': (0.001, 2.0)}
 NODES = ('uwr_sim_node', 'uwr_trajectory_node', 'uwr_controller_node')
@@ -109,6 +110,7 @@ def test_regression_replays_the_commands_bit_for_bit(recorded_run):
     assert 'commands differ, max |difference|' in changed.stderr
 
 
+@pytest.mark.slow
 def test_record_play_record_gives_the_same_messages(recorded_run, tmp_path):
     bag = recorded_run[0]
     domain = next_domain_id()

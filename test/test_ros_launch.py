@@ -10,7 +10,8 @@ from ros_helpers import run_closed_loop as closed_loop
 from uwr_control.controllers import ControllerSettings
 from uwr_sim.closed_loop import ExperimentConfig, run_experiment
 
-pytestmark = pytest.mark.ros
+# one pytest-xdist worker runs the module: its fixtures are made once
+pytestmark = [pytest.mark.ros, pytest.mark.xdist_group('ros_launch')]
 
 
 @pytest.fixture(scope='module')
@@ -33,6 +34,7 @@ def test_lockstep_across_processes_equals_uwr_experiment(lockstep_metrics):
     assert lockstep_metrics == offline  # to the last bit
 
 
+@pytest.mark.slow
 def test_realtime_rms_is_within_20_percent_of_lockstep(tmp_path, lockstep_metrics):
     done, metrics, _ = closed_loop(tmp_path, '--mode', 'realtime')
     assert done.returncode == 0, done.stderr
@@ -55,6 +57,7 @@ def test_launch_script_is_the_readme_main_command():
     assert os.access(os.path.join(REPO, 'launch_scripts', 'closed_loop'), os.X_OK)
 
 
+@pytest.mark.slow
 def test_nmpc_runs_in_the_ros_loop_like_offline(tmp_path):
     done, metrics, out = closed_loop(tmp_path, '--controller', 'nmpc', '--duration', '1')
     assert done.returncode == 0, done.stderr

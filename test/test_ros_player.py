@@ -20,7 +20,8 @@ from uwr_msgs_json import contract
 from uwr_msgs_json.codec import encode_command, encode_state, time_to_ns
 from uwr_msgs_json.ros_support import qos_profile
 
-pytestmark = pytest.mark.ros
+# one pytest-xdist worker runs the module: its fixtures are made once
+pytestmark = [pytest.mark.ros, pytest.mark.xdist_group('ros_player')]
 
 COUNT = 100
 SPACING_NS = 10_000_000
@@ -87,6 +88,7 @@ def play(bag, env, *arguments):
     return done
 
 
+@pytest.mark.slow
 def test_rate_keeps_the_recorded_pace_scaled_and_generates_clock(bag, listener):
     node, env, spinner = listener
     play(bag, env, '--rate', '2')

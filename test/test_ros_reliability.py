@@ -204,6 +204,7 @@ CHUNK_S = 1.0  # the recorder's chunk_duration: what a SIGKILL may lose
 REJOIN_S = 45.0
 
 
+@pytest.mark.slow
 def test_each_node_killed_and_restarted_the_loop_resumes(ros, tmp_path):
     env = _env(ros.domain_id)
     bags = iter(range(100))
@@ -302,6 +303,7 @@ def test_each_node_killed_and_restarted_the_loop_resumes(ros, tmp_path):
         assert 'Traceback' not in (tmp_path / f'{name}.log').read_text(), name
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM])
 def test_signals_at_random_moments_stop_the_launcher_cleanly(tmp_path, signum):
     rng = random.Random(signum)
@@ -329,6 +331,7 @@ def test_signals_at_random_moments_stop_the_launcher_cleanly(tmp_path, signum):
             assert BagReader(str(bags[0])).scan().problems == []
 
 
+@pytest.mark.slow
 def test_soak_short_version_loses_nothing_and_equals_offline():
     done = subprocess.run([sys.executable, os.path.join(REPO, 'benchmarks', 'soak.py'),
                            '--duration', '20', '--sample', '0.5', '--json', '--domain-id',
@@ -452,6 +455,7 @@ FAULTED = {contract.STATE.name: 'state', contract.REFERENCE.name: 'reference',
 RATES = {'drop': 0.05, 'duplicate': 0.05, 'reorder': 0.05, 'delay': 0.05}
 
 
+@pytest.mark.slow
 def test_dropped_duplicated_reordered_delayed_messages_are_refused_and_counted(ros, tmp_path):
     """Relays on state, reference and command; the loop runs on, never acts on a late or
     repeated sample, never commands a non-finite or out-of-range value, and counts it all."""
@@ -609,6 +613,7 @@ def _handles_sigterm(pid: int) -> bool:
     return bool(int(caught.split()[1], 16) >> (signal.SIGTERM - 1) & 1)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM])
 def test_signals_at_random_moments_end_every_node_cleanly(tmp_path, signum):
     """Each node gets the signal at its own random moment after its entry point took over
@@ -655,6 +660,7 @@ def test_signals_at_random_moments_end_every_node_cleanly(tmp_path, signum):
             assert (bag / 'metadata.yaml').exists()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('signum', [signal.SIGTERM, signal.SIGINT])
 def test_a_signal_mid_write_leaves_every_file_of_the_bag_whole(tmp_path, signum):
     """5000 states/s into 16 kB chunks and 200 kB files: a chunk or a split is being written

@@ -60,6 +60,7 @@ def test_realtime_priority_puts_every_thread_under_sched_fifo(executable, argume
     assert 'Traceback' not in log_path.read_text()
 
 
+@pytest.mark.slow
 def test_the_launcher_forwards_realtime_priority_to_plant_and_controller(tmp_path):
     done, metrics, out = closed_loop(tmp_path, '--duration', '0.5', '--no-record',
                                      '--realtime-priority', '10')

@@ -40,6 +40,7 @@ def closed_loop(out, *arguments):
     return json.loads((out / 'run.json').read_text())
 
 
+@pytest.mark.slow
 def test_lockstep_through_the_bridge_equals_the_sim_step_by_step(tmp_path):
     run = closed_loop(tmp_path, '--duration', '10')
     config = ExperimentConfig(duration=10.0)
@@ -54,6 +55,7 @@ def test_lockstep_through_the_bridge_equals_the_sim_step_by_step(tmp_path):
     assert set(run['exit_codes'].values()) == {0}
 
 
+@pytest.mark.slow
 def test_realtime_through_the_bridge_is_within_20_percent(tmp_path):
     run = closed_loop(tmp_path, '--mode', 'realtime', '--no-record', '--duration', '10')
     lockstep = run_experiment(ExperimentConfig(duration=10.0)).metrics  # one path period
@@ -91,6 +93,7 @@ class CommandProbe(Node):
                    and m.header.frame_id == contract.WATCHDOG_FRAME_ID)
 
 
+@pytest.mark.slow
 def test_link_loss_trips_the_watchdog_and_the_loop_resumes(tmp_path):
     key = tmp_path / 'station.key'
     key.write_text(os.urandom(32).hex())
@@ -157,6 +160,7 @@ def test_link_loss_trips_the_watchdog_and_the_loop_resumes(tmp_path):
             stream.close()
 
 
+@pytest.mark.slow
 def test_a_killed_controller_gets_zero_thrust_on_the_robot_side_through_the_bridge(tmp_path):
     """The bridge heartbeats on after the controller dies; it sends zero itself after its
     command_timeout (the robot's own fail-safe, set to 30 s here, never trips)."""

@@ -9,6 +9,8 @@ from uwr_sim.closed_loop import TRACE_COLUMNS
 from uwr_sim.parameters import MOTOR_SPEED_LIMIT
 from uwr_sim.study import S_LIM_SWEEP, run_case, run_study
 
+pytestmark = pytest.mark.xdist_group('study')  # one worker: the module's fixture once
+
 
 @pytest.fixture(scope='module')
 def paper_rms():
@@ -43,6 +45,7 @@ def test_shrinking_s_lim_keeps_the_error_and_raises_the_control_variation(bound)
     assert fine['control_total_variation'] > 2.0 * coarse['control_total_variation']
 
 
+@pytest.mark.slow
 def test_study_writes_plots_tables_and_json(tmp_path):
     results = run_study(str(tmp_path), duration=2.0, plots=True, monte_carlo_runs=60,
                         nmpc_runs=1, sweep_runs=3)  # the layout; the README's figures: above
