@@ -1,7 +1,12 @@
-"""rosbag2 metadata.yaml, version 9: the typed contract, dump and parse.
+"""rosbag2 bag metadata, version 9: the typed contract, dump and parse.
 
-The layout is what rosbag2 on Jazzy writes (`ros2 bag info` reads it); offered QoS profiles
-are lists of mappings (version 9), durations are {sec, nsec}.
+The layout is what rosbag2 on Jazzy writes: metadata.yaml wraps the map in
+`rosbag2_bagfile_information:` (rosbag2_storage's MetadataIo), while the `rosbag2` metadata
+record inside each .mcap holds the bare map as `serialized_metadata` (rosbag2_storage_mcap
+dumps `convert<BagMetadata>::encode` and loads it back with `decode`), beside `ROS_DISTRO`.
+Offered QoS profiles are lists of mappings in version 9; versions 4 to 8 (also read here)
+store them as a YAML string with the policies as rmw enum integers (qos.cpp). QoS durations
+are {sec, nsec}; the "infinite" values of Foxy's RMWs mean infinite.
 """
 
 from dataclasses import dataclass, field
@@ -12,10 +17,18 @@ import yaml
 from uwr_bag.errors import BagError
 
 __all__ = ['VERSION', 'INFINITE_NS', 'QosProfile', 'TopicInfo', 'FileInfo', 'BagInfo',
-           'dump_metadata', 'parse_metadata', 'qos_to_yaml', 'qos_from_yaml']
+           'dump_metadata', 'parse_metadata', 'metadata_map', 'dump_embedded_metadata',
+           'parse_embedded_metadata', 'EMBEDDED_RECORD', 'qos_to_yaml', 'qos_from_yaml']
 
 VERSION = 9
 INFINITE_NS = 2 ** 63 - 1  # RMW_DURATION_INFINITE
+WRAPPER = 'rosbag2_bagfile_information'
+#: The MCAP metadata record rosbag2_storage_mcap writes and reads, and its keys.
+EMBEDDED_RECORD = 'rosbag2'
+EMBEDDED_KEY = 'serialized_metadata'
+# {sec, nsec} values Foxy's RMWs used for "infinite" (rosbag2_storage/qos.cpp maps them too)
+FOXY_INFINITE = {(0x7FFFFFFF, 0xFFFFFFFF), (0x7FFFFFFF, 0x7FFFFFFF),
+                 (INFINITE_NS // 1_000_000_000, INFINITE_NS % 1_000_000_000)}
 HISTORIES = ('system_default', 'keep_last', 'keep_all', 'unknown')
 RELIABILITIES = ('system_default', 'reliable', 'best_effort', 'unknown', 'best_available')
 DURABILITIES = ('system_default', 'transient_local', 'volatile', 'unknown', 'best_available')
@@ -98,20 +111,35 @@ def qos_to_yaml(profiles) -> List[dict]:
 def _ns_of(value, where: str) -> int:
     if not isinstance(value, dict) or set(value) != {'sec', 'nsec'}:
         raise BagError(f'{where}: expected {{sec, nsec}}, got {value!r}')
-    ns = int(value['sec']) * 1_000_000_000 + int(value['nsec'])
-    return min(ns, INFINITE_NS)
+    sec, nsec = _whole(value['sec'], where + '.sec'), _whole(value['nsec'], where + '.nsec')
+    if (sec, nsec) in FOXY_INFINITE:
+        return INFINITE_NS
+    return min(sec * 1_000_000_000 + nsec, INFINITE_NS)
+
+
+def _whole(value, where: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise BagError(f'{where}: expected a whole number >= 0, got {value!r}')
+    return value
 
 
 def _choice(value, choices, where: str) -> str:
+    """A policy by name, or by its rmw enum value (metadata versions <= 8)."""
+    if isinstance(value, int) and not isinstance(value, bool) and 0 <= value < len(choices):
+        return choices[value]
     if value not in choices:
-        raise BagError(f'{where}: {value!r} is not one of {", ".join(choices)}')
+        raise BagError(f'{where}: {value!r} is not one of {", ".join(choices)} (or 0 to '
+                       f'{len(choices) - 1})')
     return value
 
 
 def qos_from_yaml(document, where: str = 'offered_qos_profiles') -> Tuple[QosProfile, ...]:
     """Parse QoS profiles from a v9 list, or from the YAML string of versions ≤ 8."""
     if isinstance(document, str):
-        document = yaml.safe_load(document) if document.strip() else []
+        try:
+            document = yaml.safe_load(document) if document.strip() else []
+        except yaml.YAMLError as error:
+            raise BagError(f'{where}: not YAML ({error.__class__.__name__})') from None
     if not isinstance(document, list):
         raise BagError(f'{where}: expected a list, got {type(document).__name__}')
     profiles = []
@@ -122,7 +150,7 @@ def qos_from_yaml(document, where: str = 'offered_qos_profiles') -> Tuple[QosPro
         try:
             profiles.append(QosProfile(
                 history=_choice(item['history'], HISTORIES, at + '.history'),
-                depth=int(item['depth']),
+                depth=_whole(item['depth'], at + '.depth'),
                 reliability=_choice(item['reliability'], RELIABILITIES, at + '.reliability'),
                 durability=_choice(item['durability'], DURABILITIES, at + '.durability'),
                 deadline_ns=_ns_of(item['deadline'], at + '.deadline'),
@@ -136,9 +164,9 @@ def qos_from_yaml(document, where: str = 'offered_qos_profiles') -> Tuple[QosPro
     return tuple(profiles)
 
 
-def dump_metadata(info: BagInfo) -> str:
-    """The metadata.yaml text of info."""
-    document = {'rosbag2_bagfile_information': {
+def metadata_map(info: BagInfo) -> dict:
+    """The bag's metadata map, as rosbag2's convert<BagMetadata>::encode lays it out."""
+    return {
         'version': info.version,
         'storage_identifier': info.storage_identifier,
         'duration': {'nanoseconds': info.duration_ns},
@@ -160,19 +188,50 @@ def dump_metadata(info: BagInfo) -> str:
                    'message_count': item.message_count} for item in info.files],
         'custom_data': dict(info.custom_data),
         'ros_distro': info.ros_distro,
-    }}
-    return yaml.safe_dump(document, sort_keys=False, default_flow_style=False)
+    }
+
+
+def dump_metadata(info: BagInfo) -> str:
+    """The metadata.yaml text of info (the map inside its rosbag2_bagfile_information key)."""
+    return yaml.safe_dump({WRAPPER: metadata_map(info)}, sort_keys=False,
+                          default_flow_style=False)
+
+
+def dump_embedded_metadata(info: BagInfo) -> Dict[str, str]:
+    """The `rosbag2` MCAP metadata record of info: the bare map, and ROS_DISTRO."""
+    return {EMBEDDED_KEY: yaml.safe_dump(metadata_map(info), sort_keys=False,
+                                         default_flow_style=False),
+            'ROS_DISTRO': info.ros_distro}
+
+
+def _load(text: str, where: str):
+    try:
+        return yaml.safe_load(text)
+    except Exception as error:  # noqa: B902 - whatever the YAML parser raises is a refusal
+        raise BagError(f'{where}: not YAML ({error.__class__.__name__})') from None
 
 
 def parse_metadata(text: str, where: str = 'metadata.yaml') -> BagInfo:
     """Parse and check a metadata.yaml text (versions 4 to 9 with storage mcap)."""
-    try:
-        document = yaml.safe_load(text)
-    except yaml.YAMLError as error:
-        raise BagError(f'{where}: not YAML ({error.__class__.__name__})') from None
-    if not isinstance(document, dict) or 'rosbag2_bagfile_information' not in document:
-        raise BagError(f'{where}: not rosbag2 metadata (no rosbag2_bagfile_information)')
-    body = document['rosbag2_bagfile_information']
+    document = _load(text, where)
+    if not isinstance(document, dict) or WRAPPER not in document:
+        raise BagError(f'{where}: not rosbag2 metadata (no {WRAPPER})')
+    return _parse_map(document[WRAPPER], where)
+
+
+def parse_embedded_metadata(record: Dict[str, str], where: str) -> BagInfo:
+    """Parse the `rosbag2` MCAP metadata record (its serialized_metadata: the bare map)."""
+    if EMBEDDED_KEY not in record:
+        raise BagError(f'{where}: the rosbag2 record has no {EMBEDDED_KEY}')
+    document = _load(record[EMBEDDED_KEY], where)
+    if isinstance(document, dict) and WRAPPER in document:  # uwr before 0.2 wrapped it
+        document = document[WRAPPER]
+    return _parse_map(document, where)
+
+
+def _parse_map(body, where: str) -> BagInfo:
+    if not isinstance(body, dict):
+        raise BagError(f'{where}: not a rosbag2 metadata map')
     try:
         version = int(body['version'])
         if not 4 <= version <= VERSION:
@@ -205,5 +264,7 @@ def parse_metadata(text: str, where: str = 'metadata.yaml') -> BagInfo:
             compression_mode=str(body.get('compression_mode') or ''),
             custom_data={str(k): str(v) for k, v in (body.get('custom_data') or {}).items()},
             ros_distro=str(body.get('ros_distro') or ''))
-    except (KeyError, TypeError) as error:
+    except (KeyError, TypeError, ValueError, AttributeError) as error:
+        if isinstance(error, BagError):
+            raise
         raise BagError(f'{where}: malformed ({error.__class__.__name__}: {error})') from None

@@ -1,7 +1,9 @@
 """Reads rosbag2 MCAP bags, whole or cut short by a crash, without ROS.
 
 Every file is scanned record by record, so a file that lost its summary (the recorder was
-killed) is read up to its last complete chunk, and `problems` says what was missing.
+killed) is read up to its last complete chunk, and `problems` says what was missing. The
+bag's metadata comes from metadata.yaml, else from the `rosbag2` metadata record rosbag2
+embeds in each .mcap (a bag copied without its metadata.yaml), else from the files alone.
 """
 
 from dataclasses import dataclass
@@ -12,11 +14,20 @@ import struct
 from typing import Dict, Iterator, List, Optional, Sequence
 
 from mcap.exceptions import McapError
+from mcap.reader import make_reader
 from mcap.records import Channel, Footer, Header, Message, Schema
 from mcap.stream_reader import StreamReader
 
 from uwr_bag.errors import BagError
-from uwr_bag.metadata import BagInfo, FileInfo, TopicInfo, parse_metadata, qos_from_yaml
+from uwr_bag.metadata import (
+    EMBEDDED_RECORD,
+    BagInfo,
+    FileInfo,
+    TopicInfo,
+    parse_embedded_metadata,
+    parse_metadata,
+    qos_from_yaml,
+)
 from uwr_bag.writer import METADATA_FILE
 
 __all__ = ['BagMessage', 'BagReader', 'MCAP_MAGIC', 'check_intact']
@@ -74,8 +85,13 @@ class BagReader:
                 if not names:
                     raise BagError(f'{path}: not a rosbag2 bag (no metadata.yaml, no .mcap)')
                 self.files = [os.path.join(path, name) for name in names]
-                self._open_problems.append('metadata.yaml missing (the recorder did not close the '
-                                     'bag; `uwr_bag reindex` rebuilds it)')
+                embedded = self._embedded_metadata()
+                if embedded is not None and sorted(os.path.basename(item.path)
+                                                   for item in embedded.files) == sorted(names):
+                    self.metadata = embedded  # closed by rosbag2; metadata.yaml not copied
+                else:
+                    self._open_problems.append('metadata.yaml missing (the recorder did not '
+                                               'close the bag; `uwr_bag reindex` rebuilds it)')
         else:
             self.files = [path]
         for name in list(self.files):
@@ -96,6 +112,22 @@ class BagReader:
         self.topic_counts: Dict[str, int] = {}  # per topic, as the first full pass found
         self._complete = True
         self._scanned = False
+
+    def _embedded_metadata(self) -> Optional[BagInfo]:
+        """The `rosbag2` record of the newest closed file (it lists every file), if any."""
+        for name in reversed(self.files):
+            try:
+                with open(name, 'rb') as stream:
+                    reader = make_reader(stream)
+                    if reader.get_summary() is None:
+                        continue  # cut short: its record, written last, is not there
+                    record = next((dict(item.metadata) for item in reader.iter_metadata()
+                                   if item.name == EMBEDDED_RECORD), None)
+            except Exception:  # noqa: B902 - a damaged file has no record to offer
+                continue
+            if record is not None:
+                return parse_embedded_metadata(record, f'{name}: rosbag2 record')
+        return None
 
     def messages(self, topics: Optional[Sequence[str]] = None) -> Iterator[BagMessage]:
         """Every message (of topics, if given) in recorded order, file after file."""

@@ -106,6 +106,10 @@ def recorded_controller(reader: BagReader) -> Optional[str]:
 def replay(path: str, parameters: Dict[str, object]) -> RegressionReport:
     """Replay the bag at path through a fresh controller built from parameters."""
     reader = BagReader(path)
+    needed = {contract.STATE.name, contract.COMMAND.name}
+    if not needed <= set(reader.scan().topics):
+        raise BagError(f'{path}: no closed loop recorded (needs {" and ".join(sorted(needed))})'
+                       ': nothing to replay')
     values = dict(parameters)
     if 'controller' not in values:
         values['controller'] = recorded_controller(reader) or 'rnpc'

@@ -18,7 +18,16 @@ import yaml
 
 from uwr_bag import msgdefs
 from uwr_bag.errors import BagError
-from uwr_bag.metadata import BagInfo, FileInfo, QosProfile, TopicInfo, dump_metadata, qos_to_yaml
+from uwr_bag.metadata import (
+    EMBEDDED_RECORD,
+    BagInfo,
+    FileInfo,
+    QosProfile,
+    TopicInfo,
+    dump_embedded_metadata,
+    dump_metadata,
+    qos_to_yaml,
+)
 
 __all__ = ['COMPRESSIONS', 'WriterOptions', 'BagWriter', 'METADATA_FILE']
 
@@ -211,7 +220,7 @@ class BagWriter:
                        message_count=self.message_count, custom_data=self.custom_data)
 
     def _finish(self, file: _File) -> None:
-        file.writer.add_metadata('rosbag2', {'serialized_metadata': dump_metadata(self.info())})
+        file.writer.add_metadata(EMBEDDED_RECORD, dump_embedded_metadata(self.info()))
         file.writer.finish()
         file.stream.flush()
         if self.options.fsync:
