@@ -11,9 +11,9 @@
   <maintainer email="uwr@example.org">uwr developers</maintainer>
   <license>Apache-2.0</license>
 
-  <buildtool_depend>ament_python</buildtool_depend>
-
+  <!-- ament_python is the build type below, not a rosdep key -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
@@ -25,6 +25,9 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>casadi-pip</exec_depend>
+  <!-- mcap, rosbags (and zstandard, lz4 for compressed bags) have no rosdep key: pip install
+       them (requirements.txt pins them); without one a program says so in one line -->
 
   <test_depend>python3-pytest</test_depend>
 

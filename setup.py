@@ -7,17 +7,17 @@ from setuptools import find_packages, setup
 PACKAGE = 'uwr'
 
 CONSOLE_SCRIPTS = [
-    'uwr_experiment = uwr_sim.experiment:main',
-    'uwr_reproduce_paper = uwr_sim.study:main',
+    'uwr_experiment = uwr_msgs_json.early_signals:experiment',
+    'uwr_reproduce_paper = uwr_msgs_json.early_signals:reproduce_paper',
     'uwr_sim_node = uwr_msgs_json.early_signals:sim_node',
     'uwr_trajectory_node = uwr_msgs_json.early_signals:trajectory_node',
     'uwr_controller_node = uwr_msgs_json.early_signals:controller_node',
     'uwr_closed_loop = uwr_msgs_json.early_signals:closed_loop',
     'uwr_recorder = uwr_msgs_json.early_signals:recorder',
     'uwr_player = uwr_msgs_json.early_signals:player',
-    'uwr_analyze = uwr_bag.analyze:main',
-    'uwr_regress = uwr_bag.regress:main',
-    'uwr_bag = uwr_bag.cli:main',
+    'uwr_analyze = uwr_msgs_json.early_signals:analyze',
+    'uwr_regress = uwr_msgs_json.early_signals:regress',
+    'uwr_bag = uwr_msgs_json.early_signals:bag',
     'uwr_station_emulator = uwr_msgs_json.early_signals:station_emulator',
     'uwr_station_bridge = uwr_msgs_json.early_signals:station_bridge',
     'uwr_fault_relay = uwr_msgs_json.early_signals:fault_relay',
@@ -35,6 +35,7 @@ setup(
         ('share/' + PACKAGE + '/launch_scripts', glob('launch_scripts/*')),
     ],
     install_requires=['setuptools', 'numpy'],
+    extras_require={'test': ['pytest']},  # colcon test runs pytest (colcon-core's rule)
     zip_safe=True,
     maintainer='uwr developers',
     maintainer_email='uwr@example.org',

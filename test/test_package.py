@@ -6,6 +6,7 @@ import subprocess
 
 from catkin_pkg.package import parse_package
 from conftest import REPO, console_script
+import pytest
 
 PURE_PACKAGES = ('uwr_control', 'uwr_sim', 'uwr_msgs_json')
 
@@ -45,6 +46,48 @@ def test_pure_logic_never_imports_rclpy():
                     assert not any(m.split('.')[0] == 'rclpy' for m in modules), path
 
 
+OUR_PACKAGES = ('uwr_control', 'uwr_sim', 'uwr_msgs_json', 'uwr_bag')
+
+
+def test_every_import_has_a_rosdep_key_or_says_what_to_install():
+    """package.xml declares each third-party module with a rosdep key; the pip-only ones
+    are in requirements.txt and named by missing_module_message (package.xml's rule)."""
+    import sys
+
+    from uwr_msgs_json.dependencies import PIP_ONLY, ROSDEP_KEYS
+    package = parse_package(os.path.join(REPO, 'package.xml'))
+    declared = {dependency.name for dependency in package.exec_depends}
+    assert set(ROSDEP_KEYS.values()) == declared  # no key missing, none left over
+    with open(os.path.join(REPO, 'requirements.txt')) as stream:
+        pinned = {line.split('==')[0].strip().lower() for line in stream
+                  if '==' in line and not line.startswith('#')}
+    assert set(PIP_ONLY.values()) <= pinned
+    third_party = set()
+    for package_dir in OUR_PACKAGES:
+        for folder, _, files in os.walk(os.path.join(REPO, package_dir)):
+            for name in (n for n in files if n.endswith('.py')):
+                for module in _imports(os.path.join(folder, name)):
+                    top = module.split('.')[0]
+                    if top not in sys.stdlib_module_names and top not in OUR_PACKAGES:
+                        third_party.add(top)
+    assert third_party <= set(ROSDEP_KEYS) | set(PIP_ONLY), third_party - set(ROSDEP_KEYS)
+    assert {'rclpy', 'mcap', 'rosbags', 'casadi', 'ament_index_python'} <= third_party
+
+
+@pytest.mark.parametrize('program,module', [('uwr_bag', 'mcap'), ('uwr_analyze', 'rosbags'),
+                                            ('uwr_sim_node', 'rclpy')])
+def test_a_missing_module_is_one_line_naming_what_to_install(tmp_path, program, module):
+    """The console script run with module hidden (as on an install without it)."""
+    hider = tmp_path / 'sitecustomize.py'
+    hider.write_text(f'import sys\nsys.modules[{module!r}] = None\n')
+    done = subprocess.run([console_script(program), '--help'], capture_output=True, text=True,
+                          timeout=60, env={**os.environ, 'PYTHONPATH': str(tmp_path)})
+    assert done.returncode == 2 and 'Traceback' not in done.stderr, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and f'needs the Python module {module!r}' in lines[0], lines
+    assert ('pip install' in lines[0]) and (module != 'mcap' or 'no rosdep key' in lines[0])
+
+
 def declared_console_scripts():
     """The CONSOLE_SCRIPTS list of setup.py, read without running setup()."""
     tree = ast.parse(open(os.path.join(REPO, 'setup.py')).read())
@@ -72,3 +115,19 @@ def test_colcon_build_installs_every_executable_under_lib_uwr(tmp_path):
                           env={**os.environ, 'PYTHONPATH': str(site)}, cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     assert '"steps": 50' in done.stdout
+    # colcon test takes pytest (extras_require test) and colcon test-result counts its tests
+    results = tmp_path / 'test_results'
+    tested = subprocess.run([colcon, '--log-base', str(tmp_path / 'log'), 'test',
+                             '--base-paths', REPO, '--build-base', str(tmp_path / 'build'),
+                             '--install-base', str(tmp_path / 'install'),
+                             '--test-result-base', str(results), '--pytest-args', '-k',
+                             'percentiles or test_fuzz', '-p', 'no:xdist'],
+                            capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert tested.returncode == 0, tested.stdout + tested.stderr
+    summary = subprocess.run([console_script('colcon'), 'test-result', '--test-result-base',
+                              str(results), '--all'], capture_output=True, text=True,
+                             timeout=60, cwd=tmp_path)
+    assert 'pytest.xml' in summary.stdout, summary.stdout
+    counts = summary.stdout.strip().splitlines()[-1]
+    assert counts.startswith('Summary: ') and ' 0 errors, 0 failures' in counts, counts
+    assert int(counts.split()[1]) >= 3, counts  # pytest ran them, not unittest's 0

@@ -1,19 +1,27 @@
-"""SIGINT and SIGTERM from a node process's first line on: a flag, never a traceback.
+"""Every console script's first line: signals as a flag (nodes), missing modules as one line.
 
-The console scripts of the nodes enter here: the handlers go in before the slow imports
-(rclpy, numpy, the node module), so a signal while a node is still starting ends it with
-exit code 0 rather than a KeyboardInterrupt traceback or a death by SIGTERM. run_node spins
-until STOP is set. (Only the interpreter's own start-up, before this module runs, is left.)
+The console scripts of the nodes enter through run_entry: the handlers go in before the slow
+imports (rclpy, numpy, the node module), so a signal while a node is still starting ends it
+with exit code 0 rather than a KeyboardInterrupt traceback or a death by SIGTERM. run_node
+spins until STOP is set. (Only the interpreter's own start-up, before this module runs, is
+left.) The offline tools enter through run_tool (Ctrl-C stays a KeyboardInterrupt there).
+Either way a module that is not installed ends the program with one line naming what to
+install, and exit code 2.
 """
 
 import functools
 import importlib
+import os
 import signal
+import sys
 import threading
+
+from uwr_msgs_json.dependencies import missing_module_message
 
 __all__ = ['STOP', 'install', 'run_entry', 'sim_node', 'trajectory_node', 'controller_node',
            'recorder', 'station_bridge', 'fault_relay', 'station_emulator', 'player',
-           'closed_loop']
+           'closed_loop', 'run_tool', 'experiment', 'reproduce_paper', 'analyze', 'regress',
+           'bag']
 
 #: Set by SIGINT or SIGTERM.
 STOP = threading.Event()
@@ -37,13 +45,31 @@ def run_entry(module: str) -> int:
     install()
     PROCESS_ENTRY.set()
     try:
-        loaded = importlib.import_module(module)
+        loaded = _load(module)
+        if loaded is None:
+            return 2
         if STOP.is_set():
             return getattr(loaded, 'interrupted_at_start', lambda: 0)()
         return loaded.main()
     finally:
         for signum in (signal.SIGINT, signal.SIGTERM):
             signal.signal(signum, signal.SIG_IGN)
+
+
+def _load(module: str):
+    """The module, or None once its missing dependency was named on stderr."""
+    try:
+        return importlib.import_module(module)
+    except ModuleNotFoundError as error:
+        program = os.path.basename(sys.argv[0]) if sys.argv and sys.argv[0] else module
+        print(f'{program}: error: {missing_module_message(error.name)}', file=sys.stderr)
+        return None
+
+
+def run_tool(module: str) -> int:
+    """Import module and run its main(); a missing dependency is one line and exit 2."""
+    loaded = _load(module)
+    return 2 if loaded is None else loaded.main()
 
 
 #: The console scripts that enter here (setup.py): each runs its module's main().
@@ -56,3 +82,8 @@ fault_relay = functools.partial(run_entry, 'uwr_sim.fault_relay_node')
 station_emulator = functools.partial(run_entry, 'uwr_sim.station_emulator')
 player = functools.partial(run_entry, 'uwr_bag.player_node')
 closed_loop = functools.partial(run_entry, 'uwr_sim.ros_closed_loop')
+experiment = functools.partial(run_tool, 'uwr_sim.experiment')
+reproduce_paper = functools.partial(run_tool, 'uwr_sim.study')
+analyze = functools.partial(run_tool, 'uwr_bag.analyze')
+regress = functools.partial(run_tool, 'uwr_bag.regress')
+bag = functools.partial(run_tool, 'uwr_bag.cli')

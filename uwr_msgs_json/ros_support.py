@@ -34,6 +34,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from uwr_msgs_json import early_signals
 from uwr_msgs_json.contract import QosSpec, TopicSpec
+from uwr_msgs_json.dependencies import missing_module_message
 
 __all__ = ['serialized', 'SerializedNode', 'CountedPublisher', 'ACK_TIMEOUT_S', 'qos_profile',
            'declare_settings', 'declare_parameter', 'settings_from_node', 'parameter_values',
@@ -392,6 +393,9 @@ def run_node(build: Callable[[], Node], args: Optional[Sequence[str]] = None,
             pass
         except (ValueError, ParameterException) as error:  # a bad parameter: one line
             print(f'error: {error}', file=sys.stderr)
+            code = 2
+        except ModuleNotFoundError as error:  # e.g. casadi for controller nmpc
+            print(f'error: {missing_module_message(error.name)}', file=sys.stderr)
             code = 2
         leave_process = early_signals.PROCESS_ENTRY.is_set()
     finally:

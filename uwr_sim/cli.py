@@ -5,6 +5,8 @@ import dataclasses
 import sys
 from typing import Callable, Optional, Sequence
 
+from uwr_msgs_json.dependencies import missing_module_message
+
 __all__ = ['add_settings_options', 'settings_from_args', 'run_cli']
 
 
@@ -48,6 +50,9 @@ def run_cli(program: str, body: Callable[[], int]) -> int:
         return body()
     except (ValueError, OSError) as error:
         print(f'{program}: error: {error}', file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as error:  # a lazily imported one: casadi, matplotlib
+        print(f'{program}: error: {missing_module_message(error.name)}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130
