@@ -32,7 +32,6 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
         ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
-        ('share/' + PACKAGE + '/launch_scripts', glob('launch_scripts/*')),
     ],
     install_requires=['setuptools', 'numpy'],
     extras_require={'test': ['pytest']},  # colcon test runs pytest (colcon-core's rule)

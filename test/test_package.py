@@ -1,11 +1,13 @@
 """uwr is a correct ROS 2 package: package.xml, colcon build layout, no rclpy in pure code."""
 
 import ast
+import json
 import os
 import subprocess
 
 from catkin_pkg.package import parse_package
 from conftest import REPO, console_script
+import domains
 import pytest
 
 PURE_PACKAGES = ('uwr_control', 'uwr_sim', 'uwr_msgs_json')
@@ -115,6 +117,21 @@ def test_colcon_build_installs_every_executable_under_lib_uwr(tmp_path):
                           env={**os.environ, 'PYTHONPATH': str(site)}, cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     assert '"steps": 50' in done.stdout
+    assert not (prefix / 'share' / 'uwr' / 'launch_scripts').exists()  # venv helpers only
+    # ros2 run uwr uwr_closed_loop: the launcher in lib/uwr starts its sibling executables,
+    # found from there (not from a venv on PATH or beside the interpreter)
+    env = {key: value for key, value in os.environ.items() if key != 'VIRTUAL_ENV'}
+    env.update(PYTHONPATH=str(site), PATH='/usr/bin:/bin', ROS_DOMAIN_ID=str(domains.reserve()),
+               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               AMENT_PREFIX_PATH=str(prefix))  # what sourcing install/setup.bash sets
+    out = tmp_path / 'run'
+    ran = subprocess.run([str(prefix / 'lib' / 'uwr' / 'uwr_closed_loop'), '--duration', '0.2',
+                          '--out', str(out), '--quiet', '--no-record'], capture_output=True,
+                         text=True, timeout=240, env=env, cwd=tmp_path)
+    assert ran.returncode == 0, ran.stderr
+    started = json.loads((out / 'run.json').read_text())['executables']
+    assert sorted(started) == ['uwr_controller_node', 'uwr_sim_node', 'uwr_trajectory_node']
+    assert all(path == str(prefix / 'lib' / 'uwr' / name) for name, path in started.items())
     # colcon test takes pytest (extras_require test) and colcon test-result counts its tests
     results = tmp_path / 'test_results'
     tested = subprocess.run([colcon, '--log-base', str(tmp_path / 'log'), 'test',

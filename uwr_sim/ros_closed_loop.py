@@ -11,6 +11,7 @@ import ctypes
 import dataclasses
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -68,7 +69,11 @@ def default_params_file() -> str:
     if os.path.isfile(here):
         return here
     from ament_index_python.packages import get_package_share_directory
-    return os.path.join(get_package_share_directory('uwr'), 'config', 'uwr.yaml')
+    try:
+        return os.path.join(get_package_share_directory('uwr'), 'config', 'uwr.yaml')
+    except (LookupError, ValueError, OSError) as error:
+        raise ValueError(f'no config/uwr.yaml beside the source and no installed uwr package '
+                         f'({error}): source install/setup.bash, or give --params') from None
 
 
 def _load_params(path: str) -> dict:
@@ -189,9 +194,30 @@ def _wait_for(predicate, timeout: float) -> bool:
     return True
 
 
-def _executable(name: str) -> str:
-    beside = os.path.join(os.path.dirname(sys.executable), name)
-    return beside if os.path.exists(beside) else name
+def executable(name: str) -> str:
+    """The path of one of the package's executables, from the same install as this one.
+
+    Looked for beside the running launcher (lib/uwr of an install space, or a venv's bin),
+    then in lib/uwr of the uwr package the ament index knows (`ros2 run uwr ...` after
+    sourcing), then beside the interpreter, then on PATH.
+    """
+    places = [os.path.dirname(os.path.realpath(sys.argv[0]))] if sys.argv[0] else []
+    try:
+        from ament_index_python.packages import get_package_prefix
+        places.append(os.path.join(get_package_prefix('uwr'), 'lib', 'uwr'))
+    except (ImportError, LookupError, ValueError, OSError):  # no ament index: a venv
+        pass
+    places.append(os.path.dirname(sys.executable))
+    for place in places:
+        path = os.path.join(place, name)
+        if os.path.isfile(path) and os.access(path, os.X_OK):
+            return path
+    found = shutil.which(name)
+    if found is None:
+        raise ValueError(f'cannot find the executable {name} (not beside {PROGRAM}, not in '
+                         'lib/uwr of an installed uwr - source install/setup.bash - nor '
+                         'on PATH)')
+    return found
 
 
 def _start(node: str, params_file: str, overrides: Dict[str, object], logs: str,
@@ -205,7 +231,7 @@ def _start(node: str, params_file: str, overrides: Dict[str, object], logs: str,
 
 def _start_process(name: str, arguments: List[str], logs: str, env: dict) -> subprocess.Popen:
     log = open(os.path.join(logs, name + '.log'), 'w')
-    return subprocess.Popen([_executable(name), *arguments], stdout=log,
+    return subprocess.Popen([executable(name), *arguments], stdout=log,
                             stderr=subprocess.STDOUT, env=env, start_new_session=True,
                             preexec_fn=_die_with_parent)
 
@@ -443,6 +469,7 @@ def run(args: argparse.Namespace) -> dict:
     except KeyboardInterrupt:
         interrupted = True
     finally:
+        executables = {name: process.args[0] for name, process in processes.items()}
         later = [{name: processes.pop(name)} for name in (EMULATOR, RECORDER)
                  if name in processes]
         codes = _stop(processes)  # then the station, and the recorder last: it records
@@ -460,7 +487,8 @@ def run(args: argparse.Namespace) -> dict:
     metrics = log.metrics(origin_ns, end_ns)
     result = {'metrics': metrics, 'mode': args.mode, 'controller': args.controller,
               'control_period_s': period_ns * 1e-9,
-              'exit_codes': codes, 'diagnostics': monitor.diagnostics,
+              'exit_codes': codes, 'executables': executables,
+              'diagnostics': monitor.diagnostics,
               'params_file': params_file, 'duplicates': log.duplicates, 'plant': args.plant}
     stats = os.path.join(args.out, 'station_stats.json')
     if args.plant == 'bridge' and os.path.isfile(stats):
