@@ -2,14 +2,14 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>uwr</name>
-  <version>0.1.0</version>
+  <version>0.2.0</version>
   <description>
     Underwater wall-climbing robot (UWR): thruster-vehicle simulator, robust nonlinear
     predictive controller (RNPC) with NPC, sliding-mode and PI baselines, cosine reference
     path, and the offline reproduction of the paper's simulation study.
   </description>
   <maintainer email="uwr@example.org">uwr developers</maintainer>
-  <license>Apache-2.0</license>
+  <license file="LICENSE">Apache-2.0</license>
 
   <!-- ament_python is the build type below, not a rosdep key -->
   <exec_depend>rclpy</exec_depend>

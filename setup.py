@@ -25,12 +25,12 @@ CONSOLE_SCRIPTS = [
 
 setup(
     name=PACKAGE,
-    version='0.1.0',
+    version='0.2.0',
     packages=find_packages(include=['uwr_control', 'uwr_control.*', 'uwr_sim', 'uwr_sim.*',
                                     'uwr_msgs_json', 'uwr_msgs_json.*', 'uwr_bag', 'uwr_bag.*']),
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
-        ('share/' + PACKAGE, ['package.xml']),
+        ('share/' + PACKAGE, ['package.xml', 'LICENSE', 'CHANGELOG.rst']),
         ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
     ],
     install_requires=['setuptools', 'numpy'],

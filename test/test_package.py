@@ -23,6 +23,21 @@ def test_package_xml_parses_with_catkin_pkg():
             'diagnostic_msgs', 'rosgraph_msgs', 'python3-numpy'} <= depends
 
 
+def test_the_license_file_package_xml_names_and_a_changelog_of_this_version():
+    from catkin_pkg.changelog import get_changelog_from_path
+    package = parse_package(os.path.join(REPO, 'package.xml'))
+    [license_] = package.licenses
+    assert str(license_) == 'Apache-2.0' and license_.file == 'LICENSE'
+    with open(os.path.join(REPO, license_.file)) as stream:
+        assert 'Apache License' in stream.read(300)
+    changelog = get_changelog_from_path(os.path.join(REPO, 'CHANGELOG.rst'), 'uwr')
+    versions = [version for version, _, _ in changelog.foreach_version()]
+    newest = max(versions, key=lambda text: tuple(int(part) for part in text.split('.')))
+    assert newest == package.version  # the newest entry is this version
+    setup_source = open(os.path.join(REPO, 'setup.py')).read()
+    assert f"version='{package.version}'" in setup_source
+
+
 def test_setup_py_never_requires_rclpy():
     source = open(os.path.join(REPO, 'setup.py')).read()
     assert 'rclpy' not in source.split('install_requires')[1].split(']')[0]
