@@ -6,9 +6,9 @@ Pure data: no rclpy. The nodes turn `QosSpec` into an rclpy QoSProfile (`uwr_msg
 from dataclasses import dataclass
 from typing import Dict
 
-__all__ = ['QosSpec', 'TopicSpec', 'TOPICS', 'STATE', 'THRUSTER_STATE', 'REFERENCE', 'COMMAND',
-           'CONTROLLER_STATUS', 'DIAGNOSTICS', 'CLOCK', 'THRUSTER_JOINT', 'REFERENCE_JOINT',
-           'STATE_FRAME_ID', 'BODY_FRAME_ID', 'WATCHDOG_FRAME_ID', 'LIMITS']
+__all__ = ['MODES', 'QosSpec', 'TopicSpec', 'TOPICS', 'STATE', 'THRUSTER_STATE', 'REFERENCE',
+           'COMMAND', 'CONTROLLER_STATUS', 'DIAGNOSTICS', 'CLOCK', 'THRUSTER_JOINT',
+           'REFERENCE_JOINT', 'STATE_FRAME_ID', 'BODY_FRAME_ID', 'WATCHDOG_FRAME_ID', 'LIMITS']
 
 
 @dataclass(frozen=True)
@@ -83,6 +83,8 @@ STATE_FRAME_ID = 'odom'
 BODY_FRAME_ID = 'base_link'
 #: header.frame_id of the controller's watchdog zero commands, which answer no state sample.
 WATCHDOG_FRAME_ID = 'watchdog'
+#: How the plant side runs: lockstep (it owns /clock, one step per command) | realtime.
+MODES = ('lockstep', 'realtime')
 
 #: Largest magnitude accepted on receipt for each field (beyond it a message is refused).
 LIMITS = {

@@ -35,7 +35,7 @@ import secrets
 import stat
 from typing import Any, Dict, Optional, Tuple
 
-from uwr_msgs_json.contract import LIMITS
+from uwr_msgs_json.contract import LIMITS, MODES
 from uwr_msgs_json.errors import ContractError
 
 __all__ = ['VERSION', 'MAX_FRAME_BYTES', 'SEQ_WINDOW', 'BODIES', 'SENDS', 'SENSORS',
@@ -57,7 +57,6 @@ DIRECTION_LABEL = b'uwr station protocol v2, sent by '
 SENSORS = ('laser', 'inclinometer', 'encoder')
 SENSOR_STATES = ('ok', 'degraded', 'fault')
 ROLES = ('bridge', 'station')
-MODES = ('lockstep', 'realtime')
 FRAME_KEYS = ('v', 'type', 'session', 'seq', 't_ns', 'body', 'mac')
 
 #: Body schema per frame type: key -> kind ('x'... name a LIMITS entry; others are types).

@@ -25,13 +25,13 @@ from rclpy.context import Context
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
-import yaml
 
 from uwr_control.controllers import CONTROLLERS
 from uwr_control.loop_log import LoopLog
 from uwr_control.trajectory import CosinePath
 from uwr_msgs_json import cdr, contract, early_signals
 from uwr_msgs_json.codec import CommandSample, StateSample
+from uwr_msgs_json.contract import MODES
 from uwr_msgs_json.errors import ContractError
 from uwr_msgs_json.ros_support import (
     BackgroundSpinner,
@@ -42,23 +42,30 @@ from uwr_msgs_json.ros_support import (
 from uwr_msgs_json.station import KeyFileError, create_key_file
 from uwr_msgs_json.status import decode_status
 from uwr_sim.closed_loop import PlantConfig, period_nanoseconds
-from uwr_sim.sim_node import MODES
+from uwr_sim.node_set import (
+    BRIDGE,
+    CONTROLLER,
+    PLANTS,
+    REALTIME_STARTUP_S,
+    RECORDER,
+    SIM,
+    TRAJECTORY,
+    load_params,
+    loop_nodes,
+    node_params,
+)
 
 __all__ = ['NODES', 'default_params_file', 'Monitor', 'main']
 
 PROGRAM = 'closed_loop'
-NODES = ('uwr_sim_node', 'uwr_trajectory_node', 'uwr_controller_node')
-RECORDER = 'uwr_recorder'
+NODES = (SIM, TRAJECTORY, CONTROLLER)
 RECORDER_DIAGNOSTIC = 'uwr_recorder: bag'
 #: Publishers the recorder must be matched with before the loop starts (one node each;
 #: /diagnostics from the three nodes and the recorder itself).
 RECORDED_PUBLISHERS = {**{topic.name: 1 for topic in contract.TOPICS.values()},
                        contract.DIAGNOSTICS.name: len(NODES) + 1}
-REALTIME_STARTUP_S = 3.0
 SIM_DIAGNOSTIC = 'uwr_sim_node: plant'
-BRIDGE = 'uwr_station_bridge'
 EMULATOR = 'uwr_station_emulator'
-PLANTS = ('sim', 'bridge')
 DONE_DIAGNOSTIC = {'sim': SIM_DIAGNOSTIC, 'bridge': 'uwr_station_bridge: link'}
 
 
@@ -74,22 +81,6 @@ def default_params_file() -> str:
     except (LookupError, ValueError, OSError) as error:
         raise ValueError(f'no config/uwr.yaml beside the source and no installed uwr package '
                          f'({error}): source install/setup.bash, or give --params') from None
-
-
-def _load_params(path: str) -> dict:
-    try:
-        with open(path) as stream:
-            document = yaml.safe_load(stream)
-    except yaml.YAMLError as error:
-        raise ValueError(f'--params {path}: not YAML: {error}') from None
-    if not isinstance(document, dict):
-        raise ValueError(f'--params {path}: not a ROS parameters file')
-    return document
-
-
-def _node_params(document: dict, node: str) -> dict:
-    section = document.get(node) or document.get('/' + node) or {}
-    return dict(section.get('ros__parameters', {}))
 
 
 class Monitor(SerializedNode):
@@ -362,9 +353,9 @@ def run(args: argparse.Namespace) -> dict:
     params_file = os.path.abspath(args.params or default_params_file())
     if not os.path.isfile(params_file):
         raise ValueError(f'--params {params_file}: no such file')
-    document = _load_params(params_file)
-    sim_params = _node_params(document, 'uwr_sim_node')
-    path_params = _node_params(document, 'uwr_trajectory_node')
+    document = load_params(params_file)
+    sim_params = node_params(document, SIM)
+    path_params = node_params(document, TRAJECTORY)
     if args.control_period is not None:
         sim_params['control_period'] = args.control_period
     period_ns = period_nanoseconds(float(sim_params.get('control_period', 0.01)))
@@ -383,43 +374,21 @@ def run(args: argparse.Namespace) -> dict:
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = env['ROS_AUTOMATIC_DISCOVERY_RANGE']
     lockstep = args.mode == 'lockstep'
-    origin_ns = 0
-    if lockstep:
-        overrides = {
-            'uwr_sim_node': {'mode': 'lockstep', 'duration': args.duration,
-                             'control_period': period_ns * 1e-9,
-                             'min_state_subscribers': 2 + record,
-                             'min_clock_subscribers': 3 + record},
-            # preview points on the sample times: every lookup is exact, whatever the order
-            # in which state and reference reach the controller
-            'uwr_trajectory_node': {'use_sim_time': True, 'time_origin': 0.0,
-                                    'preview_step': period_ns * 1e-9},
-            'uwr_controller_node': {'use_sim_time': True, 'controller': args.controller},
-        }
-    else:
-        origin_ns = time.time_ns() + round(REALTIME_STARTUP_S * 1e9)
-        overrides = {
-            'uwr_sim_node': {'mode': 'realtime', 'duration': 0.0,
-                             'control_period': period_ns * 1e-9,
-                             'time_origin': origin_ns * 1e-9},
-            'uwr_trajectory_node': {'use_sim_time': False, 'time_origin': origin_ns * 1e-9},
-            'uwr_controller_node': {'use_sim_time': False, 'controller': args.controller},
-        }
+    origin_ns = 0 if lockstep else time.time_ns() + round(REALTIME_STARTUP_S * 1e9)
     end_ns = origin_ns + steps * period_ns
-    if args.realtime_priority is not None:
-        for node in ('uwr_sim_node', 'uwr_controller_node'):
-            overrides[node]['realtime_priority'] = args.realtime_priority
-    overrides[RECORDER] = {'output': bag, 'discovery_period': 0.1}
-    nodes = NODES
+    key = _station_key(args.key_file, args.out) if args.plant == 'bridge' else ''
+    plan = loop_nodes(controller=args.controller, mode=args.mode, plant=args.plant,
+                      record=record, duration=args.duration if lockstep else 0.0,
+                      control_period=period_ns * 1e-9,
+                      origin_s=None if lockstep else origin_ns * 1e-9, bag=bag, key_file=key,
+                      realtime_priority=args.realtime_priority)
+    overrides = {node.executable: dict(node.parameters) for node in plan}
+    nodes = tuple(node.executable for node in plan if node.executable != RECORDER)
     emulator_arguments = None
     if args.plant == 'bridge':
-        key = _station_key(args.key_file, args.out)
         port_file = os.path.abspath(os.path.join(args.out, 'station.port'))
         if os.path.exists(port_file):
             os.unlink(port_file)
-        overrides[BRIDGE] = {**{name: value for name, value in overrides['uwr_sim_node'].items()
-                                if name != 'time_origin'}, 'key_file': key}
-        nodes = (BRIDGE, *NODES[1:])
         emulator_arguments = _emulator_arguments(
             sim_params, args.mode, period_ns * 1e-9, origin_ns, key, port_file,
             os.path.abspath(os.path.join(args.out, 'station_stats.json')))
@@ -487,7 +456,7 @@ def run(args: argparse.Namespace) -> dict:
     metrics = log.metrics(origin_ns, end_ns)
     result = {'metrics': metrics, 'mode': args.mode, 'controller': args.controller,
               'control_period_s': period_ns * 1e-9,
-              'exit_codes': codes, 'executables': executables,
+              'exit_codes': codes, 'executables': executables, 'parameters': overrides,
               'diagnostics': monitor.diagnostics,
               'params_file': params_file, 'duplicates': log.duplicates, 'plant': args.plant}
     stats = os.path.join(args.out, 'station_stats.json')

@@ -12,6 +12,7 @@ from sensor_msgs.msg import JointState
 from uwr_control.metrics import LatencyTracker
 from uwr_msgs_json import cdr, contract
 from uwr_msgs_json.codec import CommandSample
+from uwr_msgs_json.contract import MODES
 from uwr_msgs_json.errors import ContractError
 from uwr_msgs_json.ros_support import (
     SerializedNode,
@@ -25,10 +26,9 @@ from uwr_msgs_json.ros_support import (
 )
 from uwr_sim.closed_loop import PlantConfig, make_plant, make_sensor, period_nanoseconds
 
-__all__ = ['MODES', 'SimNode', 'declare_loop_parameters', 'accept_command', 'state_sent',
+__all__ = ['SimNode', 'declare_loop_parameters', 'accept_command', 'state_sent',
            'main']
 
-MODES = ('lockstep', 'realtime')
 
 
 def declare_loop_parameters(node) -> Tuple[str, int, Optional[int]]:

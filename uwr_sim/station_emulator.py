@@ -28,7 +28,7 @@ import time
 from typing import Dict, Optional, Sequence
 
 from uwr_control.metrics import LatencyTracker
-from uwr_msgs_json import early_signals, station
+from uwr_msgs_json import contract, early_signals, station
 from uwr_msgs_json.station import Endpoint, FrameReader, KeyFileError, ProtocolError, load_key
 from uwr_sim.cli import add_settings_options, run_cli, settings_from_args
 from uwr_sim.closed_loop import PlantConfig, make_plant, make_sensor, period_nanoseconds
@@ -60,8 +60,8 @@ class EmulatorConfig:
     def __post_init__(self) -> None:
         """Refuse an unknown mode and values outside their ranges."""
         check_ranges(self, ValueError)
-        if self.mode not in station.MODES:
-            raise ValueError(f'mode must be one of {", ".join(station.MODES)}, got '
+        if self.mode not in contract.MODES:
+            raise ValueError(f'mode must be one of {", ".join(contract.MODES)}, got '
                              f'{self.mode!r}')
 
 
@@ -369,7 +369,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--port-file', help='write the port listened on here once bound '
                         '(with --port 0: the one picked)')
     parser.add_argument('--stats', help='write counters and latency as JSON here on exit')
-    add_settings_options(parser, EmulatorConfig, choices={'mode': station.MODES})
+    add_settings_options(parser, EmulatorConfig, choices={'mode': contract.MODES})
     add_settings_options(parser, PlantConfig)
     return parser
 

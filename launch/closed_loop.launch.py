@@ -1,0 +1,55 @@
+"""ros2 launch uwr closed_loop.launch.py: the closed loop of uwr_closed_loop, as launch actions.
+
+The node set and what each node gets over the params file come from uwr_sim.node_set, the
+launcher's own source, so the two cannot drift. Arguments (`k:=v`): controller, mode, plant,
+params_file, record, bag, duration, namespace, key_file (see LAUNCH_ARGUMENTS). With
+plant:=bridge the station is the real one (station_host and station_port of the params
+file); uwr_station_emulator stands in for it only in uwr_closed_loop --plant bridge.
+"""
+
+import os
+import time
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+from uwr_sim.node_set import (
+    LAUNCH_ARGUMENTS,
+    REALTIME_STARTUP_S,
+    SIM,
+    load_params,
+    loop_nodes,
+    node_params,
+)
+
+
+def _nodes(context):
+    """The loop's Node actions for the launch arguments in context."""
+    def value(name: str) -> str:
+        return LaunchConfiguration(name).perform(context)
+    params_file = value('params_file') or os.path.join(
+        get_package_share_directory('uwr'), 'config', 'uwr.yaml')
+    control_period = float(node_params(load_params(params_file), SIM).get('control_period',
+                                                                          0.01))
+    realtime = value('mode') == 'realtime'
+    plan = loop_nodes(controller=value('controller'), mode=value('mode'), plant=value('plant'),
+                      record=value('record').lower() == 'true',
+                      duration=float(value('duration')), control_period=control_period,
+                      origin_s=time.time() + REALTIME_STARTUP_S if realtime else None,
+                      bag=value('bag'), key_file=value('key_file'))
+    return [Node(package='uwr', executable=node.executable, namespace=value('namespace'),
+                 parameters=[params_file, dict(node.parameters)], output='screen')
+            for node in plan]
+
+
+def generate_launch_description() -> LaunchDescription:
+    """Declare the arguments; the nodes are made once they are known."""
+    arguments = [DeclareLaunchArgument(argument.name, default_value=argument.default,
+                                       description=argument.description,
+                                       **({'choices': list(argument.choices)}
+                                          if argument.choices else {}))
+                 for argument in LAUNCH_ARGUMENTS]
+    return LaunchDescription([*arguments, OpaqueFunction(function=_nodes)])

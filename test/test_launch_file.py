@@ -1,0 +1,164 @@
+"""launch/closed_loop.launch.py without launch installed: it is executed against a stand-in
+for the part of the launch API it uses (the signatures of launch and launch_ros on Jazzy),
+and what it would start is held against what the nodes declare and what uwr_closed_loop
+starts for the same arguments."""
+
+import importlib.util
+import inspect
+import json
+import os
+import sys
+import types
+
+from conftest import REPO
+import pytest
+from ros_helpers import run_closed_loop
+from test_package import declared_console_scripts
+from test_ros_params import _required
+
+from uwr_bag.recorder_node import RecorderNode
+from uwr_control.controller_node import ControllerNode
+from uwr_control.trajectory_node import TrajectoryNode
+from uwr_sim.node_set import LAUNCH_ARGUMENTS
+from uwr_sim.sim_node import SimNode
+from uwr_sim.station_bridge_node import StationBridge
+
+pytestmark = pytest.mark.ros
+LAUNCH_FILE = os.path.join(REPO, 'launch', 'closed_loop.launch.py')
+NODE_TYPES = {'uwr_sim_node': SimNode, 'uwr_station_bridge': StationBridge,
+              'uwr_trajectory_node': TrajectoryNode, 'uwr_controller_node': ControllerNode,
+              'uwr_recorder': RecorderNode}
+
+
+class _Action:
+    """An action as constructed: keyword arguments checked against the real signature."""
+
+    SIGNATURE = inspect.Signature()
+
+    def __init__(self, *args, **kwargs) -> None:
+        """Bind as the real constructor would (a wrong keyword is a TypeError there too)."""
+        self.arguments = self.SIGNATURE.bind(*args, **kwargs).arguments
+
+
+def _signature(text: str) -> inspect.Signature:
+    namespace: dict = {}
+    exec(f'def f{text}: pass', namespace)  # noqa: S102 - a signature, written out below
+    return inspect.signature(namespace['f'])
+
+
+class DeclareLaunchArgument(_Action):
+    """launch.actions.DeclareLaunchArgument (Jazzy)."""
+
+    SIGNATURE = _signature('(name, *, default_value=None, description=None, choices=None, '
+                           '**kwargs)')
+
+
+class OpaqueFunction(_Action):
+    """launch.actions.OpaqueFunction (Jazzy)."""
+
+    SIGNATURE = _signature('(*, function, args=None, kwargs=None, **left_over_kwargs)')
+
+
+class LaunchConfiguration(_Action):
+    """launch.substitutions.LaunchConfiguration (Jazzy): perform() reads the context."""
+
+    SIGNATURE = _signature('(variable_name, *, default=None)')
+
+    def perform(self, context) -> str:
+        """The configuration's value in context."""
+        return context.launch_configurations[self.arguments['variable_name']]
+
+
+class Node(_Action):
+    """launch_ros.actions.Node (Jazzy)."""
+
+    SIGNATURE = _signature('(*, executable, package=None, name=None, namespace=None, '
+                           'exec_name=None, parameters=None, remappings=None, '
+                           'ros_arguments=None, arguments=None, **kwargs)')
+
+
+class LaunchDescription(_Action):
+    """launch.LaunchDescription (Jazzy)."""
+
+    SIGNATURE = _signature('(initial_entities=None, *, deprecated_reason=None)')
+
+
+@pytest.fixture
+def launch_file(monkeypatch):
+    """The launch file's module, loaded with the stand-in launch API."""
+    modules = {'launch': {'LaunchDescription': LaunchDescription},
+               'launch.actions': {'DeclareLaunchArgument': DeclareLaunchArgument,
+                                  'OpaqueFunction': OpaqueFunction},
+               'launch.substitutions': {'LaunchConfiguration': LaunchConfiguration},
+               'launch_ros': {}, 'launch_ros.actions': {'Node': Node}}
+    for name, members in modules.items():
+        module = types.ModuleType(name)
+        module.__dict__.update(members)
+        monkeypatch.setitem(sys.modules, name, module)
+    spec = importlib.util.spec_from_file_location('closed_loop_launch', LAUNCH_FILE)
+    loaded = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(loaded)
+    return loaded
+
+
+def _launch(launch_file, **given) -> list:
+    """The Node actions the launch file makes for the given arguments (others: defaults)."""
+    description = launch_file.generate_launch_description()
+    entities = description.arguments['initial_entities']
+    declared = [e for e in entities if isinstance(e, DeclareLaunchArgument)]
+    values = {e.arguments['name']: e.arguments['default_value'] for e in declared}
+    values.update(params_file=os.path.join(REPO, 'config', 'uwr.yaml'), **given)
+    [opaque] = [e for e in entities if isinstance(e, OpaqueFunction)]
+    context = types.SimpleNamespace(launch_configurations=values)
+    return opaque.arguments['function'](context)
+
+
+def test_the_arguments_are_the_ones_documented(launch_file):
+    description = launch_file.generate_launch_description()
+    declared = {e.arguments['name']: e.arguments for e in description.arguments[
+        'initial_entities'] if isinstance(e, DeclareLaunchArgument)}
+    assert list(declared) == [argument.name for argument in LAUNCH_ARGUMENTS]
+    for argument in LAUNCH_ARGUMENTS:
+        assert declared[argument.name]['default_value'] == argument.default
+        assert declared[argument.name].get('choices', []) == list(argument.choices)
+    readme = open(os.path.join(REPO, 'README.md')).read()
+    assert all(f'`{argument.name}`' in readme for argument in LAUNCH_ARGUMENTS)
+
+
+@pytest.mark.parametrize('given', [
+    {}, {'mode': 'realtime'}, {'plant': 'bridge', 'key_file': '/etc/uwr/station.key'},
+    {'mode': 'realtime', 'plant': 'bridge', 'record': 'false', 'controller': 'smc'},
+    {'namespace': 'robot1', 'duration': '20.0', 'bag': '/tmp/bag'}])
+def test_every_node_is_an_installed_executable_with_parameters_it_declares(
+        launch_file, ros, tmp_path, given):
+    installed = {line.split('=')[0].strip() for line in declared_console_scripts()}
+    nodes = _launch(launch_file, **given)
+    expected = ['uwr_station_bridge' if given.get('plant') == 'bridge' else 'uwr_sim_node',
+                'uwr_trajectory_node', 'uwr_controller_node']
+    if given.get('record', 'true') == 'true':
+        expected.insert(0, 'uwr_recorder')
+    assert [node.arguments['executable'] for node in nodes] == expected
+    for node in nodes:
+        executable = node.arguments['executable']
+        assert node.arguments['package'] == 'uwr' and executable in installed
+        assert node.arguments['namespace'] == given.get('namespace', '')
+        params_file, overrides = node.arguments['parameters']
+        assert params_file == os.path.join(REPO, 'config', 'uwr.yaml')
+        built = NODE_TYPES[executable](context=ros.context,
+                                       parameter_overrides=_required(NODE_TYPES[executable],
+                                                                     tmp_path))
+        try:
+            declared = set(built.list_parameters([], 0).names)  # depth 0: all
+        finally:
+            built.destroy_node()
+        assert set(overrides) <= declared, (executable, set(overrides) - declared)
+        assert all(isinstance(v, (bool, int, float, str)) for v in overrides.values())
+
+
+def test_the_launch_file_starts_what_uwr_closed_loop_starts(launch_file, tmp_path):
+    done, _, out = run_closed_loop(tmp_path, '--duration', '0.3', '--no-record')
+    assert done.returncode == 0, done.stderr
+    started = json.loads((out / 'run.json').read_text())['parameters']
+    nodes = _launch(launch_file, duration='0.3', record='false')
+    assert {node.arguments['executable']: node.arguments['parameters'][1]
+            for node in nodes} == started

@@ -1,0 +1,117 @@
+"""The closed loop's node set: which executables run and what each gets on top of the params
+file - once, for uwr_closed_loop and for launch/closed_loop.launch.py (pure: no rclpy)."""
+
+from dataclasses import dataclass, field
+from typing import Dict, Optional, Tuple
+
+import yaml
+
+from uwr_control.controllers import CONTROLLERS
+from uwr_msgs_json.contract import MODES
+
+__all__ = ['SIM', 'TRAJECTORY', 'CONTROLLER', 'RECORDER', 'BRIDGE', 'PLANTS',
+           'REALTIME_STARTUP_S', 'LaunchArgument', 'LAUNCH_ARGUMENTS', 'NodeLaunch',
+           'load_params', 'node_params', 'loop_nodes']
+
+SIM, TRAJECTORY, CONTROLLER = 'uwr_sim_node', 'uwr_trajectory_node', 'uwr_controller_node'
+RECORDER, BRIDGE = 'uwr_recorder', 'uwr_station_bridge'
+PLANTS = ('sim', 'bridge')
+#: Realtime: the path starts this long after the launch, once every node has matched [s].
+REALTIME_STARTUP_S = 3.0
+
+
+@dataclass(frozen=True)
+class LaunchArgument:
+    """One argument of closed_loop.launch.py (`ros2 launch uwr closed_loop.launch.py k:=v`)."""
+
+    name: str
+    default: str
+    description: str
+    choices: Tuple[str, ...] = ()
+
+
+LAUNCH_ARGUMENTS = (
+    LaunchArgument('controller', 'rnpc', 'control law', CONTROLLERS),
+    LaunchArgument('mode', 'lockstep', 'lockstep (the plant owns /clock) | realtime', MODES),
+    LaunchArgument('plant', 'sim', 'sim: uwr_sim_node; bridge: uwr_station_bridge to the '
+                   "station at the params file's station_host and station_port", PLANTS),
+    LaunchArgument('params_file', '', "ROS parameters file; '': the package's config/uwr.yaml"),
+    LaunchArgument('record', 'true', 'record every contract topic with uwr_recorder',
+                   ('true', 'false')),
+    LaunchArgument('bag', '', "bag directory to create; '': uwr_bag_<UTC date-time>"),
+    LaunchArgument('duration', '0.0', 'lockstep: simulated time to run [s]; 0 runs for ever'),
+    LaunchArgument('namespace', '', 'namespace of every node (two robots: robot1, robot2)'),
+    LaunchArgument('key_file', '', "plant bridge: the station's pre-shared key file"),
+)
+
+
+@dataclass(frozen=True)
+class NodeLaunch:
+    """One node process: its executable, and the parameters set over the params file."""
+
+    executable: str
+    parameters: Dict[str, object] = field(default_factory=dict)
+
+
+def load_params(path: str) -> dict:
+    """A ROS parameters file as a mapping; ValueError naming the file if it is not one."""
+    try:
+        with open(path) as stream:
+            document = yaml.safe_load(stream)
+    except yaml.YAMLError as error:
+        raise ValueError(f'--params {path}: not YAML: {error}') from None
+    if not isinstance(document, dict):
+        raise ValueError(f'--params {path}: not a ROS parameters file')
+    return document
+
+
+def node_params(document: dict, node: str) -> dict:
+    """The ros__parameters a params file gives node (by its name, with or without a
+    namespace wildcard: `node`, `/node`, `/**/node`, then `/**` for all nodes)."""
+    merged: dict = {}
+    for key in ('/**', node, '/' + node, '/**/' + node):
+        section = document.get(key) or {}
+        merged.update(section.get('ros__parameters', {}) if isinstance(section, dict) else {})
+    return merged
+
+
+def loop_nodes(*, controller: str, mode: str, plant: str, record: bool, duration: float,
+               control_period: float, origin_s: Optional[float] = None, bag: str = '',
+               key_file: str = '', realtime_priority: Optional[int] = None
+               ) -> Tuple[NodeLaunch, ...]:
+    """The loop's nodes in start order (recorder, plant, trajectory, controller).
+
+    lockstep: the plant owns time and starts once the controller, the trajectory (and the
+    recorder) are matched; preview points fall on the sample times. realtime: plant and
+    trajectory share origin_s (wall time [s]) as eq. (29)'s time 0.
+    """
+    if controller not in CONTROLLERS or mode not in MODES or plant not in PLANTS:
+        raise ValueError(f'controller, mode and plant must be in {CONTROLLERS}, {MODES} and '
+                         f'{PLANTS}; got {controller!r}, {mode!r}, {plant!r}')
+    if mode == 'lockstep':
+        # state: controller and trajectory; /clock: the controller's TimeSource and the
+        # trajectory's own subscription and TimeSource; the recorder takes both
+        plant_params = {'mode': 'lockstep', 'duration': duration,
+                        'control_period': control_period,
+                        'min_state_subscribers': 2 + record,
+                        'min_clock_subscribers': 3 + record}
+        trajectory = {'use_sim_time': True, 'time_origin': 0.0, 'preview_step': control_period}
+        control = {'use_sim_time': True, 'controller': controller}
+    else:
+        if origin_s is None:
+            raise ValueError('realtime needs the time origin shared by plant and trajectory')
+        plant_params = {'mode': 'realtime', 'duration': 0.0, 'control_period': control_period}
+        trajectory = {'use_sim_time': False, 'time_origin': origin_s}
+        control = {'use_sim_time': False, 'controller': controller}
+    if realtime_priority is not None:
+        plant_params['realtime_priority'] = control['realtime_priority'] = realtime_priority
+    if plant == 'sim':
+        plant_node = NodeLaunch(SIM, {**plant_params, **(
+            {'time_origin': origin_s} if mode == 'realtime' else {})})
+    else:
+        plant_node = NodeLaunch(BRIDGE, {**plant_params, **(
+            {'key_file': key_file} if key_file else {})})
+    recorder = (NodeLaunch(RECORDER, {'discovery_period': 0.1, **(
+        {'output': bag} if bag else {})}),) if record else ()
+    return (*recorder, plant_node, NodeLaunch(TRAJECTORY, trajectory),
+            NodeLaunch(CONTROLLER, control))
