@@ -257,3 +257,38 @@ def test_split_by_duration(tmp_path):
     assert [item.path for item in info.files] == [f'bag_{i}.mcap' for i in range(4)]
     with RosbagsReader(tmp_path / 'bag') as bag:
         assert bag.message_count == 5 * STEPS
+
+
+def test_regression_survives_a_recorder_that_took_a_burst_of_references_first(tmp_path):
+    """A loaded recorder writes each subscription's backlog in a burst: here 150 references
+    reach the bag before the 150 states (and commands) they precede. The replay is still
+    bit for bit, every command replayed (CI found 389 of 2000 not replayed)."""
+    import json
+
+    from uwr_sim.closed_loop import ExperimentConfig, run_experiment
+    trace = run_experiment(ExperimentConfig(duration=4.0)).trace  # the loop, offline
+    path = CosinePath()
+    offsets = [j * PERIOD_NS for j in range(10)]
+    steps = len(trace['x'])
+    writer = BagWriter(str(tmp_path / 'burst'))
+    for spec in (contract.STATE, contract.REFERENCE, contract.COMMAND):
+        writer.add_topic(spec.name, spec.type_name, [QosProfile(depth=spec.qos.depth)])
+    by_log_time = []
+    for k in range(steps):
+        stamp = k * PERIOD_NS
+        burst = 100 <= k < 250  # these references come 150 steps early in the bag
+        log = 1_000_000_000 + stamp * 10
+        reference_log = 1_000_000_000 + 100 * PERIOD_NS * 10 + k if burst else log
+        by_log_time += [
+            (reference_log, contract.REFERENCE, encode_reference(stamp, offsets, [
+                path.sample((stamp + o) * 1e-9) for o in offsets])),
+            (log + 1, contract.STATE, encode_state(stamp, trace['x'][k], trace['xdot'][k])),
+            (log + 2, contract.COMMAND, encode_command(stamp, trace['omega_ref'][k]))]
+    for log, spec, message in sorted(by_log_time, key=lambda item: item[0]):
+        writer.write(spec.name, log, serialize(message, spec.type_name))
+    writer.close()
+    done = subprocess.run([console_script('uwr_regress'), str(tmp_path / 'burst')],
+                          capture_output=True, text=True, timeout=120)
+    report = json.loads(done.stdout)
+    assert done.returncode == 0, done.stderr
+    assert report['compared'] == report['equal'] == steps and report['not_replayed'] == 0

@@ -4,12 +4,19 @@ The replay goes through the controller node's own decision code (`ControlLoop`):
 state sample the node answered (its command is in the bag) is answered again, in order, with
 the references received so far. Equal parameters give the recorded commands bit for bit
 (lockstep runs; in realtime the reference a sample used can depend on arrival order, which
-the recorder sees only approximately). Exit code 0 when every command matches, 1 when some
-differ (the report says where and by how much), 2 on bad input.
+the recorder sees only approximately). A reference stamped after every sample offered so
+far is held back until a sample of its time is offered: a loaded recorder takes each
+subscription's backlog in a burst, so hundreds of references can reach the bag before the
+states they follow, and fed at once they would push out of the controller's reference
+buffer the windows those states need (a reference never spans a time before its stamp).
+Exit code 0 when every command matches, 1 when some differ (the report says where and by
+how much), 2 on bad input.
 """
 
 import argparse
 from dataclasses import dataclass, field
+import heapq
+import itertools
 import json
 import math
 import sys
@@ -20,7 +27,12 @@ import yaml
 from uwr_bag.errors import BagError
 from uwr_bag.msgdefs import typestore
 from uwr_bag.reader import BagReader
-from uwr_control.control_loop import DEFAULT_STATE_TIMEOUT, ControlLoop, controller_from_values
+from uwr_control.control_loop import (
+    DEFAULT_STATE_TIMEOUT,
+    Answer,
+    ControlLoop,
+    controller_from_values,
+)
 from uwr_msgs_json import contract
 from uwr_msgs_json.codec import (
     ReferenceWindow,
@@ -119,14 +131,24 @@ def replay(path: str, parameters: Dict[str, object]) -> RegressionReport:
     recorded: Dict[int, float] = {}
     replayed: Dict[int, float] = {}
     states: Dict[int, StateSample] = {}
+    held: list = []  # heap of (stamp, arrival, window): references ahead of every sample
+    arrivals = itertools.count()
 
-    def answer_if_due(stamp: int):
+    def release(upto_ns: int) -> List[Answer]:
+        """Give the loop the held references of stamp <= upto_ns (the answers they make)."""
+        answers = []
+        while held and held[0][0] <= upto_ns:
+            _, answer = loop.add_reference(heapq.heappop(held)[2])
+            answers.append(answer)
+        return answers
+
+    def answer_if_due(stamp: int) -> List[Answer]:
         # The node answered this sample (its command is in the bag): answer it as well,
         # with the references received so far (or the next one, if none spans it yet).
         last = loop.last_stamp_ns
         if stamp in states and stamp in recorded and (last is None or stamp > last):
-            return loop.offer(states.pop(stamp))
-        return None
+            return [*release(stamp), loop.offer(states.pop(stamp))]
+        return []
 
     topics = [contract.STATE.name, contract.REFERENCE.name, contract.COMMAND.name]
     for message in reader.in_log_time_order(topics):
@@ -139,17 +161,23 @@ def replay(path: str, parameters: Dict[str, object]) -> RegressionReport:
                 if command.stamp_ns in recorded:
                     continue  # a lockstep resend answered again
                 recorded[command.stamp_ns] = float(command.omega_ref)
-                answer = answer_if_due(command.stamp_ns)
+                answers = answer_if_due(command.stamp_ns)
             elif message.topic == contract.REFERENCE.name:
-                _, answer = loop.add_reference(_as_floats_window(decode_reference(decoded)))
+                window = _as_floats_window(decode_reference(decoded))
+                heapq.heappush(held, (window.stamp_ns, next(arrivals), window))
+                pending = loop.pending  # a sample waiting for its reference takes it now
+                answers = release(pending.stamp_ns if pending is not None
+                                  else loop.last_stamp_ns if loop.last_stamp_ns is not None
+                                  else -1)
             else:
                 sample = _as_floats_state(decode_state(decoded))
                 states.setdefault(sample.stamp_ns, sample)
-                answer = answer_if_due(sample.stamp_ns)
+                answers = answer_if_due(sample.stamp_ns)
         except ContractError:
             continue  # the node refuses these too
-        if answer is not None:
-            replayed[answer.sample.stamp_ns] = answer.output.omega_ref
+        for answer in answers:
+            if answer is not None:
+                replayed[answer.sample.stamp_ns] = answer.output.omega_ref
     report = RegressionReport(controller=loop.controller.name,
                               complete=reader.complete and not reader.problems)
     for stamp in sorted(recorded):
