@@ -4,16 +4,19 @@ The replay goes through the controller node's own decision code (`ControlLoop`):
 state sample the node answered (its command is in the bag) is answered again, in order, with
 the references received so far. Equal parameters give the recorded commands bit for bit
 (lockstep runs; in realtime the reference a sample used can depend on arrival order, which
-the recorder sees only approximately). A reference stamped after every sample offered so
-far is held back until a sample of its time is offered: a loaded recorder takes each
-subscription's backlog in a burst, so hundreds of references can reach the bag before the
-states they follow, and fed at once they would push out of the controller's reference
-buffer the windows those states need (a reference never spans a time before its stamp).
+the recorder sees only approximately). A loaded recorder takes each subscription's
+backlog in a burst, so hundreds of references can reach the bag before the states they
+follow, or after the states and commands they served. So a reference stamped after every
+sample offered so far is held back until a sample of its time is offered (fed at once, the
+burst would push out of the controller's reference buffer the windows those states need; a
+reference never spans a time before its stamp), and the samples the node answered are
+answered in order, each waiting for a reference that spans it.
 Exit code 0 when every command matches, 1 when some differ (the report says where and by
 how much), 2 on bad input.
 """
 
 import argparse
+import collections
 from dataclasses import dataclass, field
 import heapq
 import itertools
@@ -133,22 +136,33 @@ def replay(path: str, parameters: Dict[str, object]) -> RegressionReport:
     states: Dict[int, StateSample] = {}
     held: list = []  # heap of (stamp, arrival, window): references ahead of every sample
     arrivals = itertools.count()
+    due: collections.deque = collections.deque()  # samples the node answered, in order
 
-    def release(upto_ns: int) -> List[Answer]:
-        """Give the loop the held references of stamp <= upto_ns (the answers they make)."""
-        answers = []
+    def answer(answered: Optional[Answer]) -> None:
+        if answered is not None:
+            replayed[answered.sample.stamp_ns] = answered.output.omega_ref
+
+    def release(upto_ns: int) -> None:
+        """Give the loop the held references of stamp <= upto_ns."""
         while held and held[0][0] <= upto_ns:
-            _, answer = loop.add_reference(heapq.heappop(held)[2])
-            answers.append(answer)
-        return answers
+            answer(loop.add_reference(heapq.heappop(held)[2])[1])
 
-    def answer_if_due(stamp: int) -> List[Answer]:
-        # The node answered this sample (its command is in the bag): answer it as well,
-        # with the references received so far (or the next one, if none spans it yet).
-        last = loop.last_stamp_ns
+    def advance() -> None:
+        """Answer the due samples in order; stop at one whose reference is still missing
+        (the loop keeps it pending: it is answered when the reference comes)."""
+        while due and loop.pending is None:
+            sample = due.popleft()
+            release(sample.stamp_ns)
+            answer(loop.offer(sample))
+
+    def make_due(stamp: int) -> None:
+        # The node answered this sample (its command is in the bag): answer it as well, in
+        # order, with the references received so far (or the next one that spans it).
+        last = due[-1].stamp_ns if due else (loop.pending.stamp_ns if loop.pending
+                                             else loop.last_stamp_ns)
         if stamp in states and stamp in recorded and (last is None or stamp > last):
-            return [*release(stamp), loop.offer(states.pop(stamp))]
-        return []
+            due.append(states.pop(stamp))
+            advance()
 
     topics = [contract.STATE.name, contract.REFERENCE.name, contract.COMMAND.name]
     for message in reader.in_log_time_order(topics):
@@ -161,23 +175,20 @@ def replay(path: str, parameters: Dict[str, object]) -> RegressionReport:
                 if command.stamp_ns in recorded:
                     continue  # a lockstep resend answered again
                 recorded[command.stamp_ns] = float(command.omega_ref)
-                answers = answer_if_due(command.stamp_ns)
+                make_due(command.stamp_ns)
             elif message.topic == contract.REFERENCE.name:
                 window = _as_floats_window(decode_reference(decoded))
                 heapq.heappush(held, (window.stamp_ns, next(arrivals), window))
                 pending = loop.pending  # a sample waiting for its reference takes it now
-                answers = release(pending.stamp_ns if pending is not None
-                                  else loop.last_stamp_ns if loop.last_stamp_ns is not None
-                                  else -1)
+                release(pending.stamp_ns if pending is not None
+                        else loop.last_stamp_ns if loop.last_stamp_ns is not None else -1)
+                advance()
             else:
                 sample = _as_floats_state(decode_state(decoded))
                 states.setdefault(sample.stamp_ns, sample)
-                answers = answer_if_due(sample.stamp_ns)
+                make_due(sample.stamp_ns)
         except ContractError:
             continue  # the node refuses these too
-        for answer in answers:
-            if answer is not None:
-                replayed[answer.sample.stamp_ns] = answer.output.omega_ref
     report = RegressionReport(controller=loop.controller.name,
                               complete=reader.complete and not reader.problems)
     for stamp in sorted(recorded):
