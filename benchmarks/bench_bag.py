@@ -87,6 +87,9 @@ def counter(domain_id: int) -> None:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     print(json.dumps({'received': count[0]}), flush=True)
+    # Deleting the participant while the publisher's goes away can deadlock in Fast DDS 2.14
+    # (the nodes leave it to the OS for the same reason): the count is out, so go.
+    os._exit(0)
 
 
 def _cpu_seconds(pid: int) -> float:

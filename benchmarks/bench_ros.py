@@ -22,6 +22,7 @@ import time
 from typing import List, Optional
 
 PING, PONG = '/uwr_bench/ping', '/uwr_bench/pong'
+HANDSHAKE = 900_000_000  # ping numbers of the handshake (a nanosec field: below 1e9)
 
 
 def _qos():
@@ -39,7 +40,7 @@ def pong(domain_id: int) -> None:
     node = rclpy.create_node('uwr_bench_pong')
     publisher = node.create_publisher(JointState, PONG, _qos())
 
-    def echo(message):
+    def echo(message):  # the stamp comes back: the ping matches its reply by it
         reply = JointState()
         reply.header.stamp = message.header.stamp
         reply.name = ['main_thruster']
@@ -51,9 +52,9 @@ def pong(domain_id: int) -> None:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    # Deleting the participant while the ping's goes away can deadlock in Fast DDS 2.14 (the
+    # nodes leave it to the OS for the same reason)
+    os._exit(0)
 
 
 def ping_pong(domain_id: int, round_trips: int, period_s: float = 0.0) -> dict:
@@ -68,12 +69,25 @@ def ping_pong(domain_id: int, round_trips: int, period_s: float = 0.0) -> dict:
                                 str(domain_id)], env=env)
     rclpy.init(domain_id=domain_id)
     node = rclpy.create_node('uwr_bench_ping')
-    received = []
+    received = set()  # the stamps (ping numbers) of the replies
     publisher = node.create_publisher(Odometry, PING, _qos())
-    subscription = node.create_subscription(JointState, PONG,
-                                            lambda message: received.append(1), _qos())
+    subscription = node.create_subscription(
+        JointState, PONG, lambda message: received.add(message.header.stamp.nanosec), _qos())
     executor = SingleThreadedExecutor()
     executor.add_node(node)
+
+    def ping(number: int) -> None:
+        message.header.stamp.nanosec = number
+        publisher.publish(message)
+
+    def wait_reply(number: int, timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        while number not in received:
+            if time.monotonic() > deadline:
+                return False
+            executor.spin_once(timeout_sec=0.05)
+        return True
+    message = Odometry()
     try:
         deadline = time.monotonic() + 30.0
         while (publisher.get_subscription_count() < 1
@@ -81,16 +95,22 @@ def ping_pong(domain_id: int, round_trips: int, period_s: float = 0.0) -> dict:
             executor.spin_once(timeout_sec=0.05)
             if time.monotonic() > deadline:
                 raise RuntimeError('pong never matched')
-        time.sleep(0.5)
+        # Matched here is not matched there: until a reply comes back the pong's writer may
+        # not have matched this reader yet (its reply would be lost), so ping until one does.
+        handshake = HANDSHAKE
+        ping(handshake)
+        while not wait_reply(handshake, 0.2):
+            if time.monotonic() > deadline:
+                raise RuntimeError('pong never answered')
+            handshake += 1
+            ping(handshake)
         rtts = []
         missed = 0
-        message = Odometry()
         for index in range(round_trips + 100):
-            target = len(received) + 1
             started = time.perf_counter()
-            publisher.publish(message)
-            while len(received) < target:
-                executor.spin_once(timeout_sec=1.0)
+            ping(index)
+            if not wait_reply(index, 10.0):  # reliable and matched: a loss is a fault
+                raise RuntimeError(f'no pong for ping {index} in 10 s')
             if index >= 100:
                 rtts.append(time.perf_counter() - started)
                 missed += bool(period_s) and rtts[-1] > period_s  # the next ping was due
