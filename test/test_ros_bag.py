@@ -151,11 +151,16 @@ def test_sigkill_loses_at_most_the_open_chunk(tmp_path):
             assert time.monotonic() < deadline, 'the recorder never subscribed'
             time.sleep(0.05)
         sent_at = []
-        start = time.monotonic()
-        while time.monotonic() - start < 3.0:
+
+        def send() -> None:
             publisher.publish(encode_state(len(sent_at) * 1_000_000, 0.0, 0.0))
             sent_at.append(time.monotonic())
             time.sleep(0.001)
+        while len(sent_at) < 1500:  # however long a loaded machine takes
+            send()
+        # then long enough that those 1500 are behind kill - chunk_duration (1 s) - slack
+        while time.monotonic() < sent_at[1499] + 1.0 + 0.3 + 0.2:
+            send()
         recorder.send_signal(signal.SIGKILL)
         killed = time.monotonic()
         recorder.wait(timeout=10)
@@ -196,10 +201,23 @@ def test_all_topics_sigterm_and_the_recorders_own_report(tmp_path):
         while publisher.get_subscription_count() < 1:
             assert time.monotonic() < deadline, 'the recorder never found /chatter'
             time.sleep(0.05)
+        from diagnostic_msgs.msg import DiagnosticArray
+        reports = []
+        node.create_subscription(DiagnosticArray, contract.DIAGNOSTICS.name, lambda m: reports.
+                                 extend(s for s in m.status if s.name == 'uwr_recorder: bag'),
+                                 qos_profile(contract.DIAGNOSTICS, 'consumer'))
         for index in range(50):
             publisher.publish(String(data=f'hello {index}'))
             time.sleep(0.01)
-        time.sleep(1.5)  # one report of the recorder's own goes out
+        # one report of the recorder's own goes out after the last hello: it is in the bag
+        sent = time.monotonic()
+        executor = SingleThreadedExecutor(context=ros.context)
+        executor.add_node(node)
+        while not any(int(dict((v.key, v.value) for v in r.values).get(
+                'messages_written', 0)) >= 50 for r in reports):
+            assert time.monotonic() < sent + 30, 'no report of the recorder'
+            executor.spin_once(timeout_sec=0.05)
+        executor.shutdown()
     finally:
         recorder.send_signal(signal.SIGTERM)
         output = recorder.communicate(timeout=30)[0]

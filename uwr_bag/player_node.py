@@ -23,6 +23,7 @@ from uwr_bag.recorder_node import message_class
 from uwr_bag.ros_qos import to_rclpy
 from uwr_msgs_json import contract, early_signals
 from uwr_msgs_json.codec import ns_to_time
+from uwr_msgs_json.ros_support import ACK_TIMEOUT_S
 
 __all__ = ['build_parser', 'main']
 
@@ -126,9 +127,11 @@ class Player:
             self.played += 1
 
     def finish(self) -> None:
-        """Let subscribers acknowledge what was sent."""
+        """Let subscribers acknowledge what was sent (ACK_TIMEOUT_S in all, as nodes do)."""
+        deadline = time.monotonic() + ACK_TIMEOUT_S
         for publisher in self.publishers.values():
-            publisher.wait_for_all_acked(Duration(seconds=1.0))
+            left = max(0.0, deadline - time.monotonic())
+            publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
 
 
 def to_rclpy_default():
