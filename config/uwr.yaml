@@ -84,6 +84,7 @@ uwr_recorder:
     topics:                   # recorded topics (the uwr contract)
       - /uwr/state
       - /uwr/thruster/state
+      - /uwr/thruster/thrust
       - /uwr/reference
       - /uwr/thruster/command
       - /uwr/controller/status

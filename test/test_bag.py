@@ -24,10 +24,12 @@ from uwr_msgs_json.codec import (
     encode_command,
     encode_reference,
     encode_state,
+    encode_thrust,
     encode_thruster_state,
 )
 
 STEPS = 300
+PER_STEP = 6  # messages contract_messages() gives each step
 PERIOD_NS = 10_000_000
 def contract_objects():
     """(topic, rclpy message) for a small lockstep-like loop, in publishing order."""
@@ -38,7 +40,8 @@ def contract_objects():
         yield from (
             (contract.CLOCK.name, encode_clock(stamp)),
             (contract.STATE.name, encode_state(stamp, 1e-3 * step, 0.5)),
-            (contract.THRUSTER_STATE.name, encode_thruster_state(stamp, 10.0 + step, 0.1 * step)),
+            (contract.THRUSTER_STATE.name, encode_thruster_state(stamp, 10.0 + step)),
+            (contract.THRUST.name, encode_thrust(stamp, 0.1 * step)),
             (contract.REFERENCE.name, encode_reference(
                 stamp, offsets, [path.sample((stamp + o) * 1e-9) for o in offsets])),
             (contract.COMMAND.name, encode_command(stamp, -50.0 + step)))
@@ -75,7 +78,7 @@ def test_bag_opens_with_rosbags_and_mcap_and_metadata_agrees(tmp_path):
         expected.setdefault(topic, []).append(data)
     meta = parse_metadata((tmp_path / 'bag' / 'metadata.yaml').read_text())
     assert meta.version == 9 and meta.storage_identifier == 'mcap'
-    assert meta.message_count == 5 * STEPS
+    assert meta.message_count == PER_STEP * STEPS
     assert {t.name: t.message_count for t in meta.topics} == {
         name: len(expected.get(name, [])) for name in contract.TOPICS}
     store = typestore()
@@ -127,7 +130,7 @@ def test_split_by_size_and_every_compression(tmp_path, compression):
     options = WriterOptions(compression=compression, chunk_size=4096, split_size=64 * 1024)
     info = write_bag(tmp_path / 'bag', options).info()
     assert len(info.files) > 1
-    assert sum(item.message_count for item in info.files) == 5 * STEPS
+    assert sum(item.message_count for item in info.files) == PER_STEP * STEPS
     reader = BagReader(str(tmp_path / 'bag'))
     assert [m.data for m in reader.messages()] == [d for _, d in contract_messages()]
     assert reader.problems == []
@@ -149,8 +152,8 @@ def test_writer_refuses_bad_options_and_existing_bags(tmp_path):
 
 
 @pytest.mark.parametrize('type_name,topic', [(s.type_name, s.name) for s in (
-    contract.STATE, contract.THRUSTER_STATE, contract.REFERENCE, contract.COMMAND,
-    contract.CLOCK)])
+    contract.STATE, contract.THRUSTER_STATE, contract.THRUST, contract.REFERENCE,
+    contract.COMMAND, contract.CLOCK)])
 def test_fast_decoder_equals_rosbags(type_name, topic):
     messages = [data for name, data in contract_messages() if name == topic]
     columns = decode_columns(type_name, messages)
@@ -250,19 +253,21 @@ def test_bad_input_is_one_line_exit_2_and_nothing_written(tmp_path, program, kin
 
 
 def test_split_by_duration(tmp_path):
-    options = WriterOptions(split_duration=0.4)  # contract_messages() spans 1.5 s of log time
+    options = WriterOptions(split_duration=0.4)  # contract_messages() spans 1.8 s of log time
     info = write_bag(tmp_path / 'bag', options).info()
-    assert len(info.files) == 4
+    assert len(info.files) == 5
     assert all(item.duration_ns < 0.4e9 for item in info.files)
-    assert [item.path for item in info.files] == [f'bag_{i}.mcap' for i in range(4)]
+    assert [item.path for item in info.files] == [f'bag_{i}.mcap' for i in range(5)]
     with RosbagsReader(tmp_path / 'bag') as bag:
-        assert bag.message_count == 5 * STEPS
+        assert bag.message_count == PER_STEP * STEPS
 
 
-def test_regression_survives_a_recorder_that_took_a_burst_of_references_first(tmp_path):
+@pytest.mark.parametrize('burst', ['early', 'late'])
+def test_regression_survives_a_recorder_that_took_a_burst_of_references(tmp_path, burst):
     """A loaded recorder writes each subscription's backlog in a burst: here 150 references
-    reach the bag before the 150 states (and commands) they precede. The replay is still
-    bit for bit, every command replayed (CI found 389 of 2000 not replayed)."""
+    reach the bag before the 150 states (and commands) they precede, or after them. The
+    replay is still bit for bit, every command replayed (CI found 389 of 2000, then 93 of
+    2000, not replayed)."""
     import json
 
     from uwr_sim.closed_loop import ExperimentConfig, run_experiment
@@ -276,9 +281,10 @@ def test_regression_survives_a_recorder_that_took_a_burst_of_references_first(tm
     by_log_time = []
     for k in range(steps):
         stamp = k * PERIOD_NS
-        burst = 100 <= k < 250  # these references come 150 steps early in the bag
+        in_burst = 100 <= k < 250  # these references come 150 steps early or late in the bag
         log = 1_000_000_000 + stamp * 10
-        reference_log = 1_000_000_000 + 100 * PERIOD_NS * 10 + k if burst else log
+        edge = (100 if burst == 'early' else 250) * PERIOD_NS * 10
+        reference_log = 1_000_000_000 + edge + k * 3 + 3 if in_burst else log
         by_log_time += [
             (reference_log, contract.REFERENCE, encode_reference(stamp, offsets, [
                 path.sample((stamp + o) * 1e-9) for o in offsets])),

@@ -4,6 +4,7 @@ of the type, validate like codec, and refuse every malformed byte string with a 
 import math
 
 from builtin_interfaces.msg import Duration
+from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 import pytest
 from rclpy.serialization import deserialize_message
@@ -31,9 +32,12 @@ def assert_same_wire(ours: bytes, message, type_name: str, message_type) -> None
 def test_encoders_write_what_rclpy_and_rosbags_write(stamp):
     assert_same_wire(cdr.encode_state(stamp, 0.123, -4.5), codec.encode_state(stamp, 0.123, -4.5),
                      'nav_msgs/msg/Odometry', Odometry)
-    assert_same_wire(cdr.encode_thruster_state(stamp, 80.0, 2.5),
-                     codec.encode_thruster_state(stamp, 80.0, 2.5),
+    assert_same_wire(cdr.encode_thruster_state(stamp, 80.0),
+                     codec.encode_thruster_state(stamp, 80.0),
                      'sensor_msgs/msg/JointState', JointState)
+    for force in (2.5, -0.0, 1e-300):
+        assert_same_wire(cdr.encode_thrust(stamp, force), codec.encode_thrust(stamp, force),
+                         'geometry_msgs/msg/WrenchStamped', WrenchStamped)
     assert_same_wire(cdr.encode_command(stamp, -66.0), codec.encode_command(stamp, -66.0),
                      'sensor_msgs/msg/JointState', JointState)
     watchdog = codec.encode_command(stamp, 0.0)
@@ -73,8 +77,12 @@ def test_decoders_read_any_valid_message_like_codec(frame_id):
     data = serialize(joints, 'sensor_msgs/msg/JointState')
     assert cdr.decode_command(data) == (codec.decode_command(joints), frame_id)
     assert cdr.decode_command(data)[0] == (77, 42.0)
-    assert cdr.decode_thruster_state(data) == codec.decode_thruster_state(joints) == (77, 42.0,
-                                                                                    1.5)
+    assert cdr.decode_thruster_state(data) == codec.decode_thruster_state(joints) == (77, 42.0)
+    wrench = codec.encode_thrust(88, -3.25)
+    wrench.header.frame_id = frame_id
+    wrench.wrench.torque.z = 0.5  # any valid wrench: only force.x is F_T
+    data = serialize(wrench, 'geometry_msgs/msg/WrenchStamped')
+    assert cdr.decode_thrust(data) == codec.decode_thrust(wrench) == (88, -3.25)
 
     reference = codec.encode_reference(5_000_000_000, OFFSETS, POINTS)
     reference.header.frame_id = frame_id
@@ -88,7 +96,8 @@ def _valid_messages():
     return {
         'state': (cdr.decode_state, cdr.encode_state(10, 0.1, 0.2)),
         'command': (cdr.decode_command, cdr.encode_command(10, 3.0)),
-        'thruster': (cdr.decode_thruster_state, cdr.encode_thruster_state(10, 3.0, 1.0)),
+        'thruster': (cdr.decode_thruster_state, cdr.encode_thruster_state(10, 3.0)),
+        'thrust': (cdr.decode_thrust, cdr.encode_thrust(10, 1.0)),
         'reference': (cdr.decode_reference, cdr.encode_reference(10, OFFSETS, POINTS)),
         'clock': (cdr.decode_clock, cdr.encode_clock(10)),
         'string': (cdr.decode_string, cdr.encode_string('status')),
@@ -120,6 +129,8 @@ def test_bad_values_are_refused_like_codec(bad):
         cdr.decode_state(serialize(_state('odom', 'base_link', 0.0, bad), 'nav_msgs/msg/Odometry'))
     with pytest.raises(ContractError):
         cdr.decode_command(cdr.encode_command(1, bad))
+    with pytest.raises(ContractError):
+        cdr.decode_thrust(cdr.encode_thrust(1, bad))
     for field in range(3):
         points = [list(point) for point in POINTS]
         points[2][field] = bad

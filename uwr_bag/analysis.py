@@ -27,7 +27,8 @@ __all__ = ['LoopRecord', 'load_loop', 'loop_metrics', 'write_csv', 'plot_loop',
 ANALYSIS_FIELDS = {
     contract.STATE.name: ['header', 'pose.pose.position.x', 'twist.twist.linear.x'],
     contract.COMMAND.name: ['header', 'velocity'],
-    contract.THRUSTER_STATE.name: ['header', 'velocity', 'effort'],
+    contract.THRUSTER_STATE.name: ['header', 'velocity', 'effort'],  # effort: F_T before 0.2
+    contract.THRUST.name: ['header', 'wrench.force.x'],
     contract.REFERENCE.name: ['header', 'points[0].positions', 'points[0].velocities',
                               'points[0].accelerations'],
 }
@@ -107,7 +108,8 @@ def load_loop(path: str) -> LoopRecord:
         'xdot': state['twist.twist.linear.x'][rows],
         'omega_ref': omega_refs[command_rows[in_command]],
     }
-    columns.update(_thruster_columns(_decode(by_topic, contract.THRUSTER_STATE.name), answered))
+    columns.update(_thruster_columns(_decode(by_topic, contract.THRUSTER_STATE.name),
+                                     _decode(by_topic, contract.THRUST.name), answered))
     columns.update(_reference_columns(_decode(by_topic, contract.REFERENCE.name), answered))
     status, controller = _status_columns(by_topic.get(contract.CONTROLLER_STATUS.name, []),
                                          answered)
@@ -125,17 +127,26 @@ def _nan(count: int) -> np.ndarray:
     return np.full(count, np.nan)
 
 
-def _thruster_columns(thruster: Optional[dict], answered: np.ndarray) -> dict:
-    if thruster is None:
-        return {'omega': _nan(len(answered)), 'thrust_force': _nan(len(answered))}
-    stamps, rows = _first_by_stamp(_stamps(thruster))
+def _at_answered(columns: Optional[dict], field: str, answered: np.ndarray) -> np.ndarray:
+    """A field's value (a sequence's first element) at each answered stamp; NaN where the
+    topic has no message of that stamp."""
+    values = _nan(len(answered))
+    if columns is None or (columns[field].ndim == 2 and columns[field].shape[1] == 0):
+        return values
+    stamps, rows = _first_by_stamp(_stamps(columns))
     where = np.searchsorted(stamps, answered)
     found = (where < len(stamps)) & (stamps[np.minimum(where, len(stamps) - 1)] == answered)
-    omega, force = _nan(len(answered)), _nan(len(answered))
-    picked = rows[where[found]]
-    omega[found] = thruster['velocity'][picked, 0]
-    force[found] = thruster['effort'][picked, 0]
-    return {'omega': omega, 'thrust_force': force}
+    column = columns[field] if columns[field].ndim == 1 else columns[field][:, 0]
+    values[found] = column[rows[where[found]]]
+    return values
+
+
+def _thruster_columns(thruster: Optional[dict], thrust: Optional[dict],
+                      answered: np.ndarray) -> dict:
+    # F_T is on /uwr/thruster/thrust; bags recorded before 0.2 kept it in the joint's effort
+    force = (_at_answered(thrust, 'wrench.force.x', answered) if thrust is not None
+             else _at_answered(thruster, 'effort', answered))
+    return {'omega': _at_answered(thruster, 'velocity', answered), 'thrust_force': force}
 
 
 def _reference_columns(reference: Optional[dict], answered: np.ndarray) -> dict:

@@ -14,7 +14,13 @@ import struct
 from typing import List, Sequence, Tuple
 
 from uwr_msgs_json import codec
-from uwr_msgs_json.codec import CommandSample, ReferenceWindow, StateSample, ThrusterSample
+from uwr_msgs_json.codec import (
+    CommandSample,
+    ReferenceWindow,
+    StateSample,
+    ThrusterSample,
+    ThrustSample,
+)
 from uwr_msgs_json.contract import (
     BODY_FRAME_ID,
     REFERENCE_JOINT,
@@ -24,6 +30,7 @@ from uwr_msgs_json.contract import (
 from uwr_msgs_json.errors import ContractError
 
 __all__ = ['encode_state', 'decode_state', 'encode_thruster_state', 'decode_thruster_state',
+           'encode_thrust', 'decode_thrust',
            'encode_command', 'decode_command', 'encode_reference', 'decode_reference',
            'encode_clock', 'decode_clock', 'encode_string', 'decode_string']
 
@@ -35,6 +42,7 @@ _DOUBLE = struct.Struct('<d')
 _INT32_RANGE = (-2 ** 31, 2 ** 31 - 1)
 _POSE = struct.Struct('<43d')  # geometry_msgs/PoseWithCovariance
 _TWIST = struct.Struct('<42d')  # geometry_msgs/TwistWithCovariance
+_WRENCH = struct.Struct('<6d')  # geometry_msgs/Wrench: force, torque
 
 
 class _Writer:
@@ -203,16 +211,36 @@ def _read_joint_state(data: bytes, what: str):
     return stamp_ns, frame_id, names, reader.doubles(), reader.doubles(), reader.doubles()
 
 
-def encode_thruster_state(stamp_ns: int, omega: float, thrust_force: float) -> bytes:
+def encode_thruster_state(stamp_ns: int, omega: float) -> bytes:
     """/uwr/thruster/state as CDR."""
-    return _joint_state(stamp_ns, omega, (thrust_force,))
+    return _joint_state(stamp_ns, omega, ())
 
 
 def decode_thruster_state(data: bytes) -> ThrusterSample:
-    """Omega and F_T of /uwr/thruster/state CDR."""
+    """Omega of /uwr/thruster/state CDR."""
     stamp_ns, _, names, positions, velocities, efforts = _read_joint_state(data,
                                                                            'thruster state')
     return codec.thruster_sample(stamp_ns, names, velocities, efforts, positions)
+
+
+def encode_thrust(stamp_ns: int, thrust_force: float) -> bytes:
+    """/uwr/thruster/thrust (geometry_msgs/WrenchStamped) as CDR: F_T in force.x."""
+    codec.check_stamp('thrust', stamp_ns)
+    writer = _Writer()
+    writer.stamp(stamp_ns)
+    writer.string(BODY_FRAME_ID)
+    writer.align(8)
+    writer.data += _WRENCH.pack(float(thrust_force), 0.0, 0.0, 0.0, 0.0, 0.0)
+    return writer.bytes()
+
+
+def decode_thrust(data: bytes) -> ThrustSample:
+    """F_T of /uwr/thruster/thrust CDR."""
+    reader = _Reader(data, 'thrust')
+    stamp_ns = reader.stamp_ns()
+    reader.string()
+    wrench = reader.fixed_doubles(_WRENCH)  # force x, y, z, torque x, y, z
+    return codec.thrust_sample(stamp_ns, wrench[:3], wrench[3:])
 
 
 def encode_command(stamp_ns: int, omega_ref: float, frame_id: str = '') -> bytes:

@@ -7,6 +7,7 @@ import math
 from typing import List, NamedTuple, Sequence, Tuple
 
 from builtin_interfaces.msg import Duration, Time
+from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -22,9 +23,10 @@ from uwr_msgs_json.contract import (
 from uwr_msgs_json.errors import ContractError
 
 __all__ = [
-    'StateSample', 'ThrusterSample', 'CommandSample', 'ReferenceWindow',
+    'StateSample', 'ThrusterSample', 'ThrustSample', 'CommandSample', 'ReferenceWindow',
     'time_to_ns', 'ns_to_time', 'encode_state', 'decode_state', 'encode_thruster_state',
-    'decode_thruster_state', 'encode_command', 'decode_command', 'encode_reference',
+    'decode_thruster_state', 'encode_thrust', 'decode_thrust', 'thrust_sample',
+    'encode_command', 'decode_command', 'encode_reference',
     'decode_reference', 'encode_clock', 'check_value', 'state_sample', 'thruster_sample',
     'command_sample', 'reference_window', 'check_stamp', 'check_finite',
 ]
@@ -39,10 +41,16 @@ class StateSample(NamedTuple):
 
 
 class ThrusterSample(NamedTuple):
-    """A thruster state sample: stamp [ns], motor speed [rad/s], thrust [N]."""
+    """A thruster state sample: stamp [ns], motor speed [rad/s]."""
 
     stamp_ns: int
     omega: float
+
+
+class ThrustSample(NamedTuple):
+    """The thruster's force on the vehicle: stamp [ns], thrust along the wall path [N]."""
+
+    stamp_ns: int
     thrust_force: float
 
 
@@ -160,28 +168,50 @@ def _thruster_index(names: Sequence[str], velocities: Sequence[float], topic: st
     return index
 
 
-def encode_thruster_state(stamp_ns: int, omega: float, thrust_force: float) -> JointState:
+def encode_thruster_state(stamp_ns: int, omega: float) -> JointState:
     """Build the /uwr/thruster/state JointState."""
-    return _joint_state(stamp_ns, omega, [thrust_force])
+    return _joint_state(stamp_ns, omega, [])
 
 
 def thruster_sample(stamp_ns: int, names: Sequence[str], velocities: Sequence[float],
                     efforts: Sequence[float], positions: Sequence[float] = ()) -> ThrusterSample:
-    """A ThrusterSample from JointState fields: Omega and F_T of main_thruster, validated
-    (and every position, velocity and effort of every joint finite)."""
+    """A ThrusterSample from JointState fields: Omega of main_thruster, validated (and
+    every position, velocity and effort of every joint finite)."""
     check_stamp('thruster state', stamp_ns)
     check_finite('thruster state', [*positions, *velocities, *efforts])
     index = _thruster_index(names, velocities, 'thruster state')
-    if len(efforts) <= index:
-        raise ContractError(f'thruster state: {THRUSTER_JOINT} has no effort')
-    return ThrusterSample(stamp_ns, check_value('omega', velocities[index]),
-                          check_value('thrust_force', efforts[index]))
+    return ThrusterSample(stamp_ns, check_value('omega', velocities[index]))
 
 
 def decode_thruster_state(message: JointState) -> ThrusterSample:
-    """Read Omega and F_T from /uwr/thruster/state."""
+    """Read Omega from /uwr/thruster/state."""
     return thruster_sample(time_to_ns(message.header.stamp), message.name, message.velocity,
                            message.effort, message.position)
+
+
+def encode_thrust(stamp_ns: int, thrust_force: float) -> WrenchStamped:
+    """Build the /uwr/thruster/thrust WrenchStamped."""
+    message = WrenchStamped()
+    message.header.stamp = ns_to_time(stamp_ns)
+    message.header.frame_id = BODY_FRAME_ID
+    message.wrench.force.x = float(thrust_force)
+    return message
+
+
+def thrust_sample(stamp_ns: int, force: Sequence[float], torque: Sequence[float]
+                  ) -> ThrustSample:
+    """A ThrustSample from a Wrench's force and torque: F_T = force.x, validated (and all
+    six finite)."""
+    check_stamp('thrust', stamp_ns)
+    check_finite('thrust', [*force, *torque])
+    return ThrustSample(stamp_ns, check_value('thrust_force', force[0]))
+
+
+def decode_thrust(message: WrenchStamped) -> ThrustSample:
+    """Read F_T from /uwr/thruster/thrust."""
+    force, torque = message.wrench.force, message.wrench.torque
+    return thrust_sample(time_to_ns(message.header.stamp), (force.x, force.y, force.z),
+                         (torque.x, torque.y, torque.z))
 
 
 def encode_command(stamp_ns: int, omega_ref: float) -> JointState:

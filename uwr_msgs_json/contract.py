@@ -6,7 +6,8 @@ Pure data: no rclpy. The nodes turn `QosSpec` into an rclpy QoSProfile (`uwr_msg
 from dataclasses import dataclass
 from typing import Dict
 
-__all__ = ['MODES', 'QosSpec', 'TopicSpec', 'TOPICS', 'STATE', 'THRUSTER_STATE', 'REFERENCE',
+__all__ = ['MODES', 'QosSpec', 'TopicSpec', 'TOPICS', 'STATE', 'THRUSTER_STATE', 'THRUST',
+           'REFERENCE',
            'COMMAND', 'CONTROLLER_STATUS', 'DIAGNOSTICS', 'CLOCK', 'THRUSTER_JOINT',
            'REFERENCE_JOINT', 'STATE_FRAME_ID', 'BODY_FRAME_ID', 'WATCHDOG_FRAME_ID', 'LIMITS']
 
@@ -51,7 +52,14 @@ STATE = TopicSpec(
 THRUSTER_STATE = TopicSpec(
     '/uwr/thruster/state', 'sensor_msgs/msg/JointState',
     QosSpec(depth=LOOP_DEPTH, transient_local=True),
-    'name [main_thruster], velocity = motor speed Omega [rad/s], effort = thrust F_T [N]')
+    'name [main_thruster], velocity = motor speed Omega [rad/s]; effort empty (a revolute '
+    "joint's effort is a torque, and the shaft's is not modelled: the thrust is on "
+    '/uwr/thruster/thrust)')
+THRUST = TopicSpec(
+    '/uwr/thruster/thrust', 'geometry_msgs/msg/WrenchStamped',
+    QosSpec(depth=LOOP_DEPTH, transient_local=True),
+    'wrench.force.x = thrust F_T [N] on the vehicle along the wall path (frame_id base_link); '
+    'the rest 0; header.stamp = that of the thruster state it goes with')
 REFERENCE = TopicSpec(
     '/uwr/reference', 'trajectory_msgs/msg/JointTrajectory',
     QosSpec(depth=LOOP_DEPTH, transient_local=True, consumer_history=True, consumer_depth=20),
@@ -75,7 +83,8 @@ CLOCK = TopicSpec(
     'simulated time, from uwr_sim_node in lockstep mode')
 
 TOPICS: Dict[str, TopicSpec] = {spec.name: spec for spec in (
-    STATE, THRUSTER_STATE, REFERENCE, COMMAND, CONTROLLER_STATUS, DIAGNOSTICS, CLOCK)}
+    STATE, THRUSTER_STATE, THRUST, REFERENCE, COMMAND, CONTROLLER_STATUS, DIAGNOSTICS,
+    CLOCK)}
 
 THRUSTER_JOINT = 'main_thruster'
 REFERENCE_JOINT = 'x'

@@ -12,6 +12,7 @@ __all__ = ['ROSDEP_KEYS', 'PIP_ONLY', 'missing_module_message']
 ROSDEP_KEYS: Dict[str, str] = {
     'rclpy': 'rclpy', 'ament_index_python': 'ament_index_python',
     'builtin_interfaces': 'builtin_interfaces', 'std_msgs': 'std_msgs',
+    'geometry_msgs': 'geometry_msgs',
     'nav_msgs': 'nav_msgs', 'sensor_msgs': 'sensor_msgs',
     'trajectory_msgs': 'trajectory_msgs', 'diagnostic_msgs': 'diagnostic_msgs',
     'rosgraph_msgs': 'rosgraph_msgs', 'rcl_interfaces': 'rcl_interfaces',

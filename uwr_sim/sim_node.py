@@ -5,6 +5,7 @@ import time
 from typing import Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock as ClockMessage
 from sensor_msgs.msg import JointState
@@ -120,6 +121,7 @@ class SimNode(SerializedNode):
 
         self._state_pub = self.publisher(Odometry, contract.STATE)
         self._thruster_pub = self.publisher(JointState, contract.THRUSTER_STATE)
+        self._thrust_pub = self.publisher(WrenchStamped, contract.THRUST)
         self._diagnostics_pub = self.publisher(DiagnosticArray, contract.DIAGNOSTICS)
         self._clock_pub = None
         self._command_sub = self.subscribe(JointState, contract.COMMAND, self._on_command,
@@ -188,8 +190,8 @@ class SimNode(SerializedNode):
         self._last_publish_wall = time.monotonic()
         state_sent(self, stamp_ns, self._last_publish_wall)
         self._state_pub.publish(cdr.encode_state(stamp_ns, x, xdot))
-        self._thruster_pub.publish(cdr.encode_thruster_state(stamp_ns, state.omega,
-                                                             self.plant.thrust_force()))
+        self._thruster_pub.publish(cdr.encode_thruster_state(stamp_ns, state.omega))
+        self._thrust_pub.publish(cdr.encode_thrust(stamp_ns, self.plant.thrust_force()))
         self.counts['states'] += 1
 
     @serialized

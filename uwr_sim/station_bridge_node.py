@@ -14,6 +14,7 @@ import time
 from typing import Dict, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock as ClockMessage
 from sensor_msgs.msg import JointState
@@ -78,6 +79,7 @@ class StationBridge(SerializedNode):
 
         self._state_pub = self.publisher(Odometry, contract.STATE)
         self._thruster_pub = self.publisher(JointState, contract.THRUSTER_STATE)
+        self._thrust_pub = self.publisher(WrenchStamped, contract.THRUST)
         self._diagnostics_pub = self.publisher(DiagnosticArray, contract.DIAGNOSTICS)
         self._clock_pub = (self.publisher(ClockMessage, contract.CLOCK)
                            if self.mode == 'lockstep' else None)
@@ -141,8 +143,8 @@ class StationBridge(SerializedNode):
         self._last_publish_wall = time.monotonic()
         state_sent(self, stamp_ns, self._last_publish_wall)
         self._state_pub.publish(cdr.encode_state(stamp_ns, body['x'], body['xdot']))
-        self._thruster_pub.publish(cdr.encode_thruster_state(stamp_ns, body['omega'],
-                                                             body['thrust_force']))
+        self._thruster_pub.publish(cdr.encode_thruster_state(stamp_ns, body['omega']))
+        self._thrust_pub.publish(cdr.encode_thrust(stamp_ns, body['thrust_force']))
         self.counts['states'] += 1
 
     # ROS side ----------------------------------------------------------------------------
