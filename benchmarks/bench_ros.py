@@ -178,9 +178,9 @@ def realtime(quick: bool, domain_id: int, priority: int) -> dict:
     with scheduling(priority):
         base = ping_pong(domain_id, 300 if quick else 10_000)  # p99: the 100th worst
         paced = ping_pong(domain_id, 100 if quick else 6000, period_s=0.01)  # 60 s as at_100
-    at_100 = closed_loop(domain_id + 2, 'realtime', 1.5 if quick else 60.0, 0.01, priority)
+    at_100 = closed_loop(domain_id + 2, 'realtime', 3.0 if quick else 60.0, 0.01, priority)
     try:
-        at_1k = closed_loop(domain_id + 3, 'realtime', 1.0 if quick else 20.0, 0.001, priority)
+        at_1k = closed_loop(domain_id + 3, 'realtime', 2.0 if quick else 20.0, 0.001, priority)
     except RuntimeError as error:  # the 1 kHz loop can overload the machine: say so
         at_1k = {'failed': str(error)}
     return {
