@@ -151,13 +151,18 @@ def test_link_loss_trips_the_watchdog_and_the_loop_resumes(tmp_path):
         spinner.stop()
         probe.destroy_node()
         ros.close()
-        for process in processes.values():
-            if process.poll() is None:
-                process.send_signal(signal.SIGINT)
-        for process in processes.values():
-            process.wait(timeout=20)
-        for stream in logs.values():
-            stream.close()
+        _stop(processes, logs)
+
+
+def _stop(processes: dict, logs: dict) -> None:
+    """SIGINT every process still running, wait for all, close their logs."""
+    for process in processes.values():
+        if process.poll() is None:
+            process.send_signal(signal.SIGINT)
+    for process in processes.values():
+        process.wait(timeout=20)
+    for stream in logs.values():
+        stream.close()
 
 
 @pytest.mark.slow
@@ -198,13 +203,7 @@ def test_a_killed_controller_gets_zero_thrust_on_the_robot_side_through_the_brid
         assert emulator.failsafe_trips == 0  # the bridge's doing, not the robot's
         assert emulator.counts['received_heartbeat'] > 0 and emulator.active is not None
     finally:
-        for process in processes.values():
-            if process.poll() is None:
-                process.send_signal(signal.SIGINT)
-        for process in processes.values():
-            process.wait(timeout=20)
-        for stream in logs.values():
-            stream.close()
+        _stop(processes, logs)
         stop.set()
         serving.join(timeout=5)
     bridge_log = (tmp_path / 'uwr_station_bridge.log').read_text()
