@@ -114,3 +114,16 @@ def test_the_readme_study_tables_and_findings_are_what_the_code_computes_now():
         tv = {row['s_lim']: row['control_total_variation'] for row in sweep[bound]}
         assert tv[1e-5] >= 5 * tv[1e-4], (bound, tv)
     assert 'jumps five-fold already between 1e-4 and 1e-5' in text
+
+
+@pytest.mark.slow
+def test_the_readme_monte_carlo_tables_are_what_the_code_computes_now():
+    """benchmarks/study_check.py --quick: the 1000-plant Monte Carlo and its regions."""
+    import subprocess
+    import sys
+
+    from conftest import REPO
+    done = subprocess.run([sys.executable, os.path.join(REPO, 'benchmarks', 'study_check.py'),
+                           '--quick'], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert 'are what the code computes' in done.stdout

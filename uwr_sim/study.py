@@ -11,7 +11,7 @@ from uwr_sim.cli import run_cli
 from uwr_sim.closed_loop import ExperimentConfig, ExperimentResult, PlantConfig, run_experiment
 
 __all__ = ['FIGURES', 'S_LIM_SWEEP', 'CASES', 'run_case', 'run_study', 'markdown_table',
-           'sweep_table', 'render_markdown', 'main']
+           'sweep_table', 'monte_carlo_tables', 'render_markdown', 'MC_CONTROLLERS', 'main']
 
 PROGRAM = 'uwr_reproduce_paper'
 
@@ -158,31 +158,37 @@ def sweep_table(sweep: dict) -> str:
     return '\n'.join(lines)
 
 
+def monte_carlo_tables(mc: dict) -> str:
+    """The Monte Carlo's tables as markdown: controllers, NMPC's subset, regions."""
+    lines: List[str] = []
+    header = ('| controller | RMS median [mm] | RMS p95 [mm] | RMS worst [mm] | '
+              'max abs e median [mm] | TV median [rad/s] | saturated | failures |')
+    lines += ['', f'Monte Carlo, {mc["runs"]} time-varying plants (seed {mc["seed"]}):',
+              '', header, '|---|---:|---:|---:|---:|---:|---:|---:|',
+              *_mc_rows(mc['summary'])]
+    if mc.get('nmpc_subset'):
+        subset = mc['nmpc_subset']
+        lines += ['', f'The first {subset["runs"]} of those plants, with NMPC:', '',
+                  header, '|---|---:|---:|---:|---:|---:|---:|---:|',
+                  *_mc_rows(subset['summary'])]
+    names = list(mc['regions'][0]['median_rms_m'])
+    lines += ['', 'Median RMS [mm] by region of the draws (mass tercile; forward C_T '
+              'below or above the nominal 0.00167):', '',
+              '| mass | thrust | runs | ' + ' | '.join(names) + ' | best |',
+              '|---|---|---:|' + '---:|' * len(names) + '---|']
+    for region in mc['regions']:
+        lines.append(f'| {region["mass"]} | {region["thrust"]} | {region["runs"]} | '
+                     + ' | '.join(f'{region["median_rms_m"][name] * 1e3:.2f}'
+                                  for name in names) + f' | {region["best"]} |')
+    return '\n'.join(lines[1:])  # without the blank line before the first table
+
+
 def render_markdown(results: dict) -> str:
     """The study's tables as markdown: the figures' cases, the s_lim sweep, the Monte
     Carlo and its regions."""
     lines = [markdown_table(results['cases']), '', sweep_table(results['s_lim_sweep'])]
-    mc = results.get('monte_carlo')
-    if mc:
-        header = ('| controller | RMS median [mm] | RMS p95 [mm] | RMS worst [mm] | '
-                  'max abs e median [mm] | TV median [rad/s] | saturated | failures |')
-        lines += ['', f'Monte Carlo, {mc["runs"]} time-varying plants (seed {mc["seed"]}):',
-                  '', header, '|---|---:|---:|---:|---:|---:|---:|---:|',
-                  *_mc_rows(mc['summary'])]
-        if mc.get('nmpc_subset'):
-            subset = mc['nmpc_subset']
-            lines += ['', f'The first {subset["runs"]} of those plants, with NMPC:', '',
-                      header, '|---|---:|---:|---:|---:|---:|---:|---:|',
-                      *_mc_rows(subset['summary'])]
-        names = list(mc['regions'][0]['median_rms_m'])
-        lines += ['', 'Median RMS [mm] by region of the draws (mass tercile; forward C_T '
-                  'below or above the nominal 0.00167):', '',
-                  '| mass | thrust | runs | ' + ' | '.join(names) + ' | best |',
-                  '|---|---|---:|' + '---:|' * len(names) + '---|']
-        for region in mc['regions']:
-            lines.append(f'| {region["mass"]} | {region["thrust"]} | {region["runs"]} | '
-                         + ' | '.join(f'{region["median_rms_m"][name] * 1e3:.2f}'
-                                      for name in names) + f' | {region["best"]} |')
+    if results.get('monte_carlo'):
+        lines += ['', monte_carlo_tables(results['monte_carlo'])]
     return '\n'.join(lines)
 
 
