@@ -1,6 +1,7 @@
-# Parameters of the uwr nodes (ROS 2 Jazzy): `--ros-args --params-file config/uwr.yaml`.
-# Every value is the node's declared default, in SI units (REP 103); test_config checks it.
-uwr_sim_node:
+# Parameters of the uwr nodes (ROS 2 Jazzy): `--ros-args --params-file config/uwr.yaml`. The keys
+# /**/<node> apply in any namespace (`-r __ns:=/robot1`). Every value is the node's declared
+# default, in SI units (REP 103); test_config_file_mirrors_every_declared_default checks it.
+/**/uwr_sim_node:
   ros__parameters:
     mode: lockstep            # lockstep (owns /clock, waits for each command) | realtime
     control_period: 0.01      # s, one plant step per command (lockstep) or timer period
@@ -27,7 +28,7 @@ uwr_sim_node:
     command_timeout: 0.25     # s: realtime, no command for this long gives thrust command 0
     time_origin: -1.0         # realtime: ROS time [s] where eq. (29)'s time is 0; < 0: first tick
 
-uwr_trajectory_node:
+/**/uwr_trajectory_node:
   ros__parameters:
     amplitude: 0.25           # m, A of x_d = A (1 - cos(2 pi t / T))
     period: 10.0              # s, T
@@ -38,7 +39,7 @@ uwr_trajectory_node:
     preview_step: 0.01        # s between points
     time_origin: -1.0         # s of ROS time where path time is 0; < 0: the node's start
 
-uwr_controller_node:
+/**/uwr_controller_node:
   ros__parameters:
     controller: rnpc          # rnpc | npc | smc | pi | nmpc | rnpc_ct
     h: 1.0                    # s, prediction interval (npc, rnpc)
@@ -78,7 +79,7 @@ uwr_controller_node:
     watchdog_period: 0.01     # s between watchdog checks
     realtime_priority: 0      # SCHED_FIFO priority 1-99 of every thread; 0: normal scheduling
 
-uwr_recorder:
+/**/uwr_recorder:
   ros__parameters:
     output: ''                # bag directory to create; '' gives uwr_bag_<UTC date-time>
     topics:                   # recorded topics (the uwr contract)
@@ -100,7 +101,7 @@ uwr_recorder:
     queue_depth: 1000         # messages of subscription history per topic
     discovery_period: 0.5     # s between graph polls (new publishers, new topics)
 
-uwr_station_bridge:
+/**/uwr_station_bridge:
   ros__parameters:
     mode: lockstep            # lockstep | realtime, as the station runs
     control_period: 0.01      # s
@@ -119,7 +120,7 @@ uwr_station_bridge:
     reconnect_min: 0.1        # s, first reconnect delay (doubles each failure)
     reconnect_max: 2.0        # s, longest reconnect delay
 
-uwr_fault_relay:              # reliability tests only: one instance per faulted topic
+/**/uwr_fault_relay:              # reliability tests only: one instance per faulted topic
   ros__parameters:
     topic: /uwr/state         # contract topic to fault; its publisher is remapped to <topic>/pre_fault
     drop: 0.0                 # probability a message is dropped

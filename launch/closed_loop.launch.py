@@ -20,8 +20,10 @@ from uwr_sim.node_set import (
     LAUNCH_ARGUMENTS,
     REALTIME_STARTUP_S,
     SIM,
+    check_namespace,
     load_params,
     loop_nodes,
+    namespace_remaps,
     node_params,
 )
 
@@ -40,8 +42,10 @@ def _nodes(context):
                       duration=float(value('duration')), control_period=control_period,
                       origin_s=time.time() + REALTIME_STARTUP_S if realtime else None,
                       bag=value('bag'), key_file=value('key_file'))
-    return [Node(package='uwr', executable=node.executable, namespace=value('namespace'),
-                 parameters=[params_file, dict(node.parameters)], output='screen')
+    namespace = check_namespace(value('namespace'))
+    return [Node(package='uwr', executable=node.executable, namespace=namespace,
+                 parameters=[params_file, dict(node.parameters)],
+                 remappings=list(namespace_remaps(namespace)), output='screen')
             for node in plan]
 
 

@@ -51,7 +51,9 @@ def test_config_file_mirrors_every_declared_default(ros, node_type, tmp_path):
     finally:
         node.destroy_node()
     with open(CONFIG) as stream:
-        config = yaml.safe_load(stream)[node_name]['ros__parameters']
+        document = yaml.safe_load(stream)
+    assert node_name not in document  # keyed /**/<node>: it applies in any namespace
+    config = document[f'/**/{node_name}']['ros__parameters']
     assert config == declared
 
 

@@ -9,7 +9,7 @@ the one the controller status says it used).
 
 from dataclasses import dataclass, field
 import json
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, Iterable, List, Optional, Sequence
 
 import numpy as np
 
@@ -74,14 +74,28 @@ def _decode(reader_messages: Dict[str, list], topic: str) -> Optional[dict]:
         raise BagError(f'{topic}: {error}') from None
 
 
+def loop_topic_names(names: Iterable[str]) -> Dict[str, str]:
+    """The bag names of the contract's topics (canonical name -> bag name), for a loop in
+    any namespace: the one holding <namespace>/uwr/state (the root namespace if several)."""
+    names = set(names)
+    suffix = contract.STATE.name
+    spaces = sorted(name[:-len(suffix)] for name in names if name.endswith(suffix))
+    space = '' if not spaces or '' in spaces else spaces[0]
+    return {spec.name: space + spec.name for spec in contract.TOPICS.values()
+            if space + spec.name in names}
+
+
 def load_loop(path: str) -> LoopRecord:
-    """Read a bag (whole or cut short) into the answered samples of its loop."""
+    """Read a bag (whole or cut short) into the answered samples of its loop (a loop in a
+    namespace too: its topics are read under their contract names)."""
     reader = BagReader(path)
+    canonical = {bag: name for name, bag in loop_topic_names(reader.scan().topics).items()}
     by_topic: Dict[str, list] = {}
     types: Dict[str, str] = {}
     for message in reader.messages():
-        by_topic.setdefault(message.topic, []).append(message.data)
-        types[message.topic] = message.type
+        topic = canonical.get(message.topic, message.topic)
+        by_topic.setdefault(topic, []).append(message.data)
+        types[topic] = message.type
     for topic, expected in ((spec.name, spec.type_name) for spec in contract.TOPICS.values()):
         if topic in types and types[topic] != expected:
             raise BagError(f'{path}: {topic} is {types[topic]}, not {expected}')

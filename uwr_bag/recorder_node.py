@@ -87,6 +87,7 @@ class RecorderNode(SerializedNode):
         self.failure: Optional[str] = None
         self.closed_count = 0  # messages in the bag once it is closed
         self._recorded: Dict[str, object] = {}
+        self._bag_names: set = set()  # topics in the bag (resolved names)
         self._matched: Dict[str, int] = {}
         self._diagnostics_pub = self.publisher(DiagnosticArray, contract.DIAGNOSTICS)
         self._discover()
@@ -104,27 +105,33 @@ class RecorderNode(SerializedNode):
             self.report()
         graph = dict(self.get_topic_names_and_types())
         names = set(graph) if self.all_topics else set(self.wanted)
-        for name in sorted(names - set(self._recorded)):
+        for name in sorted(names - set(self._recorded) - self._bag_names):
             spec = contract.TOPICS.get(name)
-            if spec is not None:
+            if spec is not None:  # in the bag as resolved here (a namespace, a remap)
                 self._record(name, spec.type_name, qos_profile(spec, 'observer'),
-                             [qos_profile(spec)])
+                             [qos_profile(spec)], self.resolve_topic_name(spec.endpoint_name))
             elif name in graph and len(graph[name]) == 1:
                 offered = [info.qos_profile for info in self.get_publishers_info_by_topic(name)]
                 if offered:
                     self._record(name, graph[name][0], recording_profile(offered, self.depth),
                                  offered)
 
-    def _record(self, name: str, type_name: str, qos: QoSProfile, offered) -> None:
+    def _record(self, name: str, type_name: str, qos: QoSProfile, offered,
+                bag_name: Optional[str] = None) -> None:
+        """Subscribe to name (a contract topic: its canonical name, counted under it) and
+        write it as bag_name (default: name)."""
+        bag_name = bag_name or name
+        self._bag_names.add(bag_name)
         qos.depth = max(qos.depth, self.depth)
-        self.writer.add_topic(name, type_name, [to_record(profile) for profile in offered])
+        self.writer.add_topic(bag_name, type_name, [to_record(profile) for profile in offered])
         holder = {}
 
         def on_message(data: bytes, info: dict) -> None:
-            self._write(name, holder['subscription'], data, info)
+            self._write(bag_name, holder['subscription'], data, info)
         events = SubscriptionEventCallbacks(message_lost=self._on_lost)
         holder['subscription'] = self.create_subscription(
-            message_class(type_name), name, on_message, qos, raw=True, event_callbacks=events)
+            message_class(type_name), bag_name, on_message, qos, raw=True,
+            event_callbacks=events)
         self._recorded[name] = holder['subscription']
 
     def publisher_counts(self) -> Dict[str, int]:

@@ -27,6 +27,7 @@ from typing import Dict, List, Optional, Sequence
 
 import yaml
 
+from uwr_bag.analysis import loop_topic_names
 from uwr_bag.errors import BagError
 from uwr_bag.msgdefs import typestore
 from uwr_bag.reader import BagReader
@@ -109,7 +110,8 @@ def _as_floats_window(window: ReferenceWindow) -> ReferenceWindow:
 def recorded_controller(reader: BagReader) -> Optional[str]:
     """The controller name the bag's first controller status gives, if any."""
     store = typestore()
-    for message in reader.messages([contract.CONTROLLER_STATUS.name]):
+    status = loop_topic_names(reader.scan().topics).get(contract.CONTROLLER_STATUS.name)
+    for message in reader.messages([status] if status else []):
         try:
             return decode_status(store.deserialize_cdr(message.data, message.type).data)[
                 'controller']
@@ -122,7 +124,7 @@ def replay(path: str, parameters: Dict[str, object]) -> RegressionReport:
     """Replay the bag at path through a fresh controller built from parameters."""
     reader = BagReader(path)
     needed = {contract.STATE.name, contract.COMMAND.name}
-    if not needed <= set(reader.scan().topics):
+    if not needed <= set(loop_topic_names(reader.scan().topics)):
         raise BagError(f'{path}: no closed loop recorded (needs {" and ".join(sorted(needed))})'
                        ': nothing to replay')
     values = dict(parameters)
@@ -164,11 +166,15 @@ def replay(path: str, parameters: Dict[str, object]) -> RegressionReport:
             due.append(states.pop(stamp))
             advance()
 
-    topics = [contract.STATE.name, contract.REFERENCE.name, contract.COMMAND.name]
+    in_bag = loop_topic_names(reader.topics)  # a loop in a namespace too
+    canonical = {bag: name for name, bag in in_bag.items()}
+    topics = [in_bag[spec.name] for spec in (contract.STATE, contract.REFERENCE,
+                                             contract.COMMAND) if spec.name in in_bag]
     for message in reader.in_log_time_order(topics):
         decoded = store.deserialize_cdr(message.data, message.type)
+        topic = canonical[message.topic]
         try:
-            if message.topic == contract.COMMAND.name:
+            if topic == contract.COMMAND.name:
                 if decoded.header.frame_id == contract.WATCHDOG_FRAME_ID:
                     continue
                 command = decode_command(decoded)
@@ -176,7 +182,7 @@ def replay(path: str, parameters: Dict[str, object]) -> RegressionReport:
                     continue  # a lockstep resend answered again
                 recorded[command.stamp_ns] = float(command.omega_ref)
                 make_due(command.stamp_ns)
-            elif message.topic == contract.REFERENCE.name:
+            elif topic == contract.REFERENCE.name:
                 window = _as_floats_window(decode_reference(decoded))
                 heapq.heappush(held, (window.stamp_ns, next(arrivals), window))
                 pending = loop.pending  # a sample waiting for its reference takes it now

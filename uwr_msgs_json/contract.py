@@ -34,10 +34,18 @@ class QosSpec:
 class TopicSpec:
     """One topic: its name, ROS type, QoS and what its fields mean."""
 
-    name: str
+    name: str  # as a loop in the root namespace has it (bags, counts and tests use this)
     type_name: str  # package/msg/Type
     qos: QosSpec
     meaning: str
+    in_namespace: bool = True  # False: a global topic (/clock, /diagnostics)
+
+    @property
+    def endpoint_name(self) -> str:
+        """The name nodes give their endpoints: relative, so a node's namespace applies
+        (uwr/state is /uwr/state in the root namespace, /robot1/uwr/state in robot1), or
+        absolute for a global topic (a launcher remaps those per loop: see node_set)."""
+        return self.name.lstrip('/') if self.in_namespace else self.name
 
 
 #: History of the loop's topics: about 4 s of the fastest lockstep loop (~1300 steps/s), so a
@@ -77,10 +85,10 @@ CONTROLLER_STATUS = TopicSpec(
 DIAGNOSTICS = TopicSpec(
     '/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray',
     QosSpec(depth=10, transient_local=True),
-    'one DiagnosticStatus per node, about once a second')
+    'one DiagnosticStatus per node, about once a second', in_namespace=False)
 CLOCK = TopicSpec(
     '/clock', 'rosgraph_msgs/msg/Clock', QosSpec(depth=LOOP_DEPTH, transient_local=True),
-    'simulated time, from uwr_sim_node in lockstep mode')
+    'simulated time, from uwr_sim_node in lockstep mode', in_namespace=False)
 
 TOPICS: Dict[str, TopicSpec] = {spec.name: spec for spec in (
     STATE, THRUSTER_STATE, THRUST, REFERENCE, COMMAND, CONTROLLER_STATUS, DIAGNOSTICS,

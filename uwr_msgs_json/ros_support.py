@@ -84,7 +84,7 @@ class SerializedNode(Node):
     def publisher(self, message_type: type, topic: TopicSpec) -> 'CountedPublisher':
         """A publisher on a contract topic, with its QoS, counting what it publishes."""
         publisher = CountedPublisher(
-            self.create_publisher(message_type, topic.name, qos_profile(topic)),
+            self.create_publisher(message_type, topic.endpoint_name, qos_profile(topic)),
             topic.name, self.published)
         self._counted.append(publisher)
         return publisher
@@ -126,7 +126,7 @@ class SerializedNode(Node):
 
         raw: the callback gets the CDR bytes (decode them with uwr_msgs_json.cdr).
         """
-        return self.create_subscription(message_type, topic.name, callback,
+        return self.create_subscription(message_type, topic.endpoint_name, callback,
                                         qos_profile(topic, 'consumer'),
                                         callback_group=MutuallyExclusiveCallbackGroup(),
                                         raw=raw)

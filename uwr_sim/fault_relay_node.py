@@ -55,7 +55,8 @@ class FaultRelay(SerializedNode):
         self._diagnostics_pub = self.publisher(DiagnosticArray, contract.DIAGNOSTICS)
         live = qos_profile(spec, 'consumer')  # volatile: a (re)started relay sends no history
         live.depth = spec.qos.depth
-        self.create_subscription(message_type, spec.name + PRE_FAULT_SUFFIX, self._on_message,
+        self.create_subscription(message_type, spec.endpoint_name + PRE_FAULT_SUFFIX,
+                                 self._on_message,
                                  live, raw=True)
         self.every(0.001, self._release, steady=True)
         self.every(1.0, self.report, steady=True)

@@ -7,11 +7,12 @@ from typing import Dict, Optional, Tuple
 import yaml
 
 from uwr_control.controllers import CONTROLLERS
+from uwr_msgs_json import contract
 from uwr_msgs_json.contract import MODES
 
 __all__ = ['SIM', 'TRAJECTORY', 'CONTROLLER', 'RECORDER', 'BRIDGE', 'PLANTS',
            'REALTIME_STARTUP_S', 'LaunchArgument', 'LAUNCH_ARGUMENTS', 'NodeLaunch',
-           'load_params', 'node_params', 'loop_nodes']
+           'load_params', 'node_params', 'namespace_remaps', 'check_namespace', 'loop_nodes']
 
 SIM, TRAJECTORY, CONTROLLER = 'uwr_sim_node', 'uwr_trajectory_node', 'uwr_controller_node'
 RECORDER, BRIDGE = 'uwr_recorder', 'uwr_station_bridge'
@@ -73,6 +74,27 @@ def node_params(document: dict, node: str) -> dict:
         section = document.get(key) or {}
         merged.update(section.get('ros__parameters', {}) if isinstance(section, dict) else {})
     return merged
+
+
+def namespace_remaps(namespace: str) -> Tuple[Tuple[str, str], ...]:
+    """The remaps every node of a loop in namespace gets: its global topics become its own
+    (two lockstep loops on one domain must not share /clock, nor their launchers /diagnostics).
+    The contract's other topics are relative names: the namespace applies by itself."""
+    space = namespace.strip('/')
+    if not space:
+        return ()
+    return tuple((spec.name, f'/{space}{spec.name}') for spec in (contract.CLOCK,
+                                                                   contract.DIAGNOSTICS))
+
+
+def check_namespace(namespace: str) -> str:
+    """namespace without its slashes, if it is a valid ROS namespace (ValueError if not)."""
+    space = namespace.strip('/')
+    if space and not all(part and (part[0].isalpha() or part[0] == '_') and all(
+            c.isalnum() or c == '_' for c in part) for part in space.split('/')):
+        raise ValueError(f'--namespace {namespace!r} is not a ROS namespace (letters, digits '
+                         'and _, parts separated by /, none starting with a digit)')
+    return space
 
 
 def loop_nodes(*, controller: str, mode: str, plant: str, record: bool, duration: float,

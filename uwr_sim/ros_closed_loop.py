@@ -50,8 +50,10 @@ from uwr_sim.node_set import (
     RECORDER,
     SIM,
     TRAJECTORY,
+    check_namespace,
     load_params,
     loop_nodes,
+    namespace_remaps,
     node_params,
 )
 
@@ -93,9 +95,11 @@ class Monitor(SerializedNode):
     """
 
     def __init__(self, log: LoopLog, context: Context, wait_for_recorder: bool = False,
-                 plant_diagnostic: str = SIM_DIAGNOSTIC) -> None:
-        """Subscribe (raw) with the contract's QoS; start the loop once the recorder is ready."""
-        super().__init__('uwr_closed_loop_monitor', context=context)
+                 plant_diagnostic: str = SIM_DIAGNOSTIC, namespace: str = '') -> None:
+        """Subscribe (raw) with the contract's QoS in the loop's namespace; start the loop
+        once the recorder is ready."""
+        super().__init__('uwr_closed_loop_monitor', context=context,
+                         namespace='/' + namespace, cli_args=_ros_arguments(namespace))
         self.log = log
         self.wait_for_recorder = wait_for_recorder
         self.plant_diagnostic = plant_diagnostic
@@ -112,7 +116,7 @@ class Monitor(SerializedNode):
     def _subscribe(self, topic) -> None:
         keep = self._raw[topic.name].append
         self._topic_subscriptions[topic] = self.create_subscription(
-            self.TOPICS[topic], topic.name, lambda data, keep=keep: keep(data),
+            self.TOPICS[topic], topic.endpoint_name, lambda data, keep=keep: keep(data),
             qos_profile(topic, 'observer'), raw=True)
 
     def _arm(self) -> None:
@@ -124,7 +128,7 @@ class Monitor(SerializedNode):
             if self._topic_subscriptions[contract.CONTROLLER_STATUS].get_publisher_count() \
                     >= 1 and (not self.wait_for_recorder or self.recorder_ready()):
                 self._gate = self.create_subscription(
-                    Odometry, contract.STATE.name, lambda data: None,
+                    Odometry, contract.STATE.endpoint_name, lambda data: None,
                     qos_profile(contract.STATE, 'observer'), raw=True)
         elif self._raw[contract.CONTROLLER_STATUS.name] or self.log.answered_count:
             self._arm_timer.cancel()
@@ -211,9 +215,18 @@ def executable(name: str) -> str:
     return found
 
 
+def _ros_arguments(namespace: str) -> List[str]:
+    """--ros-args putting a node in the loop's namespace (nothing for the root one)."""
+    if not namespace:
+        return []
+    return ['--ros-args', '-r', f'__ns:=/{namespace}',
+            *(item for source, target in namespace_remaps(namespace)
+              for item in ('-r', f'{source}:={target}'))]
+
+
 def _start(node: str, params_file: str, overrides: Dict[str, object], logs: str,
-           env: dict) -> subprocess.Popen:
-    arguments = ['--ros-args', '--params-file', params_file]
+           env: dict, namespace: str = '') -> subprocess.Popen:
+    arguments = [*_ros_arguments(namespace), '--ros-args', '--params-file', params_file]
     for key, value in overrides.items():
         text = ('true' if value else 'false') if isinstance(value, bool) else str(value)
         arguments += ['-p', f'{key}:={text}']
@@ -333,6 +346,9 @@ def build_parser() -> argparse.ArgumentParser:
                         'of the station protocol) behind uwr_station_bridge')
     parser.add_argument('--key-file', help='--plant bridge: pre-shared key (default: a new '
                         'one in DIR/station.key)')
+    parser.add_argument('--namespace', default='', metavar='NS',
+                        help='run every node in namespace NS (its /clock and /diagnostics '
+                        'too): two loops on one domain, or two robots')
     parser.add_argument('--no-record', action='store_true',
                         help='do not record the bag (DIR/bag-<UTC time>/) nor plot it')
     parser.add_argument('--realtime-priority', type=int, default=None, metavar='N',
@@ -350,6 +366,7 @@ def run(args: argparse.Namespace) -> dict:
     if args.realtime_priority is not None and not 0 <= args.realtime_priority <= 99:
         raise ValueError(f'--realtime-priority must be within [0, 99], got '
                          f'{args.realtime_priority}')
+    namespace = check_namespace(args.namespace)
     params_file = os.path.abspath(args.params or default_params_file())
     if not os.path.isfile(params_file):
         raise ValueError(f'--params {params_file}: no such file')
@@ -398,7 +415,7 @@ def run(args: argparse.Namespace) -> dict:
                signal_handler_options=SignalHandlerOptions.NO)
     log = LoopLog(path, origin_ns, end_ns)
     monitor = Monitor(log, context, wait_for_recorder=record and lockstep,
-                      plant_diagnostic=DONE_DIAGNOSTIC[args.plant])
+                      plant_diagnostic=DONE_DIAGNOSTIC[args.plant], namespace=namespace)
     executor = make_executor(context)
     executor.add_node(monitor)
     spinner = BackgroundSpinner(executor)
@@ -410,7 +427,7 @@ def run(args: argparse.Namespace) -> dict:
             processes[EMULATOR] = _start_process(EMULATOR, emulator_arguments, logs, env)
             overrides[BRIDGE]['station_port'] = _emulator_port(processes[EMULATOR], port_file)
         for node in ((RECORDER,) if record else ()) + nodes:
-            processes[node] = _start(node, params_file, overrides[node], logs, env)
+            processes[node] = _start(node, params_file, overrides[node], logs, env, namespace)
         deadline = time.monotonic() + args.timeout
         shown = -1
         while True:

@@ -101,6 +101,7 @@ class StationEmulator:
         self.command = 0.0
         self.step = 0
         self.failsafe_trips = 0
+        self.late_ticks = 0
         self.counts: Dict[str, int] = {}
         self.latency = LatencyTracker(kept=100_000)
         self.command_events: list = []  # (monotonic time, command now held) on each change
@@ -118,7 +119,8 @@ class StationEmulator:
     def stats(self) -> dict:
         """Counters, the fail-safe trips and the state-to-command latency percentiles [s]."""
         return {'counts': dict(sorted(self.counts.items())), 'step': self.step,
-                'failsafe_trips': self.failsafe_trips, **self.latency.percentiles()}
+                'failsafe_trips': self.failsafe_trips, 'late_ticks': self.late_ticks,
+                **self.latency.percentiles()}
 
     # the server loop --------------------------------------------------------------------
     def serve(self, stop: threading.Event) -> None:
@@ -342,6 +344,7 @@ class StationEmulator:
         self._next_tick += self.period_ns * 1e-9
         if self._next_tick < now:  # overloaded: do not try to catch up in a burst
             self._next_tick = now + self.period_ns * 1e-9
+            self.late_ticks += 1  # a tick a whole period late: the host stalled this process
         self.step += 1
         if self.active is not None:
             self._send_state(self.active, now_ns)
