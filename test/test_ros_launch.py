@@ -34,6 +34,7 @@ def test_lockstep_across_processes_equals_uwr_experiment(lockstep_metrics):
     assert lockstep_metrics == offline  # to the last bit
 
 
+@pytest.mark.realtime
 @pytest.mark.slow
 def test_realtime_rms_is_within_20_percent_of_lockstep(tmp_path, lockstep_metrics):
     done, metrics, out = closed_loop(tmp_path, '--mode', 'realtime')

@@ -55,6 +55,7 @@ def test_lockstep_through_the_bridge_equals_the_sim_step_by_step(tmp_path):
     assert set(run['exit_codes'].values()) == {0}
 
 
+@pytest.mark.realtime
 @pytest.mark.slow
 def test_realtime_through_the_bridge_is_within_20_percent(tmp_path):
     run = closed_loop(tmp_path, '--mode', 'realtime', '--no-record', '--duration', '10')
