@@ -80,13 +80,17 @@ def counter(domain_id: int) -> None:
 
     def on_message(_data):
         count[0] += 1
+
+    def tell() -> None:  # the count so far: what the benchmark reads, however this ends
+        print(json.dumps({'received': count[0]}), flush=True)
     node.create_subscription(Odometry, TOPIC, on_message, qos_profile(contract.STATE, 'observer'),
                              raw=True)
+    node.create_timer(0.1, tell)
     try:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    print(json.dumps({'received': count[0]}), flush=True)
+    tell()
     # Deleting the participant while the publisher's goes away can deadlock in Fast DDS 2.14
     # (the nodes leave it to the OS for the same reason): the count is out, so go.
     os._exit(0)
@@ -119,7 +123,11 @@ def _one_rate(kind: str, domain_id: int, rate: float, duration: float, folder: s
         cpu = _cpu_seconds(process.pid) - cpu_before
     finally:
         process.send_signal(signal.SIGINT)
-        output = process.communicate(timeout=30)[0]
+        try:
+            output = process.communicate(timeout=30)[0]
+        except subprocess.TimeoutExpired:  # the counter said its count already: take it
+            process.kill()
+            output = process.communicate()[0]
     if kind == 'recorder':
         from uwr_bag.reader import BagReader
         received = sum(1 for _ in BagReader(bag).messages([TOPIC]))
