@@ -43,8 +43,12 @@ def test_watchdog_commands_zero_within_two_periods_after_the_timeout(ros):
     try:
         assert spinner.wait_for(lambda: len(probe.commands) > 100, 60.0)
         assert not control.tripped
-        executor.remove_node(sim)
+        spinner.stop()  # no callback of the sim may run while it is destroyed (InvalidHandle)
         sim.destroy_node()  # the sim stops: no more states
+        executor = SingleThreadedExecutor(context=ros.context)
+        for node in (probe, trajectory, control):
+            executor.add_node(node)
+        spinner = SpinningExecutor(executor)
         before = len(probe.watchdog_commands)
         assert spinner.wait_for(lambda: len(probe.watchdog_commands) > before + 5, 10.0)
     finally:
