@@ -196,11 +196,7 @@ class StationLink:
                         continue
                     last_heard = now
                     self.counts[f'received_{frame_type}'] += 1
-                    try:
-                        self._dispatch(frame_type, body)
-                    except Exception as error:  # noqa: B902 - the handler's fault: count it
-                        self.counts['handler_errors'] += 1
-                        self.last_reason = f'frame handler failed: {error!r}'
+                    self._dispatch(frame_type, body)
             else:
                 reader.check(now)
             if now - last_heard > self.config.link_timeout:
@@ -213,7 +209,11 @@ class StationLink:
             else:
                 self.send('heartbeat', {'sent_ns': time.time_ns(), 'echo_ns': body['sent_ns']})
         else:
-            self.on_frame(frame_type, body)
+            try:
+                self.on_frame(frame_type, body)
+            except Exception as error:  # noqa: B902 - the handler's fault: count it, go on
+                self.counts['handler_errors'] += 1
+                self.last_reason = f'frame handler failed: {error!r}'
 
     def _close(self) -> None:
         with self._send_lock:
