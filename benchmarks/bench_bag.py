@@ -40,7 +40,7 @@ def publisher(domain_id: int, rate: float, duration: float) -> None:
     from rclpy.duration import Duration
 
     from uwr_msgs_json import contract
-    from uwr_msgs_json.ros_support import qos_profile
+    from uwr_msgs_json.ros_support import end_process_keeping_participant, qos_profile
     rclpy.init(domain_id=domain_id)
     node = rclpy.create_node('uwr_bench_publisher')
     pub = node.create_publisher(Odometry, TOPIC, qos_profile(contract.STATE))
@@ -62,8 +62,7 @@ def publisher(domain_id: int, rate: float, duration: float) -> None:
         time.sleep(0.0005)
     pub.wait_for_all_acked(Duration(seconds=5))
     print(json.dumps({'sent': sent, 'seconds': time.monotonic() - start}), flush=True)
-    node.destroy_node()
-    rclpy.try_shutdown()
+    end_process_keeping_participant(0)  # as the counter does, and for the same reason
 
 
 def counter(domain_id: int) -> None:
@@ -73,7 +72,7 @@ def counter(domain_id: int) -> None:
     from rclpy.executors import ExternalShutdownException
 
     from uwr_msgs_json import contract
-    from uwr_msgs_json.ros_support import qos_profile
+    from uwr_msgs_json.ros_support import end_process_keeping_participant, qos_profile
     rclpy.init(domain_id=domain_id)
     node = rclpy.create_node('uwr_bench_counter')
     count = [0]
@@ -93,7 +92,7 @@ def counter(domain_id: int) -> None:
     tell()
     # Deleting the participant while the publisher's goes away can deadlock in Fast DDS 2.14
     # (the nodes leave it to the OS for the same reason): the count is out, so go.
-    os._exit(0)
+    end_process_keeping_participant(0)
 
 
 def _cpu_seconds(pid: int) -> float:

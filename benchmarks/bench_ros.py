@@ -19,6 +19,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import traceback
 from typing import List, Optional
 
 PING, PONG = '/uwr_bench/ping', '/uwr_bench/pong'
@@ -54,7 +55,21 @@ def pong(domain_id: int) -> None:
         pass
     # Deleting the participant while the ping's goes away can deadlock in Fast DDS 2.14 (the
     # nodes leave it to the OS for the same reason)
-    os._exit(0)
+    from uwr_msgs_json.ros_support import end_process_keeping_participant
+    end_process_keeping_participant(0)
+
+
+_contexts: dict = {}  # domain id -> the rclpy context every ping of this process uses
+
+
+def _ping_context(domain_id: int):
+    """This process's rclpy context on domain_id, created once."""
+    if domain_id not in _contexts:
+        import rclpy
+        from rclpy.context import Context
+        _contexts[domain_id] = Context()
+        rclpy.init(context=_contexts[domain_id], domain_id=domain_id)
+    return _contexts[domain_id]
 
 
 def ping_pong(domain_id: int, round_trips: int, period_s: float = 0.0) -> dict:
@@ -67,13 +82,12 @@ def ping_pong(domain_id: int, round_trips: int, period_s: float = 0.0) -> dict:
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
     process = subprocess.Popen([sys.executable, __file__, '--pong', '--domain-id',
                                 str(domain_id)], env=env)
-    rclpy.init(domain_id=domain_id)
-    node = rclpy.create_node('uwr_bench_ping')
+    node = rclpy.create_node('uwr_bench_ping', context=_ping_context(domain_id))
     received = set()  # the stamps (ping numbers) of the replies
     publisher = node.create_publisher(Odometry, PING, _qos())
     subscription = node.create_subscription(
         JointState, PONG, lambda message: received.add(message.header.stamp.nanosec), _qos())
-    executor = SingleThreadedExecutor()
+    executor = SingleThreadedExecutor(context=node.context)
     executor.add_node(node)
 
     def ping(number: int) -> None:
@@ -117,8 +131,8 @@ def ping_pong(domain_id: int, round_trips: int, period_s: float = 0.0) -> dict:
             if period_s:
                 time.sleep(max(0.0, started + period_s - time.perf_counter()))
     finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+        executor.shutdown()
+        node.destroy_node()  # its endpoints: the participant is the context's (see main)
         process.terminate()
         process.wait(timeout=10)
     rtts.sort()
@@ -262,6 +276,21 @@ def both_realtime_sets(figures: dict) -> List[str]:
     return rows + realtime_rows(fifo, f'SCHED_FIFO {fifo["priority"]}')
 
 
+def table_text(figures: dict) -> str:
+    """The figures of this benchmark as a markdown table."""
+    base, lock = figures['ping_pong'], figures['lockstep']
+    return '\n'.join([
+        f'machine: {figures["machine"]}',
+        '| figure | value | in-run baseline | ratio | target | met |',
+        '|---|---:|---:|---:|---:|:---:|',
+        markdown_row('ROS lockstep control steps/s (3 node processes)',
+                     f'{lock["steps_per_s"]:.0f}',
+                     f'ping-pong {base["round_trips_per_s"]:.0f} round trips/s',
+                     lock['ratio_to_ping_pong'], '{:.2f}', '≥ 0.5',
+                     lock['ratio_to_ping_pong'] >= 0.5),
+        *both_realtime_sets(figures)])
+
+
 def main() -> None:
     """Print the figures as a markdown table (or JSON)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -276,21 +305,18 @@ def main() -> None:
     if args.pong:
         pong(args.domain_id)
         return
-    figures = measure(args.quick, args.domain_id, args.priority)
-    if args.json:
-        print(json.dumps(figures, indent=2, sort_keys=True))
-        return
-    base, lock = figures['ping_pong'], figures['lockstep']
-    print(f'machine: {figures["machine"]}')
-    print('| figure | value | in-run baseline | ratio | target | met |')
-    print('|---|---:|---:|---:|---:|:---:|')
-    print(markdown_row('ROS lockstep control steps/s (3 node processes)',
-                       f'{lock["steps_per_s"]:.0f}',
-                       f'ping-pong {base["round_trips_per_s"]:.0f} round trips/s',
-                       lock['ratio_to_ping_pong'], '{:.2f}', '≥ 0.5',
-                       lock['ratio_to_ping_pong'] >= 0.5))
-    print('\n'.join(both_realtime_sets(figures)))
-
+    code = 0
+    try:
+        figures = measure(args.quick, args.domain_id, args.priority)
+        print(json.dumps(figures, indent=2, sort_keys=True) if args.json
+              else table_text(figures))
+    except Exception:  # noqa: BLE001 (said, then the same exit as below)
+        traceback.print_exc()
+        code = 1
+    # The ping's participant is left to the process's end, as the nodes leave theirs
+    # (deleting one as a peer's goes away is the Fast DDS 2.14 deadlock).
+    from uwr_msgs_json.ros_support import end_process_keeping_participant
+    end_process_keeping_participant(code)
 
 if __name__ == '__main__':
     main()

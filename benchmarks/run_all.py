@@ -11,6 +11,7 @@ import datetime
 import json
 import os
 import platform
+import signal
 import subprocess
 import sys
 from typing import List
@@ -23,14 +24,33 @@ README = os.path.join(os.path.dirname(HERE), 'README.md')
 START, END = '<!-- bench-all:start -->', '<!-- bench-all:end -->'
 
 
+#: How long one benchmark script may take [s], quick and full; past it, its stacks are shown.
+BUDGET_S = {True: 300.0, False: 3600.0}
+
+
 def _run(script: str, quick: bool, *extra: str) -> dict:
     command = [sys.executable, os.path.join(HERE, script), '--json', *extra]
     if quick:
         command.append('--quick')
-    done = subprocess.run(command, capture_output=True, text=True, timeout=3600)
-    if done.returncode != 0:
-        raise RuntimeError(f'{script} failed: {done.stderr.strip()[-500:]}')
-    return json.loads(done.stdout)
+    # A session of its own, so a stuck one is stopped with everything it started; with
+    # PYTHONFAULTHANDLER, SIGABRT makes each of its Python processes print its stacks.
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True, start_new_session=True,
+                               env=dict(os.environ, PYTHONFAULTHANDLER='1'))
+    try:
+        output, errors = process.communicate(timeout=BUDGET_S[quick])
+    except subprocess.TimeoutExpired:
+        os.killpg(process.pid, signal.SIGABRT)
+        try:
+            output, errors = process.communicate(timeout=10.0)
+        except subprocess.TimeoutExpired:
+            os.killpg(process.pid, signal.SIGKILL)
+            output, errors = process.communicate()
+        raise RuntimeError(f'{script} did not end within {BUDGET_S[quick]:.0f} s; where it '
+                           f'was:\n{errors.strip()[-6000:]}') from None
+    if process.returncode != 0:
+        raise RuntimeError(f'{script} failed: {errors.strip()[-2000:]}')
+    return json.loads(output)
 
 
 def tracking(quick: bool) -> dict:

@@ -58,6 +58,21 @@ class SpinningExecutor(BackgroundSpinner):
         return wait_for(predicate, timeout)
 
 
+def own_shm_segments(pid: int) -> list:
+    """The Fast DDS segments process pid created: it holds their lock files open."""
+    found = []
+    for fd in os.listdir(f'/proc/{pid}/fd'):
+        try:
+            target = os.readlink(f'/proc/{pid}/fd/{fd}')
+        except OSError:
+            continue
+        name = os.path.basename(target)
+        if (target.startswith('/dev/shm/fastrtps_') and name.endswith('_el')
+                and not name.startswith('fastrtps_port')):
+            found.append(target[:-len('_el')])
+    return found
+
+
 def spin_until(executor, predicate, timeout: float) -> bool:
     """Spin executor in a thread until predicate() holds or timeout [s] passes."""
     spinner = SpinningExecutor(executor)

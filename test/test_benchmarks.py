@@ -57,3 +57,18 @@ def test_run_all_quick_measures_every_figure_and_renders_the_table(tmp_path):
         sys.path.pop(0)
     text = readme.read_text()
     assert f'{run_all.START}\nnew table\n{run_all.END}' in text
+
+
+def test_a_benchmark_that_hangs_is_stopped_and_shows_where_it_was(tmp_path, monkeypatch):
+    (tmp_path / 'stuck.py').write_text('import time\n\ndef wait_for_ever():\n'
+                                       '    time.sleep(3600)\n\nwait_for_ever()\n')
+    sys.path.insert(0, os.path.join(REPO, 'benchmarks'))
+    try:
+        import run_all
+    finally:
+        sys.path.pop(0)
+    monkeypatch.setattr(run_all, 'HERE', str(tmp_path))
+    monkeypatch.setitem(run_all.BUDGET_S, True, 2.0)
+    with pytest.raises(RuntimeError, match='stuck.py did not end within 2 s') as raised:
+        run_all._run('stuck.py', True)
+    assert 'in wait_for_ever' in str(raised.value)  # the stack of the stuck process

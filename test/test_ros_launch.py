@@ -87,8 +87,8 @@ def test_two_loops_in_two_namespaces_on_one_domain_each_equal_offline(tmp_path):
     loop only, and each run equals the offline run to the last bit."""
     import subprocess
 
-    from conftest import console_script
-    from ros_helpers import next_domain_id
+    from conftest import console_script, wait_for
+    from ros_helpers import next_domain_id, own_shm_segments
 
     from uwr_bag.reader import BagReader
     domain = next_domain_id()
@@ -100,10 +100,19 @@ def test_two_loops_in_two_namespaces_on_one_domain_each_equal_offline(tmp_path):
              '5', '--namespace', name, '--domain-id', str(domain)],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
             env={**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}))
+    # Each launcher's monitor is a participant of its own: it is left to the process's end
+    # (as the nodes leave theirs), yet its shared memory is not left behind.
+    segments = {}
+    for name, (out, process) in runs.items():
+        assert wait_for(lambda p=process: p.poll() is not None or own_shm_segments(p.pid), 60)
+        segments[name] = own_shm_segments(process.pid)
+        assert len(segments[name]) == 1, segments
     offline = run_experiment(ExperimentConfig(duration=5.0)).metrics
     for name, (out, process) in runs.items():
         stdout, stderr = process.communicate(timeout=300)
         assert process.returncode == 0, (name, stderr)
+        assert not any(os.path.exists(path) for path in (segments[name][0],
+                                                         segments[name][0] + '_el'))
         assert json.loads(stdout) == offline, name  # to the last bit
         run = json.loads((out / 'run.json').read_text())
         assert run['bag_metrics'] == offline and run['bag_complete'], name

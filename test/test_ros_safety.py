@@ -19,6 +19,7 @@ from ros_helpers import (
     LoopProbe,
     SpinningExecutor,
     next_domain_id,
+    own_shm_segments,
     publishers_matched,
 )
 from sensor_msgs.msg import JointState
@@ -236,9 +237,9 @@ def test_signals_end_each_node_with_exit_code_0(executable, signum):
            'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
     process = subprocess.Popen([console_script(executable)], stdout=subprocess.PIPE,
                                stderr=subprocess.PIPE, text=True, env=env)
-    assert wait_for(lambda: process.poll() is not None or _own_shm_segments(process.pid), 30)
+    assert wait_for(lambda: process.poll() is not None or own_shm_segments(process.pid), 30)
     assert process.poll() is None
-    segments = _own_shm_segments(process.pid)
+    segments = own_shm_segments(process.pid)
     assert len(segments) == 1, segments  # its participant's, with its lock file
     process.send_signal(signum)
     out, err = process.communicate(timeout=15)
@@ -247,21 +248,6 @@ def test_signals_end_each_node_with_exit_code_0(executable, signum):
     # the node ends without deleting its DDS participant (a Fast DDS deadlock) yet leaves
     # no shared memory behind
     assert not any(os.path.exists(path) for path in (segments[0], segments[0] + '_el'))
-
-
-def _own_shm_segments(pid: int) -> list:
-    """The Fast DDS segments process pid created: it holds their lock files open."""
-    found = []
-    for fd in os.listdir(f'/proc/{pid}/fd'):
-        try:
-            target = os.readlink(f'/proc/{pid}/fd/{fd}')
-        except OSError:
-            continue
-        name = os.path.basename(target)
-        if (target.startswith('/dev/shm/fastrtps_') and name.endswith('_el')
-                and not name.startswith('fastrtps_port')):
-            found.append(target[:-len('_el')])
-    return found
 
 
 def test_a_flood_of_refusals_is_logged_once_a_second_with_how_many_were_held(ros, capfd):

@@ -23,7 +23,7 @@ from uwr_bag.recorder_node import message_class
 from uwr_bag.ros_qos import to_rclpy
 from uwr_msgs_json import contract, early_signals
 from uwr_msgs_json.codec import ns_to_time
-from uwr_msgs_json.ros_support import ACK_TIMEOUT_S
+from uwr_msgs_json.ros_support import ACK_TIMEOUT_S, end_process_keeping_participant
 
 __all__ = ['build_parser', 'main']
 
@@ -153,6 +153,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     early_signals.install()
     rclpy.init(args=['uwr_player', *raw], signal_handler_options=SignalHandlerOptions.NO)
     node = Node('uwr_player')
+    code = 0
     try:
         player = Player(node, reader, args)
         if args.wait_for_subscribers > 0:
@@ -165,11 +166,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print(f'{PROGRAM}: played {player.played} messages', file=sys.stderr)
     except BagError as error:
         print(f'{PROGRAM}: error: {error}', file=sys.stderr)
-        return 2
+        code = 2
     finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+        node.destroy_node()  # its endpoints; the DDS participant is the context's
+    if early_signals.PROCESS_ENTRY.is_set():  # its own process: leave it as nodes do
+        end_process_keeping_participant(code)
+    rclpy.try_shutdown()
+    return code
 
 
 if __name__ == '__main__':

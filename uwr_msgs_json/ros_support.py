@@ -40,6 +40,7 @@ __all__ = ['serialized', 'SerializedNode', 'CountedPublisher', 'ACK_TIMEOUT_S', 
            'declare_settings', 'declare_parameter', 'settings_from_node', 'parameter_values',
            'diagnostic_array', 'LEVELS', 'EXECUTORS', 'make_executor', 'BackgroundSpinner',
            'REALTIME_PRIORITY', 'declare_realtime_priority', 'use_fifo_scheduling', 'run_node',
+           'end_process_keeping_participant',
            'SetParametersResult']
 
 #: How long a stopping node waits in all for its subscribers to acknowledge its messages [s].
@@ -362,6 +363,15 @@ def _remove_own_shm_segments() -> None:
                     pass
 
 
+def end_process_keeping_participant(code: int) -> None:
+    """End this process now, without deleting its DDS participant (the Fast DDS 2.14
+    deadlock: see SerializedNode.destroy_node), having unlinked its shared-memory segment."""
+    _remove_own_shm_segments()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 def run_node(build: Callable[[], Node], args: Optional[Sequence[str]] = None,
              executor_choice: Optional[str] = None) -> int:
     """rclpy.init, build the node, spin; 0 on SIGINT/SIGTERM, 2 with one line on bad config.
@@ -404,10 +414,7 @@ def run_node(build: Callable[[], Node], args: Optional[Sequence[str]] = None,
             node.keep_participant = leave_process
             node.destroy_node()
         if leave_process:  # without deleting the DDS participant: see SerializedNode
-            _remove_own_shm_segments()
-            sys.stdout.flush()
-            sys.stderr.flush()
-            os._exit(code)
+            end_process_keeping_participant(code)
         rclpy.try_shutdown()
         for signum, handler in previous.items():
             signal.signal(signum, handler)

@@ -15,6 +15,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 from typing import Dict, List, Optional, Sequence
 
@@ -36,6 +37,7 @@ from uwr_msgs_json.errors import ContractError
 from uwr_msgs_json.ros_support import (
     BackgroundSpinner,
     SerializedNode,
+    end_process_keeping_participant,
     make_executor,
     qos_profile,
 )
@@ -462,8 +464,14 @@ def run(args: argparse.Namespace) -> dict:
         for group in later:       # the nodes' final reports
             codes.update(_stop(group))
         spinner.stop()
+        # As the nodes do (run_node): a launcher process keeps its participant, deleting it
+        # just as the nodes' go away is the Fast DDS 2.14 deadlock; main() ends the process.
+        monitor.keep_participant = early_signals.PROCESS_ENTRY.is_set()
         monitor.destroy_node()
-        rclpy.try_shutdown(context=context)
+        if monitor.keep_participant:
+            PARTICIPANT_KEPT.set()
+        else:
+            rclpy.try_shutdown(context=context)
     if interrupted:
         raise KeyboardInterrupt
     monitor.drain()
@@ -507,6 +515,8 @@ def _analyze_bag(bag: str, plot: str) -> dict:
 #: checks it (a KeyboardInterrupt raised inside an rclpy call would surface as an unrelated
 #: pybind11 error).
 STOP = early_signals.STOP
+#: Set when run() ended with its DDS participant left for the process's end to take.
+PARTICIPANT_KEPT = threading.Event()
 
 
 def interrupted_at_start() -> int:
@@ -517,6 +527,13 @@ def interrupted_at_start() -> int:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of uwr_closed_loop (launch_scripts/closed_loop)."""
+    code = _run_and_report(argv)
+    if PARTICIPANT_KEPT.is_set():
+        end_process_keeping_participant(code)
+    return code
+
+
+def _run_and_report(argv: Optional[Sequence[str]]) -> int:
     args = build_parser().parse_args(argv)
     early_signals.install()
     try:
