@@ -103,7 +103,7 @@ def test_two_loops_in_two_namespaces_on_one_domain_each_equal_offline(tmp_path):
     # Each launcher's monitor is a participant of its own: it is left to the process's end
     # (as the nodes leave theirs), yet its shared memory is not left behind.
     segments = {}
-    for name, (out, process) in runs.items():
+    for name, (_, process) in runs.items():
         assert wait_for(lambda p=process: p.poll() is not None or own_shm_segments(p.pid), 60)
         segments[name] = own_shm_segments(process.pid)
         assert len(segments[name]) == 1, segments
