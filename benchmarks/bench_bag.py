@@ -28,9 +28,8 @@ def _env(domain_id: int) -> dict:
 
 
 def _state_bytes() -> bytes:
-    from uwr_bag.msgdefs import serialize
-    from uwr_msgs_json.codec import encode_state
-    return serialize(encode_state(123_456_789, 0.1, 0.2), 'nav_msgs/msg/Odometry')
+    from uwr_msgs_json.cdr import encode_state
+    return encode_state(123_456_789, 0.1, 0.2)
 
 
 def publisher(domain_id: int, rate: float, duration: float) -> None:
@@ -40,7 +39,7 @@ def publisher(domain_id: int, rate: float, duration: float) -> None:
     from rclpy.duration import Duration
 
     from uwr_msgs_json import contract
-    from uwr_msgs_json.ros_support import end_process_keeping_participant, qos_profile
+    from uwr_msgs_json.ros.support import end_process_keeping_participant, qos_profile
     rclpy.init(domain_id=domain_id)
     node = rclpy.create_node('uwr_bench_publisher')
     pub = node.create_publisher(Odometry, TOPIC, qos_profile(contract.STATE))
@@ -72,7 +71,7 @@ def counter(domain_id: int) -> None:
     from rclpy.executors import ExternalShutdownException
 
     from uwr_msgs_json import contract
-    from uwr_msgs_json.ros_support import end_process_keeping_participant, qos_profile
+    from uwr_msgs_json.ros.support import end_process_keeping_participant, qos_profile
     rclpy.init(domain_id=domain_id)
     node = rclpy.create_node('uwr_bench_counter')
     count = [0]

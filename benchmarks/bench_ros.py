@@ -55,7 +55,7 @@ def pong(domain_id: int) -> None:
         pass
     # Deleting the participant while the ping's goes away can deadlock in Fast DDS 2.14 (the
     # nodes leave it to the OS for the same reason)
-    from uwr_msgs_json.ros_support import end_process_keeping_participant
+    from uwr_msgs_json.ros.support import end_process_keeping_participant
     end_process_keeping_participant(0)
 
 
@@ -168,7 +168,7 @@ def scheduling(priority: int):
     if not priority:
         yield
         return
-    from uwr_msgs_json.ros_support import use_fifo_scheduling
+    from uwr_msgs_json.ros.support import use_fifo_scheduling
     try:
         use_fifo_scheduling(priority)
         yield
@@ -226,7 +226,7 @@ def measure(quick: bool, domain_id: int, priority: int) -> dict:
 
 def markdown_row(figure: str, value: str, baseline: str, ratio: Optional[float],
                  ratio_text: str, target: str, met: Optional[bool]) -> str:
-    """One row of the README's figure | value | baseline | ratio | target | met tables."""
+    """One row of the figure | value | baseline | ratio | target | met tables."""
     shown = '' if ratio is None else ratio_text.format(ratio)
     verdict = '' if met is None else ('yes' if met else 'no')
     return f'| {figure} | {value} | {baseline} | {shown} | {target} | {verdict} |'
@@ -315,7 +315,7 @@ def main() -> None:
         code = 1
     # The ping's participant is left to the process's end, as the nodes leave theirs
     # (deleting one as a peer's goes away is the Fast DDS 2.14 deadlock).
-    from uwr_msgs_json.ros_support import end_process_keeping_participant
+    from uwr_msgs_json.ros.support import end_process_keeping_participant
     end_process_keeping_participant(code)
 
 if __name__ == '__main__':

@@ -14,9 +14,9 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from uwr_msgs_json import contract
-from uwr_msgs_json.codec import decode_command, decode_state
 from uwr_msgs_json.errors import ContractError
-from uwr_msgs_json.ros_support import BackgroundSpinner, qos_profile
+from uwr_msgs_json.ros.messages import decode_command, decode_state
+from uwr_msgs_json.ros.support import BackgroundSpinner, qos_profile
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 

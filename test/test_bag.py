@@ -19,7 +19,7 @@ from uwr_bag.reader import BagReader
 from uwr_bag.writer import BagWriter, WriterOptions
 from uwr_control.trajectory import CosinePath
 from uwr_msgs_json import contract
-from uwr_msgs_json.codec import (
+from uwr_msgs_json.ros.messages import (
     encode_clock,
     encode_command,
     encode_reference,

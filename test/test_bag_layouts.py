@@ -16,7 +16,7 @@ from uwr_bag.metadata import INFINITE_NS, parse_metadata
 from uwr_bag.msgdefs import message_definition, serialize
 from uwr_bag.reader import BagReader, check_intact
 from uwr_msgs_json import contract
-from uwr_msgs_json.codec import encode_state
+from uwr_msgs_json.ros.messages import encode_state
 
 # What rosbag2's convert<BagMetadata>::decode reads for version 9 (yaml.hpp), per level.
 REQUIRED_V9 = {'version', 'storage_identifier', 'duration', 'starting_time', 'message_count',

@@ -1,5 +1,6 @@
 """uwr_msgs_json.cdr: the bytes equal rclpy's and rosbags' CDR; decoders read any valid message
-of the type, validate like codec, and refuse every malformed byte string with a ContractError."""
+of the type, validate like the message-object codec (ros.messages), and refuse every
+malformed byte string with a ContractError."""
 
 import math
 
@@ -14,8 +15,9 @@ from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from uwr_bag.msgdefs import serialize
-from uwr_msgs_json import cdr, codec, contract
+from uwr_msgs_json import cdr, contract
 from uwr_msgs_json.errors import ContractError
+from uwr_msgs_json.ros import messages
 
 STAMPS = [0, 1, 999_999_999, 1_000_000_000, 1_797_315_915_616_742_445]
 OFFSETS = [0, 10_000_000, 20_000_000, 1_500_000_000]
@@ -30,25 +32,26 @@ def assert_same_wire(ours: bytes, message, type_name: str, message_type) -> None
 
 @pytest.mark.parametrize('stamp', STAMPS)
 def test_encoders_write_what_rclpy_and_rosbags_write(stamp):
-    assert_same_wire(cdr.encode_state(stamp, 0.123, -4.5), codec.encode_state(stamp, 0.123, -4.5),
+    assert_same_wire(cdr.encode_state(stamp, 0.123, -4.5),
+                     messages.encode_state(stamp, 0.123, -4.5),
                      'nav_msgs/msg/Odometry', Odometry)
     assert_same_wire(cdr.encode_thruster_state(stamp, 80.0),
-                     codec.encode_thruster_state(stamp, 80.0),
+                     messages.encode_thruster_state(stamp, 80.0),
                      'sensor_msgs/msg/JointState', JointState)
     for force in (2.5, -0.0, 1e-300):
-        assert_same_wire(cdr.encode_thrust(stamp, force), codec.encode_thrust(stamp, force),
+        assert_same_wire(cdr.encode_thrust(stamp, force), messages.encode_thrust(stamp, force),
                          'geometry_msgs/msg/WrenchStamped', WrenchStamped)
-    assert_same_wire(cdr.encode_command(stamp, -66.0), codec.encode_command(stamp, -66.0),
+    assert_same_wire(cdr.encode_command(stamp, -66.0), messages.encode_command(stamp, -66.0),
                      'sensor_msgs/msg/JointState', JointState)
-    watchdog = codec.encode_command(stamp, 0.0)
+    watchdog = messages.encode_command(stamp, 0.0)
     watchdog.header.frame_id = contract.WATCHDOG_FRAME_ID
     assert_same_wire(cdr.encode_command(stamp, 0.0, contract.WATCHDOG_FRAME_ID), watchdog,
                      'sensor_msgs/msg/JointState', JointState)
     for count in (1, 2, 4):
         assert_same_wire(cdr.encode_reference(stamp, OFFSETS[:count], POINTS[:count]),
-                         codec.encode_reference(stamp, OFFSETS[:count], POINTS[:count]),
+                         messages.encode_reference(stamp, OFFSETS[:count], POINTS[:count]),
                          'trajectory_msgs/msg/JointTrajectory', JointTrajectory)
-    assert_same_wire(cdr.encode_clock(stamp), codec.encode_clock(stamp),
+    assert_same_wire(cdr.encode_clock(stamp), messages.encode_clock(stamp),
                      'rosgraph_msgs/msg/Clock', Clock)
     for text in ('', 'a', '{"schema": "uwr.controller_status"}', 'é' * 7):
         assert_same_wire(cdr.encode_string(text), String(data=text), 'std_msgs/msg/String',
@@ -56,7 +59,7 @@ def test_encoders_write_what_rclpy_and_rosbags_write(stamp):
 
 
 def _state(frame_id: str, child: str, x: float, xdot: float) -> Odometry:
-    message = codec.encode_state(1_234_567_890, 0.0, 0.0)
+    message = messages.encode_state(1_234_567_890, 0.0, 0.0)
     message.header.frame_id, message.child_frame_id = frame_id, child
     message.pose.pose.position.x, message.pose.pose.position.y = x, 7.0
     message.pose.covariance[0] = 3.0
@@ -65,31 +68,31 @@ def _state(frame_id: str, child: str, x: float, xdot: float) -> Odometry:
 
 
 @pytest.mark.parametrize('frame_id', ['', 'o', 'odom', 'map_frame', 'x' * 13])
-def test_decoders_read_any_valid_message_like_codec(frame_id):
+def test_decoders_read_any_valid_message_like_the_message_objects(frame_id):
     state = _state(frame_id, frame_id[::-1], 0.25, -0.5)
     assert cdr.decode_state(serialize(state, 'nav_msgs/msg/Odometry')) == \
-        codec.decode_state(state) == (1_234_567_890, 0.25, -0.5)
+        messages.decode_state(state) == (1_234_567_890, 0.25, -0.5)
 
     joints = JointState(name=['other', contract.THRUSTER_JOINT], position=[1.0, 2.0],
                         velocity=[5.0, 42.0], effort=[0.5, 1.5])
-    joints.header.stamp = codec.ns_to_time(77)
+    joints.header.stamp = messages.ns_to_time(77)
     joints.header.frame_id = frame_id
     data = serialize(joints, 'sensor_msgs/msg/JointState')
-    assert cdr.decode_command(data) == (codec.decode_command(joints), frame_id)
+    assert cdr.decode_command(data) == (messages.decode_command(joints), frame_id)
     assert cdr.decode_command(data)[0] == (77, 42.0)
-    assert cdr.decode_thruster_state(data) == codec.decode_thruster_state(joints) == (77, 42.0)
-    wrench = codec.encode_thrust(88, -3.25)
+    assert cdr.decode_thruster_state(data) == messages.decode_thruster_state(joints) == (77, 42.0)
+    wrench = messages.encode_thrust(88, -3.25)
     wrench.header.frame_id = frame_id
     wrench.wrench.torque.z = 0.5  # any valid wrench: only force.x is F_T
     data = serialize(wrench, 'geometry_msgs/msg/WrenchStamped')
-    assert cdr.decode_thrust(data) == codec.decode_thrust(wrench) == (88, -3.25)
+    assert cdr.decode_thrust(data) == messages.decode_thrust(wrench) == (88, -3.25)
 
-    reference = codec.encode_reference(5_000_000_000, OFFSETS, POINTS)
+    reference = messages.encode_reference(5_000_000_000, OFFSETS, POINTS)
     reference.header.frame_id = frame_id
     reference.points[1].effort = [9.0]
     data = serialize(reference, 'trajectory_msgs/msg/JointTrajectory')
-    assert cdr.decode_reference(data) == codec.decode_reference(reference)
-    assert cdr.decode_clock(serialize(codec.encode_clock(42), 'rosgraph_msgs/msg/Clock')) == 42
+    assert cdr.decode_reference(data) == messages.decode_reference(reference)
+    assert cdr.decode_clock(serialize(messages.encode_clock(42), 'rosgraph_msgs/msg/Clock')) == 42
 
 
 def _valid_messages():
@@ -122,7 +125,7 @@ def test_every_truncation_and_corruption_is_a_contract_error(name):
 
 
 @pytest.mark.parametrize('bad', [math.nan, math.inf, -math.inf, 1e12])
-def test_bad_values_are_refused_like_codec(bad):
+def test_bad_values_are_refused_like_the_message_objects(bad):
     with pytest.raises(ContractError):
         cdr.decode_state(serialize(_state('odom', 'base_link', bad, 0.0), 'nav_msgs/msg/Odometry'))
     with pytest.raises(ContractError):
@@ -138,12 +141,12 @@ def test_bad_values_are_refused_like_codec(bad):
             cdr.decode_reference(cdr.encode_reference(1, OFFSETS, points))
 
 
-def test_structural_faults_are_refused_like_codec():
-    reference = codec.encode_reference(1, OFFSETS, POINTS)
+def test_structural_faults_are_refused_like_the_message_objects():
+    reference = messages.encode_reference(1, OFFSETS, POINTS)
     reference.points[2].time_from_start = Duration(sec=0, nanosec=5)  # not increasing
     with pytest.raises(ContractError, match='increase'):
         cdr.decode_reference(serialize(reference, 'trajectory_msgs/msg/JointTrajectory'))
-    reference = codec.encode_reference(1, OFFSETS, POINTS)
+    reference = messages.encode_reference(1, OFFSETS, POINTS)
     reference.points = [JointTrajectoryPoint(positions=[1.0], velocities=[1.0])]
     with pytest.raises(ContractError, match='one position'):
         cdr.decode_reference(serialize(reference, 'trajectory_msgs/msg/JointTrajectory'))
@@ -176,17 +179,17 @@ def _odometry_fields(message):
 
 @pytest.mark.parametrize('bad', [math.nan, math.inf, -math.inf])
 def test_a_bad_value_in_any_field_refuses_the_whole_message(bad):
-    fields = _odometry_fields(codec.encode_state(5, 0.1, 0.2))
+    fields = _odometry_fields(messages.encode_state(5, 0.1, 0.2))
     assert len(fields) == 2 * 7 - 1 + 72  # position 3, orientation 4, linear 3, angular 3
     for index in range(len(fields)):
-        message = codec.encode_state(5, 0.1, 0.2)
+        message = messages.encode_state(5, 0.1, 0.2)
         setter, name = _odometry_fields(message)[index]
         setter(bad)
         data = serialize(message, 'nav_msgs/msg/Odometry')
         with pytest.raises(ContractError):
             cdr.decode_state(data)
         with pytest.raises(ContractError):
-            codec.decode_state(message)
+            messages.decode_state(message)
     for field in ('position', 'velocity', 'effort'):
         joints = JointState(name=[contract.THRUSTER_JOINT, 'other'], position=[0.0, 0.0],
                             velocity=[1.0, 2.0], effort=[0.5, 0.5])
@@ -196,17 +199,17 @@ def test_a_bad_value_in_any_field_refuses_the_whole_message(bad):
             with pytest.raises(ContractError, match='must be finite'):
                 decode(data)
         with pytest.raises(ContractError, match='must be finite'):
-            codec.decode_command(joints)
-    reference = codec.encode_reference(1, OFFSETS, POINTS)
+            messages.decode_command(joints)
+    reference = messages.encode_reference(1, OFFSETS, POINTS)
     reference.points[3].effort = [bad]
     with pytest.raises(ContractError, match='effort'):
         cdr.decode_reference(serialize(reference, 'trajectory_msgs/msg/JointTrajectory'))
     with pytest.raises(ContractError, match='effort'):
-        codec.decode_reference(reference)
+        messages.decode_reference(reference)
 
 
 def test_stamps_before_time_0_are_refused():
-    state = codec.encode_state(0, 0.1, 0.2)
+    state = messages.encode_state(0, 0.1, 0.2)
     state.header.stamp.sec = -1
     with pytest.raises(ContractError, match='stamp must be >= 0'):
         cdr.decode_state(serialize(state, 'nav_msgs/msg/Odometry'))
@@ -214,7 +217,7 @@ def test_stamps_before_time_0_are_refused():
     joints.header.stamp.sec = -5
     with pytest.raises(ContractError, match='stamp must be >= 0'):
         cdr.decode_command(serialize(joints, 'sensor_msgs/msg/JointState'))
-    reference = codec.encode_reference(0, OFFSETS, POINTS)
+    reference = messages.encode_reference(0, OFFSETS, POINTS)
     reference.header.stamp.sec = -2
     with pytest.raises(ContractError, match='stamp must be >= 0'):
         cdr.decode_reference(serialize(reference, 'trajectory_msgs/msg/JointTrajectory'))

@@ -8,7 +8,7 @@ from conftest import console_script
 import pytest
 
 from uwr_control.metrics import METRIC_KEYS
-from uwr_sim.closed_loop import TRACE_COLUMNS
+from uwr_msgs_json.contract import TRACE_COLUMNS
 from uwr_sim.experiment import main
 
 

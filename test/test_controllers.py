@@ -15,8 +15,8 @@ from uwr_control.pi import PIController
 from uwr_control.rnpc import RNPC, RNPCConfig
 from uwr_control.smc import SlidingMode, SMCConfig
 from uwr_control.trajectory import CosinePath, Reference
+from uwr_msgs_json.parameters import INPUT_LIMIT, MOTOR_SPEED_LIMIT
 from uwr_sim.closed_loop import ExperimentConfig, PlantConfig, run_experiment
-from uwr_sim.parameters import INPUT_LIMIT, MOTOR_SPEED_LIMIT
 
 MODEL = NominalModel()
 

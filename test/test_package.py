@@ -1,4 +1,5 @@
-"""uwr is a correct ROS 2 package: package.xml, colcon build layout, no rclpy in pure code."""
+"""uwr is a correct ROS 2 package: package.xml, colcon build layout, rosdep keys, and its
+packages layered: the contract at the bottom, no cycles, ROS only at the edges."""
 
 import ast
 import json
@@ -9,8 +10,6 @@ from catkin_pkg.package import parse_package
 from conftest import REPO, console_script
 import domains
 import pytest
-
-PURE_PACKAGES = ('uwr_control', 'uwr_sim', 'uwr_msgs_json')
 
 
 def test_package_xml_parses_with_catkin_pkg():
@@ -44,23 +43,62 @@ def test_setup_py_never_requires_rclpy():
 
 
 def _imports(path):
+    """Every module path imports (absolute imports, at any depth of the file)."""
     tree = ast.parse(open(path).read(), path)
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             yield from (alias.name for alias in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.module:
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
             yield node.module
 
 
-def test_pure_logic_never_imports_rclpy():
-    for package in PURE_PACKAGES:
-        for folder, _, files in os.walk(os.path.join(REPO, package)):
-            for name in files:
-                is_ros_side = name.endswith('_node.py') or name.startswith('ros_')
-                if name.endswith('.py') and not is_ros_side:
-                    path = os.path.join(folder, name)
-                    modules = set(_imports(path))
-                    assert not any(m.split('.')[0] == 'rclpy' for m in modules), path
+#: Our packages from the bottom up: each imports only those below it.
+LAYERS = ('uwr_msgs_json', 'uwr_control', 'uwr_bag', 'uwr_sim')
+#: The subpackages where ROS lives; nothing outside them imports ROS or them.
+ROS_SUBPACKAGES = ('nodes', 'ros', 'launch')
+
+
+def layering_violations(root: str) -> list:
+    """What breaks the layering rules in the source tree at root, one line each."""
+    from uwr_msgs_json.dependencies import ROS_MODULES
+    found = []
+    for layer, package in enumerate(LAYERS):
+        for folder, _, files in os.walk(os.path.join(root, package)):
+            relative = os.path.relpath(folder, root).split(os.sep)
+            ros_side = len(relative) > 1 and relative[1] in ROS_SUBPACKAGES
+            for name in sorted(files):
+                if not name.endswith('.py'):
+                    continue
+                path = os.path.join(folder, name)
+                where = os.path.relpath(path, root)
+                for module in _imports(path):
+                    parts = module.split('.')
+                    if parts[0] in LAYERS and LAYERS.index(parts[0]) > layer:
+                        found.append(f'{where}: {package} imports {module}, a layer above')
+                    if ros_side:
+                        continue
+                    if parts[0] in ROS_MODULES:
+                        found.append(f'{where}: imports {module} outside nodes/ros/launch')
+                    if parts[0] in LAYERS and len(parts) > 1 and parts[1] in ROS_SUBPACKAGES:
+                        found.append(f'{where}: imports {module} (ROS) from pure code')
+    return found
+
+
+def test_packages_are_layered_and_ros_stays_in_nodes_ros_and_launch():
+    assert layering_violations(REPO) == []
+
+
+def test_the_layering_check_finds_each_kind_of_violation(tmp_path):
+    for package in LAYERS:
+        (tmp_path / package / 'nodes').mkdir(parents=True)
+    (tmp_path / 'uwr_msgs_json' / 'up.py').write_text('def f():\n    import uwr_sim.plant\n')
+    (tmp_path / 'uwr_control' / 'law.py').write_text('from nav_msgs.msg import Odometry\n')
+    (tmp_path / 'uwr_bag' / 'pure.py').write_text('from uwr_msgs_json.ros import support\n')
+    (tmp_path / 'uwr_sim' / 'nodes' / 'ok.py').write_text('import rclpy\nimport uwr_bag.nodes\n')
+    assert layering_violations(str(tmp_path)) == [
+        'uwr_msgs_json/up.py: uwr_msgs_json imports uwr_sim.plant, a layer above',
+        'uwr_control/law.py: imports nav_msgs.msg outside nodes/ros/launch',
+        'uwr_bag/pure.py: imports uwr_msgs_json.ros (ROS) from pure code']
 
 
 OUR_PACKAGES = ('uwr_control', 'uwr_sim', 'uwr_msgs_json', 'uwr_bag')

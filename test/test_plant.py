@@ -5,9 +5,10 @@ import math
 import numpy as np
 import pytest
 
+from uwr_msgs_json.errors import ParameterError
+from uwr_msgs_json.parameters import MOTOR_SPEED_LIMIT, VehicleParameters
 from uwr_sim.closed_loop import PlantConfig, make_plant
-from uwr_sim.errors import ParameterError, PlantError, StateError
-from uwr_sim.parameters import MOTOR_SPEED_LIMIT, VehicleParameters
+from uwr_sim.errors import PlantError, StateError
 from uwr_sim.plant import (
     ConstantScenario,
     PaperVariation,

@@ -18,8 +18,8 @@ from uwr_bag.decode import decode_columns
 from uwr_bag.msgdefs import typestore
 from uwr_bag.reader import BagReader
 from uwr_msgs_json import contract
-from uwr_msgs_json.codec import encode_state
-from uwr_msgs_json.ros_support import qos_profile
+from uwr_msgs_json.ros.messages import encode_state
+from uwr_msgs_json.ros.support import qos_profile
 from uwr_sim.closed_loop import ExperimentConfig, run_experiment
 
 # one pytest-xdist worker runs the module: its fixtures are made once

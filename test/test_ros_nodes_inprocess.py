@@ -6,11 +6,11 @@ from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter
 from ros_helpers import LoopProbe, RosContext, spin_until
 
-from uwr_control.controller_node import ControllerNode
 from uwr_control.controllers import ControllerSettings
-from uwr_control.trajectory_node import TrajectoryNode
+from uwr_control.nodes.controller_node import ControllerNode
+from uwr_control.nodes.trajectory_node import TrajectoryNode
 from uwr_sim.closed_loop import ExperimentConfig, PlantConfig, run_experiment
-from uwr_sim.sim_node import SimNode
+from uwr_sim.nodes.sim_node import SimNode
 
 pytestmark = pytest.mark.ros
 
@@ -33,7 +33,7 @@ def build_loop(context, duration, controller='rnpc', extra_sim=(), extra_control
     (SingleThreadedExecutor, 'rnpc', 3.0),
     (SingleThreadedExecutor, 'pi', 3.0),
     (EventsExecutor, 'rnpc', 3.0),  # what run_node spins the nodes with
-    # rclpy's MultiThreadedExecutor costs ~0.1 s a step here (see README): a shorter run.
+    # rclpy's MultiThreadedExecutor costs ~0.1 s a step here (docs/performance.md): shorter.
     (MultiThreadedExecutor, 'rnpc', 0.5),
 ])
 def test_lockstep_equals_offline_step_for_step(executor_type, controller, duration):

@@ -16,13 +16,13 @@ from rclpy.parameter import Parameter
 from ros_helpers import SpinningExecutor, next_domain_id
 import yaml
 
-from uwr_bag.recorder_node import RecorderNode
-from uwr_control.controller_node import ControllerNode
-from uwr_control.trajectory_node import TrajectoryNode
+from uwr_bag.nodes.recorder_node import RecorderNode
+from uwr_control.nodes.controller_node import ControllerNode
+from uwr_control.nodes.trajectory_node import TrajectoryNode
 from uwr_msgs_json.station import create_key_file
-from uwr_sim.fault_relay_node import FaultRelay
-from uwr_sim.sim_node import SimNode
-from uwr_sim.station_bridge_node import StationBridge
+from uwr_sim.nodes.fault_relay_node import FaultRelay
+from uwr_sim.nodes.sim_node import SimNode
+from uwr_sim.nodes.station_bridge_node import StationBridge
 
 pytestmark = pytest.mark.ros
 

@@ -22,14 +22,14 @@ from test_ros_safety import Injector
 
 from uwr_bag.decode import decode_columns
 from uwr_bag.reader import BagReader
-from uwr_control.controller_node import ControllerNode
+from uwr_control.nodes.controller_node import ControllerNode
 from uwr_control.trajectory import CosinePath
 from uwr_msgs_json import contract
-from uwr_msgs_json.codec import encode_clock, encode_reference, encode_state
-from uwr_msgs_json.ros_support import qos_profile
+from uwr_msgs_json.parameters import INPUT_LIMIT
+from uwr_msgs_json.ros.messages import encode_clock, encode_reference, encode_state
+from uwr_msgs_json.ros.support import qos_profile
 from uwr_msgs_json.station import create_key_file
-from uwr_sim.fault_relay_node import PRE_FAULT_SUFFIX
-from uwr_sim.parameters import INPUT_LIMIT
+from uwr_sim.nodes.fault_relay_node import PRE_FAULT_SUFFIX
 
 pytestmark = [pytest.mark.ros, pytest.mark.reliability]
 PERIOD_NS = 10_000_000
@@ -215,7 +215,7 @@ def _skip_if_fast_dds_stalled(probe, victim: str, since: float) -> None:
     a fault of ours. Anything else is left to fail."""
     if victim in RECEIVED_BY and probe.reported_since(*RECEIVED_BY[victim], since) == 0:
         pytest.skip(f'{victim} restarted and reporting, but Fast DDS 2.14 delivered it nothing '
-                    f'for {REJOIN_S:.0f} s (the restart stall README describes)')
+                    f'for {REJOIN_S:.0f} s (the restart stall docs/reliability.md describes)')
 
 
 @pytest.mark.slow
@@ -265,7 +265,7 @@ def test_each_node_killed_and_restarted_the_loop_resumes(ros, tmp_path):
                 # (0.2 s) since it last answered a state, as its own report says
                 assert spinner.wait_for(lambda k=killed: probe.zeros_since(k) > 0, 5), victim
                 first = next(t for t, zero in probe.received if t > killed and zero)
-                safe_after[victim] = first - killed  # the README's figure (this machine's)
+                safe_after[victim] = first - killed  # docs/reliability.md's figure
                 trips = probe.reported_since(*controller_trips, 0)
                 assert spinner.wait_for(lambda k=killed, n=trips: probe.reported_since(
                     *controller_trips, k) > n, 5), victim

@@ -26,11 +26,11 @@ from sensor_msgs.msg import JointState
 from test_ros_nodes_inprocess import build_loop
 from trajectory_msgs.msg import JointTrajectory
 
-from uwr_control.controller_node import ControllerNode
+from uwr_control.nodes.controller_node import ControllerNode
 from uwr_msgs_json import contract
-from uwr_msgs_json.codec import encode_command, encode_reference, encode_state
-from uwr_msgs_json.ros_support import qos_profile
-from uwr_sim.sim_node import SimNode
+from uwr_msgs_json.ros.messages import encode_command, encode_reference, encode_state
+from uwr_msgs_json.ros.support import qos_profile
+from uwr_sim.nodes.sim_node import SimNode
 
 pytestmark = pytest.mark.ros
 

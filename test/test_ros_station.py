@@ -16,8 +16,8 @@ from ros_helpers import RosContext, SpinningExecutor, next_domain_id
 
 from uwr_bag.analysis import load_loop
 from uwr_msgs_json import contract
-from uwr_msgs_json.codec import encode_command
-from uwr_msgs_json.ros_support import qos_profile
+from uwr_msgs_json.ros.messages import encode_command
+from uwr_msgs_json.ros.support import qos_profile
 from uwr_msgs_json.station import create_key_file, load_key
 from uwr_sim.closed_loop import ExperimentConfig, PlantConfig, run_experiment
 from uwr_sim.station_emulator import EmulatorConfig, StationEmulator

@@ -5,8 +5,8 @@ import os
 
 import pytest
 
-from uwr_sim.closed_loop import TRACE_COLUMNS
-from uwr_sim.parameters import MOTOR_SPEED_LIMIT
+from uwr_msgs_json.contract import TRACE_COLUMNS
+from uwr_msgs_json.parameters import MOTOR_SPEED_LIMIT
 from uwr_sim.study import S_LIM_SWEEP, run_case, run_study
 
 pytestmark = pytest.mark.xdist_group('study')  # one worker: the module's fixture once

@@ -18,7 +18,8 @@ from uwr_bag.errors import BagError
 from uwr_bag.reader import BagReader, check_intact
 from uwr_control.metrics import tracking_metrics
 from uwr_msgs_json import contract
-from uwr_sim.closed_loop import TRACE_COLUMNS
+from uwr_msgs_json.contract import TRACE_COLUMNS
+from uwr_msgs_json.dependencies import pyplot
 
 __all__ = ['LoopRecord', 'load_loop', 'loop_metrics', 'write_csv', 'plot_loop',
            'ANALYSIS_FIELDS', 'published_and_recorded']
@@ -235,8 +236,7 @@ def write_csv(record: LoopRecord, path: str) -> str:
 
 def plot_loop(record: LoopRecord, path: str, title: str = '') -> str:
     """A 4-panel PNG: tracking, error, command and thruster speed, controller internals."""
-    from uwr_sim.plots import _pyplot
-    plt = _pyplot()
+    plt = pyplot()
     c = record.columns
     t = c['t'] - c['t'][0]
     figure, axes = plt.subplots(4, 1, figsize=(8, 11), sharex=True)

@@ -7,7 +7,7 @@ import sys
 from typing import Optional, Sequence
 
 from uwr_bag.analysis import load_loop, loop_metrics, plot_loop, summary, write_csv
-from uwr_sim.cli import run_cli
+from uwr_msgs_json.cli import run_cli
 
 __all__ = ['build_parser', 'main']
 

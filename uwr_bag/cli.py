@@ -9,7 +9,7 @@ from typing import Optional, Sequence
 from uwr_bag.errors import BagError
 from uwr_bag.reader import BagReader
 from uwr_bag.writer import METADATA_FILE, BagWriter, WriterOptions
-from uwr_sim.cli import run_cli
+from uwr_msgs_json.cli import run_cli
 
 __all__ = ['info_text', 'reindex', 'main']
 

@@ -29,7 +29,6 @@ import yaml
 
 from uwr_bag.analysis import loop_topic_names
 from uwr_bag.errors import BagError
-from uwr_bag.msgdefs import typestore
 from uwr_bag.reader import BagReader
 from uwr_control.control_loop import (
     DEFAULT_STATE_TIMEOUT,
@@ -37,17 +36,11 @@ from uwr_control.control_loop import (
     ControlLoop,
     controller_from_values,
 )
-from uwr_msgs_json import contract
-from uwr_msgs_json.codec import (
-    ReferenceWindow,
-    StateSample,
-    decode_command,
-    decode_reference,
-    decode_state,
-)
+from uwr_msgs_json import cdr, contract
+from uwr_msgs_json.cli import run_cli
+from uwr_msgs_json.codec import StateSample
 from uwr_msgs_json.errors import ContractError
 from uwr_msgs_json.status import decode_status
-from uwr_sim.cli import run_cli
 
 __all__ = ['Mismatch', 'RegressionReport', 'replay', 'controller_parameters', 'main']
 
@@ -98,23 +91,12 @@ class RegressionReport:
                 and not self.not_replayed, 'complete': self.complete}
 
 
-def _as_floats_state(sample: StateSample) -> StateSample:
-    return StateSample(sample.stamp_ns, float(sample.x), float(sample.xdot))
-
-
-def _as_floats_window(window: ReferenceWindow) -> ReferenceWindow:
-    return ReferenceWindow(window.stamp_ns, tuple(int(t) for t in window.times_ns),
-                           tuple(tuple(float(v) for v in point) for point in window.points))
-
-
 def recorded_controller(reader: BagReader) -> Optional[str]:
     """The controller name the bag's first controller status gives, if any."""
-    store = typestore()
     status = loop_topic_names(reader.scan().topics).get(contract.CONTROLLER_STATUS.name)
     for message in reader.messages([status] if status else []):
         try:
-            return decode_status(store.deserialize_cdr(message.data, message.type).data)[
-                'controller']
+            return decode_status(cdr.decode_string(message.data))['controller']
         except ValueError:
             continue
     return None
@@ -132,7 +114,6 @@ def replay(path: str, parameters: Dict[str, object]) -> RegressionReport:
         values['controller'] = recorded_controller(reader) or 'rnpc'
     loop = ControlLoop(controller_from_values(values),
                        float(values.get('state_timeout', DEFAULT_STATE_TIMEOUT)))
-    store = typestore()
     recorded: Dict[int, float] = {}
     replayed: Dict[int, float] = {}
     states: Dict[int, StateSample] = {}
@@ -171,26 +152,25 @@ def replay(path: str, parameters: Dict[str, object]) -> RegressionReport:
     topics = [in_bag[spec.name] for spec in (contract.STATE, contract.REFERENCE,
                                              contract.COMMAND) if spec.name in in_bag]
     for message in reader.in_log_time_order(topics):
-        decoded = store.deserialize_cdr(message.data, message.type)
         topic = canonical[message.topic]
-        try:
+        try:  # the nodes' own decoders, on the bytes they received
             if topic == contract.COMMAND.name:
-                if decoded.header.frame_id == contract.WATCHDOG_FRAME_ID:
+                command, frame_id = cdr.decode_command(message.data)
+                if frame_id == contract.WATCHDOG_FRAME_ID:
                     continue
-                command = decode_command(decoded)
                 if command.stamp_ns in recorded:
                     continue  # a lockstep resend answered again
                 recorded[command.stamp_ns] = float(command.omega_ref)
                 make_due(command.stamp_ns)
             elif topic == contract.REFERENCE.name:
-                window = _as_floats_window(decode_reference(decoded))
+                window = cdr.decode_reference(message.data)
                 heapq.heappush(held, (window.stamp_ns, next(arrivals), window))
                 pending = loop.pending  # a sample waiting for its reference takes it now
                 release(pending.stamp_ns if pending is not None
                         else loop.last_stamp_ns if loop.last_stamp_ns is not None else -1)
                 advance()
             else:
-                sample = _as_floats_state(decode_state(decoded))
+                sample = cdr.decode_state(message.data)
                 states.setdefault(sample.stamp_ns, sample)
                 make_due(sample.stamp_ns)
         except ContractError:

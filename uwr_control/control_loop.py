@@ -14,7 +14,7 @@ from uwr_control.model import NominalModel
 from uwr_control.reference_buffer import ReferenceBuffer
 from uwr_control.trajectory import Reference
 from uwr_msgs_json.codec import ReferenceWindow, StateSample
-from uwr_sim.parameters import INPUT_LIMIT, VehicleParameters
+from uwr_msgs_json.parameters import INPUT_LIMIT, VehicleParameters
 
 __all__ = ['MODEL_PARAMETERS', 'DEFAULT_STATE_TIMEOUT', 'controller_from_values', 'Answer',
            'ControlLoop']

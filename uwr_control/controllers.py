@@ -10,7 +10,7 @@ from uwr_control.npc import NPC, NPCConfig
 from uwr_control.pi import PIConfig, PIController
 from uwr_control.rnpc import BOUND_VARIANTS, RNPC, RNPCConfig
 from uwr_control.smc import SlidingMode, SMCConfig
-from uwr_sim.parameters import check_ranges, setting
+from uwr_msgs_json.parameters import check_ranges, setting
 
 __all__ = ['CONTROLLERS', 'ControllerSettings', 'make_controller']
 

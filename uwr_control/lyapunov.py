@@ -3,7 +3,7 @@
 import numpy as np
 
 from uwr_control.errors import ConfigError
-from uwr_sim.parameters import require_positive
+from uwr_msgs_json.parameters import require_positive
 
 __all__ = ['error_dynamics_matrix', 'solve_lyapunov', 'npc_lyapunov_matrix']
 

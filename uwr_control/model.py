@@ -5,7 +5,7 @@ import math
 from typing import Optional
 
 from uwr_control.errors import ConfigError
-from uwr_sim.parameters import (
+from uwr_msgs_json.parameters import (
     INPUT_LIMIT,
     NOMINAL_PARAMETERS,
     VehicleParameters,

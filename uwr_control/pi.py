@@ -22,7 +22,7 @@ from uwr_control.base import ControlOutput, check_inputs, saturate
 from uwr_control.errors import ConfigError, InputError
 from uwr_control.model import NominalModel
 from uwr_control.trajectory import Reference
-from uwr_sim.parameters import require_finite
+from uwr_msgs_json.parameters import require_finite
 
 __all__ = ['PIConfig', 'PIController']
 

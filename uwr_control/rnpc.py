@@ -8,7 +8,7 @@ from uwr_control.lyapunov import npc_lyapunov_matrix
 from uwr_control.model import NominalModel, UncertaintyBounds
 from uwr_control.npc import NPCConfig, predictive_command
 from uwr_control.trajectory import Reference
-from uwr_sim.parameters import require_positive
+from uwr_msgs_json.parameters import require_positive
 
 __all__ = ['BOUND_VARIANTS', 'RNPCConfig', 'RNPC']
 

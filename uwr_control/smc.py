@@ -6,7 +6,7 @@ from uwr_control.base import ControlOutput, check_inputs, saturate
 from uwr_control.errors import ConfigError
 from uwr_control.model import NominalModel, UncertaintyBounds
 from uwr_control.trajectory import Reference
-from uwr_sim.parameters import require_finite, require_positive
+from uwr_msgs_json.parameters import require_finite, require_positive
 
 __all__ = ['SMCConfig', 'SlidingMode']
 

@@ -5,7 +5,7 @@ import math
 from typing import NamedTuple
 
 from uwr_control.errors import ConfigError
-from uwr_sim.parameters import check_ranges, setting
+from uwr_msgs_json.parameters import check_ranges, setting
 
 __all__ = ['Reference', 'CosinePath']
 

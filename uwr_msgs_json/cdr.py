@@ -169,7 +169,7 @@ _STATE, _STATE_STAMP_AT, _STATE_X_AT, _STATE_XDOT_AT = _state_template()
 
 
 def encode_state(stamp_ns: int, x: float, xdot: float) -> bytes:
-    """/uwr/state as CDR: the Odometry of codec.encode_state."""
+    """/uwr/state as CDR: the Odometry of ros.messages.encode_state."""
     codec.check_stamp('state', stamp_ns)
     data = bytearray(_STATE)
     seconds, rest = divmod(int(stamp_ns), 1_000_000_000)
@@ -180,7 +180,7 @@ def encode_state(stamp_ns: int, x: float, xdot: float) -> bytes:
 
 
 def decode_state(data: bytes) -> StateSample:
-    """x and xdot of /uwr/state CDR, validated as codec.decode_state does."""
+    """x and xdot of /uwr/state CDR, validated as ros.messages.decode_state does."""
     reader = _Reader(data, 'state')
     stamp_ns = reader.stamp_ns()
     reader.string()  # header.frame_id
@@ -257,7 +257,7 @@ def decode_command(data: bytes) -> Tuple[CommandSample, str]:
 
 def encode_reference(stamp_ns: int, offsets_ns: Sequence[int],
                      points: Sequence[Tuple[float, float, float]]) -> bytes:
-    """/uwr/reference as CDR: the JointTrajectory of codec.encode_reference."""
+    """/uwr/reference as CDR: the JointTrajectory of ros.messages.encode_reference."""
     codec.check_stamp('reference', stamp_ns)
     writer = _Writer()
     writer.stamp(stamp_ns)
@@ -275,7 +275,7 @@ def encode_reference(stamp_ns: int, offsets_ns: Sequence[int],
 
 
 def decode_reference(data: bytes) -> ReferenceWindow:
-    """Every point of /uwr/reference CDR, validated as codec.decode_reference does."""
+    """Every point of /uwr/reference CDR, validated as ros.messages.decode_reference does."""
     reader = _Reader(data, 'reference')
     stamp_ns = reader.stamp_ns()
     reader.string()  # header.frame_id

@@ -1,34 +1,16 @@
-"""Encode and decode the contract's messages; every decode validates every field it reads.
-
-Imports message classes only (no rclpy), so bag analysis and tests use it without a ROS graph.
-"""
+"""The contract's samples, validated: every decoder (CDR bytes in `cdr`, message objects in
+`ros.messages`) builds them through these functions, so each field has one rule (no ROS here)."""
 
 import math
-from typing import List, NamedTuple, Sequence, Tuple
+from typing import NamedTuple, Sequence, Tuple
 
-from builtin_interfaces.msg import Duration, Time
-from geometry_msgs.msg import WrenchStamped
-from nav_msgs.msg import Odometry
-from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
-
-from uwr_msgs_json.contract import (
-    BODY_FRAME_ID,
-    LIMITS,
-    REFERENCE_JOINT,
-    STATE_FRAME_ID,
-    THRUSTER_JOINT,
-)
+from uwr_msgs_json.contract import LIMITS, REFERENCE_JOINT, THRUSTER_JOINT
 from uwr_msgs_json.errors import ContractError
 
 __all__ = [
     'StateSample', 'ThrusterSample', 'ThrustSample', 'CommandSample', 'ReferenceWindow',
-    'time_to_ns', 'ns_to_time', 'encode_state', 'decode_state', 'encode_thruster_state',
-    'decode_thruster_state', 'encode_thrust', 'decode_thrust', 'thrust_sample',
-    'encode_command', 'decode_command', 'encode_reference',
-    'decode_reference', 'encode_clock', 'check_value', 'state_sample', 'thruster_sample',
-    'command_sample', 'reference_window', 'check_stamp', 'check_finite',
+    'check_value', 'check_stamp', 'check_finite', 'state_sample', 'thruster_sample',
+    'thrust_sample', 'command_sample', 'reference_window',
 ]
 
 
@@ -69,24 +51,6 @@ class ReferenceWindow(NamedTuple):
     points: Tuple[Tuple[float, float, float], ...]
 
 
-def time_to_ns(stamp) -> int:
-    """builtin_interfaces/Time (or Duration) to integer nanoseconds."""
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
-
-
-def ns_to_time(nanoseconds: int) -> Time:
-    """Integer nanoseconds (>= 0) to builtin_interfaces/Time."""
-    if nanoseconds < 0:
-        raise ContractError(f'stamp must be >= 0 ns, got {nanoseconds}')
-    seconds, rest = divmod(int(nanoseconds), 1_000_000_000)
-    return Time(sec=seconds, nanosec=rest)
-
-
-def _ns_to_duration(nanoseconds: int) -> Duration:
-    seconds, rest = divmod(int(nanoseconds), 1_000_000_000)
-    return Duration(sec=seconds, nanosec=rest)
-
-
 def check_value(field: str, value: float) -> float:
     """Return value, or raise ContractError when it is not finite or beyond LIMITS[field]."""
     if not math.isfinite(value):
@@ -94,18 +58,6 @@ def check_value(field: str, value: float) -> float:
     if abs(value) > LIMITS[field]:
         raise ContractError(f'{field} must be within +-{LIMITS[field]}, got {value!r}')
     return value
-
-
-def encode_state(stamp_ns: int, x: float, xdot: float) -> Odometry:
-    """Build the /uwr/state Odometry."""
-    message = Odometry()
-    message.header.stamp = ns_to_time(stamp_ns)
-    message.header.frame_id = STATE_FRAME_ID
-    message.child_frame_id = BODY_FRAME_ID
-    message.pose.pose.position.x = float(x)
-    message.pose.pose.orientation.w = 1.0
-    message.twist.twist.linear.x = float(xdot)
-    return message
 
 
 def check_stamp(what: str, stamp_ns: int) -> int:
@@ -135,29 +87,6 @@ def state_sample(stamp_ns: int, x: float, xdot: float,
                        check_value('xdot', xdot))
 
 
-def _odometry_values(message: Odometry) -> List[float]:
-    pose, twist = message.pose, message.twist
-    point, turn = pose.pose.position, pose.pose.orientation
-    linear, angular = twist.twist.linear, twist.twist.angular
-    return [point.x, point.y, point.z, turn.x, turn.y, turn.z, turn.w, *pose.covariance,
-            linear.x, linear.y, linear.z, angular.x, angular.y, angular.z, *twist.covariance]
-
-
-def decode_state(message: Odometry) -> StateSample:
-    """Read x and xdot from /uwr/state, refusing non-finite or out-of-range values."""
-    return state_sample(time_to_ns(message.header.stamp), message.pose.pose.position.x,
-                        message.twist.twist.linear.x, _odometry_values(message))
-
-
-def _joint_state(stamp_ns: int, velocity: float, effort: Sequence[float]) -> JointState:
-    message = JointState()
-    message.header.stamp = ns_to_time(stamp_ns)
-    message.name = [THRUSTER_JOINT]
-    message.velocity = [float(velocity)]
-    message.effort = [float(value) for value in effort]
-    return message
-
-
 def _thruster_index(names: Sequence[str], velocities: Sequence[float], topic: str) -> int:
     try:
         index = list(names).index(THRUSTER_JOINT)
@@ -166,11 +95,6 @@ def _thruster_index(names: Sequence[str], velocities: Sequence[float], topic: st
     if len(velocities) <= index:
         raise ContractError(f'{topic}: {THRUSTER_JOINT} has no velocity')
     return index
-
-
-def encode_thruster_state(stamp_ns: int, omega: float) -> JointState:
-    """Build the /uwr/thruster/state JointState."""
-    return _joint_state(stamp_ns, omega, [])
 
 
 def thruster_sample(stamp_ns: int, names: Sequence[str], velocities: Sequence[float],
@@ -183,21 +107,6 @@ def thruster_sample(stamp_ns: int, names: Sequence[str], velocities: Sequence[fl
     return ThrusterSample(stamp_ns, check_value('omega', velocities[index]))
 
 
-def decode_thruster_state(message: JointState) -> ThrusterSample:
-    """Read Omega from /uwr/thruster/state."""
-    return thruster_sample(time_to_ns(message.header.stamp), message.name, message.velocity,
-                           message.effort, message.position)
-
-
-def encode_thrust(stamp_ns: int, thrust_force: float) -> WrenchStamped:
-    """Build the /uwr/thruster/thrust WrenchStamped."""
-    message = WrenchStamped()
-    message.header.stamp = ns_to_time(stamp_ns)
-    message.header.frame_id = BODY_FRAME_ID
-    message.wrench.force.x = float(thrust_force)
-    return message
-
-
 def thrust_sample(stamp_ns: int, force: Sequence[float], torque: Sequence[float]
                   ) -> ThrustSample:
     """A ThrustSample from a Wrench's force and torque: F_T = force.x, validated (and all
@@ -205,18 +114,6 @@ def thrust_sample(stamp_ns: int, force: Sequence[float], torque: Sequence[float]
     check_stamp('thrust', stamp_ns)
     check_finite('thrust', [*force, *torque])
     return ThrustSample(stamp_ns, check_value('thrust_force', force[0]))
-
-
-def decode_thrust(message: WrenchStamped) -> ThrustSample:
-    """Read F_T from /uwr/thruster/thrust."""
-    force, torque = message.wrench.force, message.wrench.torque
-    return thrust_sample(time_to_ns(message.header.stamp), (force.x, force.y, force.z),
-                         (torque.x, torque.y, torque.z))
-
-
-def encode_command(stamp_ns: int, omega_ref: float) -> JointState:
-    """Build the /uwr/thruster/command JointState."""
-    return _joint_state(stamp_ns, omega_ref, [])
 
 
 def command_sample(stamp_ns: int, names: Sequence[str], velocities: Sequence[float],
@@ -228,31 +125,6 @@ def command_sample(stamp_ns: int, names: Sequence[str], velocities: Sequence[flo
     check_finite('command', [*positions, *velocities, *efforts])
     index = _thruster_index(names, velocities, 'command')
     return CommandSample(stamp_ns, check_value('omega_ref', velocities[index]))
-
-
-def decode_command(message: JointState) -> CommandSample:
-    """Read Omega_ref from /uwr/thruster/command."""
-    return command_sample(time_to_ns(message.header.stamp), message.name, message.velocity,
-                          message.position, message.effort)
-
-
-def encode_reference(stamp_ns: int, offsets_ns: Sequence[int],
-                     points: Sequence[Tuple[float, float, float]]) -> JointTrajectory:
-    """Build /uwr/reference: point j at stamp + offsets_ns[j] holds (x_d, xdot_d, xddot_d)."""
-    message = JointTrajectory()
-    message.header.stamp = ns_to_time(stamp_ns)
-    message.header.frame_id = STATE_FRAME_ID
-    message.joint_names = [REFERENCE_JOINT]
-    encoded: List[JointTrajectoryPoint] = []
-    for offset, (x_d, xdot_d, xddot_d) in zip(offsets_ns, points):
-        point = JointTrajectoryPoint()
-        point.positions = [float(x_d)]
-        point.velocities = [float(xdot_d)]
-        point.accelerations = [float(xddot_d)]
-        point.time_from_start = _ns_to_duration(offset)
-        encoded.append(point)
-    message.points = encoded
-    return message
 
 
 def reference_window(stamp_ns: int, joint_names: Sequence[str],
@@ -285,16 +157,3 @@ def reference_window(stamp_ns: int, joint_names: Sequence[str],
     if times[0] != stamp_ns:
         raise ContractError('reference: point 0 must be at header.stamp (time_from_start 0)')
     return ReferenceWindow(stamp_ns, tuple(times), tuple(values))
-
-
-def decode_reference(message: JointTrajectory) -> ReferenceWindow:
-    """Read every point of /uwr/reference; times must start at the stamp and increase."""
-    return reference_window(
-        time_to_ns(message.header.stamp), message.joint_names,
-        [(time_to_ns(point.time_from_start), point.positions, point.velocities,
-          point.accelerations, point.effort) for point in message.points])
-
-
-def encode_clock(stamp_ns: int) -> Clock:
-    """Build a /clock message."""
-    return Clock(clock=ns_to_time(stamp_ns))

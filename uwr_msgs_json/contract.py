@@ -1,15 +1,19 @@
 """The uwr topic contract, once: names, message types, QoS, units, frames and value limits.
 
-Pure data: no rclpy. The nodes turn `QosSpec` into an rclpy QoSProfile (`uwr_msgs_json.ros_qos`).
+Pure data: no rclpy. The nodes turn `QosSpec` into an rclpy QoSProfile
+(`uwr_msgs_json.ros.support`).
 """
 
 from dataclasses import dataclass
 from typing import Dict
 
+from uwr_msgs_json.parameters import MOTOR_SPEED_LIMIT
+
 __all__ = ['MODES', 'QosSpec', 'TopicSpec', 'TOPICS', 'STATE', 'THRUSTER_STATE', 'THRUST',
            'REFERENCE',
            'COMMAND', 'CONTROLLER_STATUS', 'DIAGNOSTICS', 'CLOCK', 'THRUSTER_JOINT',
-           'REFERENCE_JOINT', 'STATE_FRAME_ID', 'BODY_FRAME_ID', 'WATCHDOG_FRAME_ID', 'LIMITS']
+           'REFERENCE_JOINT', 'STATE_FRAME_ID', 'BODY_FRAME_ID', 'WATCHDOG_FRAME_ID', 'LIMITS',
+           'TRACE_COLUMNS']
 
 
 @dataclass(frozen=True)
@@ -107,10 +111,15 @@ MODES = ('lockstep', 'realtime')
 LIMITS = {
     'x': 100.0,  # m: far beyond the 7.62 m pool
     'xdot': 10.0,  # m/s
-    'omega': 210.0,  # rad/s: the motor limit
+    'omega': MOTOR_SPEED_LIMIT,  # rad/s
     'thrust_force': 1000.0,  # N
     'x_d': 100.0,  # m
     'xdot_d': 10.0,  # m/s
     'xddot_d': 100.0,  # m/s^2
-    'omega_ref': 210.0,  # rad/s
+    'omega_ref': MOTOR_SPEED_LIMIT,  # rad/s
 }
+
+#: The columns of a loop trace, one row a control step: uwr_experiment's runs and the trace
+#: uwr_analyze reads back from a bag alike (SI units; u = Omega|Omega| [rad^2/s^2]).
+TRACE_COLUMNS = ('t', 'x', 'xdot', 'omega', 'thrust_force', 'x_d', 'xdot_d', 'xddot_d',
+                 'omega_ref', 'u', 'u_c', 'u_s', 's', 'bound', 'saturated')

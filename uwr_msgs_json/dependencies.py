@@ -6,7 +6,7 @@ package.xml declares every module that has a rosdep key; the others come from pi
 
 from typing import Dict, Optional
 
-__all__ = ['ROSDEP_KEYS', 'PIP_ONLY', 'missing_module_message']
+__all__ = ['ROSDEP_KEYS', 'PIP_ONLY', 'ROS_MODULES', 'missing_module_message', 'pyplot']
 
 #: Imported module -> the rosdep key package.xml declares for it.
 ROSDEP_KEYS: Dict[str, str] = {
@@ -19,6 +19,8 @@ ROSDEP_KEYS: Dict[str, str] = {
     'numpy': 'python3-numpy', 'yaml': 'python3-yaml', 'matplotlib': 'python3-matplotlib',
     'casadi': 'casadi-pip',
 }
+#: The ROS 2 modules among them: only nodes/, ros/ and launch/ subpackages import these.
+ROS_MODULES = frozenset(ROSDEP_KEYS) - {'numpy', 'yaml', 'matplotlib', 'casadi'}
 #: Imported module -> its pip requirement, for modules rosdep has no key for.
 PIP_ONLY: Dict[str, str] = {'mcap': 'mcap', 'rosbags': 'rosbags', 'zstandard': 'zstandard',
                             'lz4': 'lz4'}
@@ -36,3 +38,11 @@ def missing_module_message(name: Optional[str]) -> str:
     else:
         how = 'pip install -r requirements.txt'
     return f'needs the Python module {top!r}, which is not installed: {how}'
+
+
+def pyplot():
+    """matplotlib.pyplot drawing to files (the Agg backend: no display needed)."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    return plt

@@ -73,15 +73,15 @@ def run_tool(module: str) -> int:
 
 
 #: The console scripts that enter here (setup.py): each runs its module's main().
-sim_node = functools.partial(run_entry, 'uwr_sim.sim_node')
-trajectory_node = functools.partial(run_entry, 'uwr_control.trajectory_node')
-controller_node = functools.partial(run_entry, 'uwr_control.controller_node')
-recorder = functools.partial(run_entry, 'uwr_bag.recorder_node')
-station_bridge = functools.partial(run_entry, 'uwr_sim.station_bridge_node')
-fault_relay = functools.partial(run_entry, 'uwr_sim.fault_relay_node')
+sim_node = functools.partial(run_entry, 'uwr_sim.nodes.sim_node')
+trajectory_node = functools.partial(run_entry, 'uwr_control.nodes.trajectory_node')
+controller_node = functools.partial(run_entry, 'uwr_control.nodes.controller_node')
+recorder = functools.partial(run_entry, 'uwr_bag.nodes.recorder_node')
+station_bridge = functools.partial(run_entry, 'uwr_sim.nodes.station_bridge_node')
+fault_relay = functools.partial(run_entry, 'uwr_sim.nodes.fault_relay_node')
 station_emulator = functools.partial(run_entry, 'uwr_sim.station_emulator')
-player = functools.partial(run_entry, 'uwr_bag.player_node')
-closed_loop = functools.partial(run_entry, 'uwr_sim.ros_closed_loop')
+player = functools.partial(run_entry, 'uwr_bag.nodes.player_node')
+closed_loop = functools.partial(run_entry, 'uwr_sim.launch.launcher')
 experiment = functools.partial(run_tool, 'uwr_sim.experiment')
 reproduce_paper = functools.partial(run_tool, 'uwr_sim.study')
 analyze = functools.partial(run_tool, 'uwr_bag.analyze')

@@ -16,8 +16,8 @@ import numpy as np
 from uwr_control.controllers import ControllerSettings
 from uwr_control.model import NominalModel
 from uwr_control.trajectory import CosinePath
-from uwr_sim.closed_loop import sample_time
-from uwr_sim.parameters import MOTOR_SPEED_LIMIT
+from uwr_msgs_json.parameters import MOTOR_SPEED_LIMIT
+from uwr_msgs_json.time_base import sample_time
 from uwr_sim.plant import VaryingScenario
 
 __all__ = ['BATCH_CONTROLLERS', 'PlantBatch', 'BatchResult', 'run_batch']

@@ -12,14 +12,16 @@ from uwr_control.controllers import ControllerSettings, make_controller
 from uwr_control.metrics import tracking_metrics
 from uwr_control.model import NominalModel
 from uwr_control.trajectory import CosinePath
-from uwr_sim.errors import ParameterError
-from uwr_sim.parameters import (
+from uwr_msgs_json.contract import TRACE_COLUMNS
+from uwr_msgs_json.errors import ParameterError
+from uwr_msgs_json.parameters import (
     MOTOR_SPEED_LIMIT,
     VehicleParameters,
     check_ranges,
     require_positive,
     setting,
 )
+from uwr_msgs_json.time_base import period_nanoseconds, sample_time
 from uwr_sim.plant import (
     SCENARIOS,
     THRUSTER_MODELS,
@@ -30,12 +32,8 @@ from uwr_sim.plant import (
 )
 from uwr_sim.sensors import SensorNoise
 
-__all__ = ['TRACE_COLUMNS', 'PlantConfig', 'ExperimentConfig', 'ExperimentResult',
-           'make_plant', 'make_sensor', 'period_nanoseconds', 'sample_time', 'run_experiment',
-           'run_closed_loop']
-
-TRACE_COLUMNS = ('t', 'x', 'xdot', 'omega', 'thrust_force', 'x_d', 'xdot_d', 'xddot_d',
-                 'omega_ref', 'u', 'u_c', 'u_s', 's', 'bound', 'saturated')
+__all__ = ['PlantConfig', 'ExperimentConfig', 'ExperimentResult', 'make_plant', 'make_sensor',
+           'run_experiment', 'run_closed_loop']
 
 
 @dataclass(frozen=True)
@@ -96,20 +94,6 @@ def make_plant(config: PlantConfig, start_time: float = 0.0) -> UWRPlant:
 def make_sensor(config: PlantConfig) -> SensorNoise:
     """Build the measurement model a PlantConfig describes."""
     return SensorNoise(config.noise_std_x, config.noise_std_xdot, config.noise_seed)
-
-
-def period_nanoseconds(control_period: float) -> int:
-    """Return the control period as whole nanoseconds (how ROS stamps carry it)."""
-    period = require_positive('control_period', control_period)
-    nanoseconds = round(period * 1e9)
-    if nanoseconds < 1000:
-        raise ParameterError(f'control_period must be >= 1 us, got {control_period!r}')
-    return nanoseconds
-
-
-def sample_time(step: int, period_ns: int) -> float:
-    """Return the time [s] of control step `step`, exact in integer nanoseconds."""
-    return step * period_ns * 1e-9
 
 
 @dataclass(frozen=True)

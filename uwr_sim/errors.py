@@ -1,14 +1,10 @@
 """Errors of the UWR plant model."""
 
-__all__ = ['PlantError', 'ParameterError', 'StateError']
+__all__ = ['PlantError', 'StateError']
 
 
 class PlantError(ValueError):
     """Base of every error the plant model raises."""
-
-
-class ParameterError(PlantError):
-    """A model or simulation parameter is out of its range; the message names it."""
 
 
 class StateError(PlantError):

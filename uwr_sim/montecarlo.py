@@ -16,9 +16,9 @@ import numpy as np
 from uwr_control.controllers import ControllerSettings
 from uwr_control.model import NominalModel
 from uwr_control.trajectory import CosinePath
+from uwr_msgs_json.parameters import check_ranges, setting
 from uwr_sim.batch import BATCH_CONTROLLERS, BatchResult, PlantBatch, run_batch, summary
 from uwr_sim.closed_loop import PlantConfig, run_closed_loop
-from uwr_sim.parameters import check_ranges, setting
 
 __all__ = ['UncertaintyModel', 'draw', 'monte_carlo', 'regions', 'sweep', 'parse_sweep',
            'write_sweep']
@@ -212,8 +212,8 @@ def write_sweep(rows: List[dict], grid: Dict[str, List[float]], folder: str,
         for row in rows:
             writer.writerow([*(row[name] for name in names), row['median_rms_m'],
                              row['p95_rms_m'], row['failures'], row['runs']])
-    from uwr_sim.plots import _pyplot
-    plt = _pyplot()
+    from uwr_msgs_json.dependencies import pyplot
+    plt = pyplot()
     xs = grid[names[0]]
     ys = grid[names[1]] if len(names) == 2 else [0.0]
     image = np.full((len(ys), len(xs)), np.nan)

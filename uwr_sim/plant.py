@@ -4,14 +4,15 @@ from dataclasses import dataclass
 import math
 from typing import NamedTuple, Protocol, Union
 
-from uwr_sim.errors import ParameterError, StateError
-from uwr_sim.parameters import (
+from uwr_msgs_json.errors import ParameterError
+from uwr_msgs_json.parameters import (
     MOTOR_SPEED_LIMIT,
     NOMINAL_PARAMETERS,
     VehicleParameters,
     require_finite,
     require_positive,
 )
+from uwr_sim.errors import StateError
 
 __all__ = [
     'SCENARIOS',

@@ -2,19 +2,14 @@
 
 from typing import Sequence, Tuple
 
+from uwr_msgs_json.dependencies import pyplot
+
 __all__ = ['plot_runs', 'plot_sweep']
-
-
-def _pyplot():
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-    return plt
 
 
 def plot_runs(runs: Sequence[Tuple[str, dict]], path: str, title: str) -> str:
     """Write a 3-panel PNG of (label, trace) runs to path and return path."""
-    plt = _pyplot()
+    plt = pyplot()
     figure, (top, middle, bottom) = plt.subplots(3, 1, figsize=(8, 9), sharex=True)
     first = runs[0][1]
     top.plot(first['t'], first['x_d'], 'k--', linewidth=1.2, label='reference $x_d$')
@@ -40,7 +35,7 @@ def plot_runs(runs: Sequence[Tuple[str, dict]], path: str, title: str) -> str:
 
 def plot_sweep(s_lims: Sequence[float], series: dict, path: str) -> str:
     """Write RMS error and control total variation against s_lim, one line per variant."""
-    plt = _pyplot()
+    plt = pyplot()
     figure, (left, right) = plt.subplots(1, 2, figsize=(10, 4))
     for label, (rms, variation) in series.items():
         left.loglog(s_lims, [1000.0 * value for value in rms], 'o-', label=label)

@@ -29,10 +29,11 @@ from typing import Dict, Optional, Sequence
 
 from uwr_control.metrics import LatencyTracker
 from uwr_msgs_json import contract, early_signals, station
+from uwr_msgs_json.cli import add_settings_options, run_cli, settings_from_args
+from uwr_msgs_json.parameters import check_ranges, setting
 from uwr_msgs_json.station import Endpoint, FrameReader, KeyFileError, ProtocolError, load_key
-from uwr_sim.cli import add_settings_options, run_cli, settings_from_args
-from uwr_sim.closed_loop import PlantConfig, make_plant, make_sensor, period_nanoseconds
-from uwr_sim.parameters import check_ranges, setting
+from uwr_msgs_json.time_base import period_nanoseconds
+from uwr_sim.closed_loop import PlantConfig, make_plant, make_sensor
 
 __all__ = ['EmulatorConfig', 'StationEmulator', 'main', 'DEFAULT_PORT']
 

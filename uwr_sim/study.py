@@ -7,7 +7,7 @@ import sys
 from typing import List, Optional, Sequence
 
 from uwr_control.controllers import ControllerSettings
-from uwr_sim.cli import run_cli
+from uwr_msgs_json.cli import run_cli
 from uwr_sim.closed_loop import ExperimentConfig, ExperimentResult, PlantConfig, run_experiment
 
 __all__ = ['FIGURES', 'S_LIM_SWEEP', 'CASES', 'run_case', 'run_study', 'markdown_table',

@@ -34,7 +34,7 @@ from uwr_msgs_json import cdr, contract, early_signals
 from uwr_msgs_json.codec import CommandSample, StateSample
 from uwr_msgs_json.contract import MODES
 from uwr_msgs_json.errors import ContractError
-from uwr_msgs_json.ros_support import (
+from uwr_msgs_json.ros.support import (
     BackgroundSpinner,
     SerializedNode,
     end_process_keeping_participant,
@@ -43,7 +43,8 @@ from uwr_msgs_json.ros_support import (
 )
 from uwr_msgs_json.station import KeyFileError, create_key_file
 from uwr_msgs_json.status import decode_status
-from uwr_sim.closed_loop import PlantConfig, period_nanoseconds
+from uwr_msgs_json.time_base import period_nanoseconds
+from uwr_sim.closed_loop import PlantConfig
 from uwr_sim.node_set import (
     BRIDGE,
     CONTROLLER,
@@ -75,8 +76,8 @@ DONE_DIAGNOSTIC = {'sim': SIM_DIAGNOSTIC, 'bridge': 'uwr_station_bridge: link'}
 
 def default_params_file() -> str:
     """config/uwr.yaml of the source tree, else of the installed package share."""
-    here = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
-                        'config', 'uwr.yaml')
+    source_tree = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    here = os.path.join(source_tree, 'config', 'uwr.yaml')
     if os.path.isfile(here):
         return here
     from ament_index_python.packages import get_package_share_directory

@@ -23,7 +23,8 @@ from uwr_control.controllers import ControllerSettings
 from uwr_control.reference_buffer import NEW
 from uwr_msgs_json import cdr, contract
 from uwr_msgs_json.errors import ContractError
-from uwr_msgs_json.ros_support import (
+from uwr_msgs_json.parameters import INPUT_LIMIT, VehicleParameters
+from uwr_msgs_json.ros.support import (
     SerializedNode,
     SetParametersResult,
     declare_parameter,
@@ -35,7 +36,6 @@ from uwr_msgs_json.ros_support import (
     serialized,
 )
 from uwr_msgs_json.status import encode_status
-from uwr_sim.parameters import INPUT_LIMIT, VehicleParameters
 
 __all__ = ['ControllerNode', 'main']
 

@@ -11,9 +11,9 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 
-from uwr_bag.recorder_node import message_class
+from uwr_bag.nodes.recorder_node import message_class
 from uwr_msgs_json import contract
-from uwr_msgs_json.ros_support import (
+from uwr_msgs_json.ros.support import (
     SerializedNode,
     SetParametersResult,
     declare_parameter,

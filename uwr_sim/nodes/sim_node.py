@@ -15,7 +15,7 @@ from uwr_msgs_json import cdr, contract
 from uwr_msgs_json.codec import CommandSample
 from uwr_msgs_json.contract import MODES
 from uwr_msgs_json.errors import ContractError
-from uwr_msgs_json.ros_support import (
+from uwr_msgs_json.ros.support import (
     SerializedNode,
     declare_parameter,
     declare_realtime_priority,
@@ -25,7 +25,8 @@ from uwr_msgs_json.ros_support import (
     serialized,
     settings_from_node,
 )
-from uwr_sim.closed_loop import PlantConfig, make_plant, make_sensor, period_nanoseconds
+from uwr_msgs_json.time_base import period_nanoseconds
+from uwr_sim.closed_loop import PlantConfig, make_plant, make_sensor
 
 __all__ = ['SimNode', 'declare_loop_parameters', 'accept_command', 'state_sent',
            'main']

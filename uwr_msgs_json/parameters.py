@@ -1,9 +1,10 @@
-"""Physical parameters of the UWR and its main thruster (SI units, REP 103)."""
+"""Physical parameters of the UWR and its main thruster (SI units, REP 103), and the
+validators and settings fields every package's parameters are built from."""
 
 from dataclasses import dataclass, field, fields
 import math
 
-from uwr_sim.errors import ParameterError
+from uwr_msgs_json.errors import ParameterError
 
 __all__ = [
     'MOTOR_SPEED_LIMIT',

@@ -18,12 +18,12 @@ from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
 
 from uwr_bag.errors import BagError
+from uwr_bag.nodes.recorder_node import message_class
 from uwr_bag.reader import BagReader, check_intact
-from uwr_bag.recorder_node import message_class
-from uwr_bag.ros_qos import to_rclpy
+from uwr_bag.ros.qos import to_rclpy
 from uwr_msgs_json import contract, early_signals
-from uwr_msgs_json.codec import ns_to_time
-from uwr_msgs_json.ros_support import ACK_TIMEOUT_S, end_process_keeping_participant
+from uwr_msgs_json.ros.messages import ns_to_time
+from uwr_msgs_json.ros.support import ACK_TIMEOUT_S, end_process_keeping_participant
 
 __all__ = ['build_parser', 'main']
 

@@ -21,7 +21,7 @@ from sensor_msgs.msg import JointState
 
 from uwr_control.metrics import LatencyTracker
 from uwr_msgs_json import cdr, contract
-from uwr_msgs_json.ros_support import (
+from uwr_msgs_json.ros.support import (
     SerializedNode,
     declare_parameter,
     diagnostic_array,
@@ -30,7 +30,7 @@ from uwr_msgs_json.ros_support import (
 )
 from uwr_msgs_json.station import is_loopback, load_key
 from uwr_msgs_json.station_link import LinkConfig, StationLink
-from uwr_sim.sim_node import accept_command, declare_loop_parameters, state_sent
+from uwr_sim.nodes.sim_node import accept_command, declare_loop_parameters, state_sent
 
 __all__ = ['StationBridge', 'main', 'DIAGNOSTIC_NAME']
 

@@ -9,7 +9,7 @@ from trajectory_msgs.msg import JointTrajectory
 from uwr_control.trajectory import CosinePath
 from uwr_msgs_json import cdr, contract
 from uwr_msgs_json.errors import ContractError
-from uwr_msgs_json.ros_support import (
+from uwr_msgs_json.ros.support import (
     SerializedNode,
     declare_parameter,
     declare_settings,
@@ -18,7 +18,7 @@ from uwr_msgs_json.ros_support import (
     serialized,
     settings_from_node,
 )
-from uwr_sim.closed_loop import period_nanoseconds
+from uwr_msgs_json.time_base import period_nanoseconds
 
 __all__ = ['TrajectoryNode', 'main']
 

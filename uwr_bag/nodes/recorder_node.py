@@ -16,10 +16,10 @@ from rclpy.exceptions import InvalidHandle
 from rclpy.qos import QoSProfile
 
 from uwr_bag.errors import BagError
-from uwr_bag.ros_qos import recording_profile, to_record
+from uwr_bag.ros.qos import recording_profile, to_record
 from uwr_bag.writer import COMPRESSIONS, BagWriter, WriterOptions
 from uwr_msgs_json import contract
-from uwr_msgs_json.ros_support import (
+from uwr_msgs_json.ros.support import (
     SerializedNode,
     declare_parameter,
     diagnostic_array,

@@ -1,0 +1,1 @@
+"""ROS 2 side of the contract: rclpy node support and message objects."""

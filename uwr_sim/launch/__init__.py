@@ -1,0 +1,1 @@
+"""uwr_closed_loop: the node set started, supervised and stopped as processes."""

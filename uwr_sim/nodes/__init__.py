@@ -1,0 +1,1 @@
+"""The sim, station bridge and fault relay nodes."""
