@@ -1,9 +1,9 @@
-"""Every benchmark of the project, and the one table of figures the README keeps.
+"""Every benchmark of the project, and the one table of figures docs/performance.md keeps.
 
 Runs bench_offline, bench_ros, bench_bag and bench_station (each prints its figures next to
 a baseline measured in the same run) and the RNPC-vs-NMPC tracking comparison under eq. (29),
 then renders one markdown table: figure, value, in-run baseline, ratio, target, met.
-Usage: benchmarks/run_all [--quick] [--json FILE] [--write-readme] [--domain-id N]
+Usage: benchmarks/run_all [--quick] [--json FILE] [--write-docs] [--domain-id N]
 """
 
 import argparse
@@ -20,7 +20,7 @@ from bench_ros import both_realtime_sets
 from bench_ros import markdown_row as _row
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-README = os.path.join(os.path.dirname(HERE), 'README.md')
+TABLE_FILE = os.path.join(os.path.dirname(HERE), 'docs', 'performance.md')
 START, END = '<!-- bench-all:start -->', '<!-- bench-all:end -->'
 
 
@@ -80,7 +80,7 @@ def measure(quick: bool, domain_id: int) -> dict:
 
 
 def table(f: dict) -> str:
-    """The README table of every figure."""
+    """The table of every figure."""
     off, ros, bag, station, track = (f['offline'], f['ros'], f['bag'], f['station'],
                                      f['tracking'])
     rnpc_us = off['controllers']['rnpc']['us_per_step']
@@ -154,8 +154,8 @@ def table(f: dict) -> str:
                       'the same run.', '', *rows])
 
 
-def write_readme(text: str, path: str = README) -> None:
-    """Replace the README's table between the bench-all markers."""
+def write_table(text: str, path: str = TABLE_FILE) -> None:
+    """Replace the table between the bench-all markers of docs/performance.md."""
     with open(path) as stream:
         content = stream.read()
     if START not in content or END not in content:
@@ -167,12 +167,12 @@ def write_readme(text: str, path: str = README) -> None:
 
 
 def main() -> int:
-    """Run everything, print the table; optionally store JSON and update the README."""
+    """Run everything, print the table; optionally store JSON and update the docs."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--quick', action='store_true', help='the short versions (CI)')
     parser.add_argument('--json', metavar='FILE', help='also write every figure here')
-    parser.add_argument('--write-readme', action='store_true',
-                        help='replace the table in README.md')
+    parser.add_argument('--write-docs', action='store_true',
+                        help='replace the table in docs/performance.md')
     parser.add_argument('--domain-id', type=int, default=60, help='first of 10 domain ids')
     args = parser.parse_args()
     figures = measure(args.quick, args.domain_id)
@@ -180,8 +180,8 @@ def main() -> int:
     if args.json:
         with open(args.json, 'w') as stream:
             json.dump(figures, stream, indent=2, sort_keys=True)
-    if args.write_readme:
-        write_readme(text)
+    if args.write_docs:
+        write_table(text)
     print(text)
     return 0
 

@@ -47,12 +47,12 @@ def test_run_all_quick_measures_every_figure_and_renders_the_table(tmp_path):
     assert tracking['nmpc'] > 0.0 and tracking['rnpc'] > 0.0
     table = done.stdout
     assert table.count('\n| ') >= 15 and '| RNPC compute per control step |' in table
-    readme = tmp_path / 'README.md'
-    shutil.copy(os.path.join(REPO, 'README.md'), readme)
+    readme = tmp_path / 'performance.md'
+    shutil.copy(os.path.join(REPO, 'docs', 'performance.md'), readme)
     sys.path.insert(0, os.path.join(REPO, 'benchmarks'))
     try:
         import run_all
-        run_all.write_readme('new table', str(readme))
+        run_all.write_table('new table', str(readme))
     finally:
         sys.path.pop(0)
     text = readme.read_text()

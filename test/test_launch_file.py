@@ -16,12 +16,12 @@ from ros_helpers import run_closed_loop
 from test_package import declared_console_scripts
 from test_ros_params import _required
 
-from uwr_bag.recorder_node import RecorderNode
-from uwr_control.controller_node import ControllerNode
-from uwr_control.trajectory_node import TrajectoryNode
+from uwr_bag.nodes.recorder_node import RecorderNode
+from uwr_control.nodes.controller_node import ControllerNode
+from uwr_control.nodes.trajectory_node import TrajectoryNode
 from uwr_sim.node_set import LAUNCH_ARGUMENTS
-from uwr_sim.sim_node import SimNode
-from uwr_sim.station_bridge_node import StationBridge
+from uwr_sim.nodes.sim_node import SimNode
+from uwr_sim.nodes.station_bridge_node import StationBridge
 
 pytestmark = pytest.mark.ros
 LAUNCH_FILE = os.path.join(REPO, 'launch', 'closed_loop.launch.py')
@@ -121,8 +121,8 @@ def test_the_arguments_are_the_ones_documented(launch_file):
     for argument in LAUNCH_ARGUMENTS:
         assert declared[argument.name]['default_value'] == argument.default
         assert declared[argument.name].get('choices', []) == list(argument.choices)
-    readme = open(os.path.join(REPO, 'README.md')).read()
-    assert all(f'`{argument.name}`' in readme for argument in LAUNCH_ARGUMENTS)
+    reference = open(os.path.join(REPO, 'docs', 'ros.md')).read()
+    assert all(f'`{argument.name}`' in reference for argument in LAUNCH_ARGUMENTS)
 
 
 @pytest.mark.parametrize('given', [
