@@ -9,10 +9,10 @@ from conftest import console_script
 import numpy as np
 import pytest
 
-from uwr_control.controllers import ControllerSettings, make_controller
+from uwr_control.controllers import BATCH_CONTROLLERS, ControllerSettings, make_controller
 from uwr_control.model import NominalModel
 from uwr_control.trajectory import CosinePath
-from uwr_sim.batch import BATCH_CONTROLLERS, PlantBatch, run_batch
+from uwr_sim.batch import PlantBatch, run_batch
 from uwr_sim.closed_loop import ExperimentConfig, PlantConfig, run_closed_loop, run_experiment
 from uwr_sim.montecarlo import UncertaintyModel, draw, monte_carlo, parse_sweep, sweep
 from uwr_sim.plant import PaperVariation, UWRPlant, VaryingScenario, make_thruster
@@ -89,8 +89,9 @@ def test_rnpc_ct_widens_beta_and_tracks_better_under_eq29():
     model = NominalModel()
     paper = ControllerSettings(controller='rnpc')
     covering = ControllerSettings(controller='rnpc_ct')
-    assert covering.uncertainty_bounds(model).beta == pytest.approx(
-        paper.uncertainty_bounds(model).beta * 0.00167 / 0.00117)
+    assert make_controller(covering, model).config.bounds.beta == pytest.approx(
+        make_controller(paper, model).config.bounds.beta * 0.00167 / 0.00117)
+    assert make_controller(covering, model).name == 'rnpc_ct'
     results = {name: run_experiment(ExperimentConfig(
         plant=PlantConfig(scenario='paper'), controller=settings)).metrics['rms_error_m']
         for name, settings in (('rnpc', paper), ('rnpc_ct', covering))}

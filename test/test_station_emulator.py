@@ -59,7 +59,7 @@ class Client:
     def __init__(self, port, mode='lockstep', **config) -> None:
         """Connect (in the background)."""
         self.states, self.events = [], []
-        self.link = StationLink(KEY, LinkConfig(port=port, mode=mode, **config),
+        self.link = StationLink(KEY, LinkConfig(station_port=port, mode=mode, **config),
                                 lambda kind, body: self.states.append(body) if kind == 'state'
                                 else None, lambda up, why: self.events.append((up, why)))
         self.link.start()
@@ -205,7 +205,7 @@ def test_the_link_reconnects_when_the_station_is_back():
 
 
 def test_a_wrong_key_never_gets_a_session(lockstep):
-    link = StationLink(bytes(32), LinkConfig(port=lockstep.port, reconnect_min=0.05),
+    link = StationLink(bytes(32), LinkConfig(station_port=lockstep.port, reconnect_min=0.05),
                        lambda *_: None, lambda *_: None)
     link.start()
     try:
@@ -328,7 +328,8 @@ def test_the_bridge_link_thread_survives_every_attack_and_reconnects(lockstep, a
                'reflected_hello': reflect}
     fake = AttackingStation(lockstep.port, attacks[attack])
     states, events = [], []
-    link = StationLink(KEY, LinkConfig(port=fake.port, reconnect_min=0.05, reconnect_max=0.1),
+    link = StationLink(KEY, LinkConfig(station_port=fake.port, reconnect_min=0.05,
+                                       reconnect_max=0.1),
                        lambda kind, body: states.append(body) if kind == 'state' else None,
                        lambda up, why: events.append((up, why)))
     link.start()

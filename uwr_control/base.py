@@ -1,12 +1,15 @@
 """What every controller shares: its output record, its interface and its input checks."""
 
 import math
-from typing import NamedTuple, Protocol
+from typing import NamedTuple, Protocol, Tuple
+
+import numpy as np
 
 from uwr_control.errors import InputError
 from uwr_control.trajectory import Reference
 
-__all__ = ['ControlOutput', 'Controller', 'check_inputs', 'saturate']
+__all__ = ['ControlOutput', 'Controller', 'BatchLaw', 'check_inputs', 'saturate',
+           'saturate_batch', 'g_hat_batch']
 
 
 class ControlOutput(NamedTuple):
@@ -33,6 +36,14 @@ class Controller(Protocol):
         """Return the command for position x [m] and velocity xdot [m/s] sampled at t [s]."""
 
 
+class BatchLaw(Protocol):
+    """A controller's law over arrays of runs (numpy), with its scalar arithmetic."""
+
+    def compute(self, t: float, x: np.ndarray, xdot: np.ndarray,
+                reference: Reference) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(u, Omega_ref, saturated) of every run for the samples (t, x, xdot)."""
+
+
 def check_inputs(t: float, x: float, xdot: float, reference: Reference) -> None:
     """Raise InputError naming the first non-finite value among the inputs."""
     if math.isfinite(t + x + xdot + reference[0] + reference[1] + reference[2]):
@@ -51,3 +62,15 @@ def saturate(u: float, limit: float) -> tuple:
     if saturated:
         u = math.copysign(limit, u)
     return u, math.copysign(math.sqrt(abs(u)), u), saturated
+
+
+def saturate_batch(u: np.ndarray, limit: float) -> tuple:
+    """saturate over arrays: (u clipped, Omega_ref, saturated mask)."""
+    saturated = np.abs(u) > limit
+    u = np.where(saturated, np.copysign(limit, u), u)
+    return u, np.copysign(np.sqrt(np.abs(u)), u), saturated
+
+
+def g_hat_batch(model, acceleration: np.ndarray) -> np.ndarray:
+    """The model's g_hat of each run: forward where the demanded acceleration is >= 0."""
+    return np.where(acceleration >= 0.0, model.g_forward, model.g_backward)

@@ -1,7 +1,12 @@
-"""One flat set of controller settings and the factory every front end builds from."""
+"""One flat set of controller settings, and the registry every front end builds from.
+
+Adding a controller: its module (the scalar law, and beside it a batch_law over arrays if
+the Monte Carlo should run it), its settings fields below, and one Registration.
+"""
 
 from dataclasses import dataclass, fields
 import math
+from typing import Callable, Dict
 
 from uwr_control.base import Controller
 from uwr_control.errors import ConfigError
@@ -12,9 +17,8 @@ from uwr_control.rnpc import BOUND_VARIANTS, RNPC, RNPCConfig
 from uwr_control.smc import SlidingMode, SMCConfig
 from uwr_msgs_json.parameters import check_ranges, setting
 
-__all__ = ['CONTROLLERS', 'ControllerSettings', 'make_controller']
-
-CONTROLLERS = ('rnpc', 'npc', 'smc', 'pi', 'nmpc', 'rnpc_ct')
+__all__ = ['Registration', 'REGISTRY', 'CONTROLLERS', 'BATCH_CONTROLLERS', 'ControllerSettings',
+           'make_controller']
 
 
 @dataclass(frozen=True)
@@ -96,14 +100,16 @@ class ControllerSettings:
             (nominal.thrust_coefficient_backward, self.thrust_backward_min,
              self.thrust_backward_max)))
 
-    def uncertainty_bounds(self, model: NominalModel) -> UncertaintyBounds:
+    def uncertainty_bounds(self, model: NominalModel,
+                           cover_thrust: bool = False) -> UncertaintyBounds:
         """The bounds: from the ranges, each of beta and drift_gain overridable.
 
-        rnpc_ct multiplies the mass ratio's beta by thrust_beta: then beta^-1 <= g_hat/g <=
-        beta holds for the C_T variation too, which the paper's bounds leave out.
+        cover_thrust (rnpc_ct) multiplies the mass ratio's beta by thrust_beta: then
+        beta^-1 <= g_hat/g <= beta holds for the C_T variation too, which the paper's bounds
+        leave out.
         """
         beta = self.beta if self.beta > 0.0 else None
-        if self.controller == 'rnpc_ct':
+        if cover_thrust:
             beta = (beta or math.sqrt(self.mass_max / self.mass_min)) * self.thrust_beta(model)
         bounds = UncertaintyBounds.from_ranges(self.mass_max, self.mass_min, self.drag_max,
                                                model.parameters, beta)
@@ -112,26 +118,52 @@ class ControllerSettings:
         return bounds
 
 
+@dataclass(frozen=True)
+class Registration:
+    """A controller the settings can name: how to build it, whether it has a batch law."""
+
+    name: str
+    build: Callable[['ControllerSettings', NominalModel], Controller]
+    batch: bool = False  # the built controller has batch_law(runs) (Monte Carlo on arrays)
+
+
+def _npc_config(settings: 'ControllerSettings') -> NPCConfig:
+    return NPCConfig(settings.h, settings.lam)
+
+
+def _rnpc(settings: 'ControllerSettings', model: NominalModel, name: str = 'rnpc') -> RNPC:
+    q = ((settings.q11, settings.q12), (settings.q12, settings.q22))
+    bounds = settings.uncertainty_bounds(model, cover_thrust=name == 'rnpc_ct')
+    return RNPC(RNPCConfig(_npc_config(settings), settings.s_lim, q, bounds, settings.bound),
+                model, name)
+
+
+def _nmpc(settings: 'ControllerSettings', model: NominalModel) -> Controller:
+    from uwr_control.nmpc import NMPC, NMPCConfig  # CasADi is imported only for NMPC
+    return NMPC(NMPCConfig(settings.nmpc_horizon, settings.nmpc_steps, settings.nmpc_weight_x,
+                           settings.nmpc_weight_v, settings.nmpc_weight_a,
+                           settings.nmpc_max_iterations), model)
+
+
+#: Every controller, in the order CLIs list them.
+REGISTRY: Dict[str, Registration] = {entry.name: entry for entry in (
+    Registration('rnpc', _rnpc, batch=True),
+    Registration('npc', lambda settings, model: NPC(_npc_config(settings), model), batch=True),
+    Registration('smc', lambda settings, model: SlidingMode(
+        SMCConfig(settings.smc_lambda, settings.eta, settings.phi,
+                  settings.uncertainty_bounds(model)), model), batch=True),
+    Registration('pi', lambda settings, model: PIController(
+        PIConfig(settings.position_gain, settings.velocity_gain, settings.integral_gain),
+        model), batch=True),
+    Registration('nmpc', _nmpc),
+    Registration('rnpc_ct', lambda settings, model: _rnpc(settings, model, 'rnpc_ct'),
+                 batch=True),
+)}
+CONTROLLERS = tuple(REGISTRY)
+BATCH_CONTROLLERS = tuple(name for name, entry in REGISTRY.items() if entry.batch)
+
+
 def make_controller(settings: ControllerSettings,
                     model: NominalModel = NominalModel()) -> Controller:
     """Build the controller settings.controller names, validating every setting it uses."""
-    name = settings.controller
-    if name == 'pi':
-        return PIController(PIConfig(settings.position_gain, settings.velocity_gain,
-                                     settings.integral_gain), model)
-    bounds = settings.uncertainty_bounds(model)
-    if name == 'smc':
-        return SlidingMode(SMCConfig(settings.smc_lambda, settings.eta, settings.phi, bounds),
-                           model)
-    if name == 'nmpc':
-        from uwr_control.nmpc import NMPC, NMPCConfig
-        return NMPC(NMPCConfig(settings.nmpc_horizon, settings.nmpc_steps,
-                               settings.nmpc_weight_x, settings.nmpc_weight_v,
-                               settings.nmpc_weight_a, settings.nmpc_max_iterations), model)
-    npc = NPCConfig(settings.h, settings.lam)
-    if name == 'npc':
-        return NPC(npc, model)
-    q = ((settings.q11, settings.q12), (settings.q12, settings.q22))
-    controller = RNPC(RNPCConfig(npc, settings.s_lim, q, bounds, settings.bound), model)
-    controller.name = name  # rnpc or rnpc_ct
-    return controller
+    return REGISTRY[settings.controller].build(settings, model)

@@ -3,13 +3,16 @@
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from uwr_control.base import ControlOutput, check_inputs, saturate
+import numpy as np
+
+from uwr_control.base import ControlOutput, check_inputs, g_hat_batch, saturate, saturate_batch
 from uwr_control.errors import ConfigError
 from uwr_control.model import NominalModel
 from uwr_control.trajectory import Reference
 from uwr_msgs_json.parameters import require_finite, require_positive
 
-__all__ = ['NPCConfig', 'PredictiveCommand', 'predictive_command', 'NPC']
+__all__ = ['NPCConfig', 'PredictiveCommand', 'predictive_command', 'predictive_command_batch',
+           'NPC', 'NPCBatch']
 
 
 @dataclass(frozen=True)
@@ -52,6 +55,20 @@ def predictive_command(bracket: float, supervisory_acceleration: float, h: float
     return PredictiveCommand(u_c, supervisory_acceleration / g_hat, g_hat)
 
 
+def predictive_command_batch(bracket: np.ndarray, supervisory_acceleration, h: float,
+                             lam: float, model: NominalModel) -> tuple:
+    """predictive_command over arrays of runs: (u_c, u_s)."""
+    half_h2 = 0.5 * h * h
+    acceleration = supervisory_acceleration - bracket / half_h2
+    g = g_hat_batch(model, acceleration)
+    if lam == 0.0:
+        u_c = -bracket / (half_h2 * g)
+    else:
+        scaled = half_h2 * g
+        u_c = -scaled / (scaled * scaled + lam) * bracket
+    return u_c, supervisory_acceleration / g
+
+
 class NPC:
     """Eq. (13): u = -(1/g_hat) [(2/h^2) e + (2/h) edot + f_hat - xddot_d], saturated."""
 
@@ -77,3 +94,25 @@ class NPC:
         part = predictive_command(bracket, 0.0, self._h, self.config.lam, self.model)
         u, omega_ref, saturated = saturate(part.u_c, self.model.input_limit)
         return ControlOutput(omega_ref, u, part.u_c, 0.0, 0.0, 0.0, saturated)
+
+    def batch_law(self, runs: int) -> 'NPCBatch':
+        """This controller over arrays of runs."""
+        return NPCBatch(self)
+
+
+class NPCBatch:
+    """NPC.compute over arrays of runs, with its arithmetic."""
+
+    def __init__(self, scalar: NPC) -> None:
+        """Take the scalar controller's settings and model."""
+        self.h, self.lam, self.model = scalar.config.h, scalar.config.lam, scalar.model
+
+    def compute(self, t: float, x, xdot, reference) -> tuple:
+        """(u, Omega_ref, saturated) of every run."""
+        x_d, xdot_d, xddot_d = reference
+        e, edot = x - x_d, xdot - xdot_d
+        f_hat = -self.model.drag_per_mass * xdot * np.abs(xdot)
+        h = self.h
+        bracket = e + h * edot + 0.5 * h ** 2 * (f_hat - xddot_d)
+        u_c, _ = predictive_command_batch(bracket, 0.0, h, self.lam, self.model)
+        return saturate_batch(u_c, self.model.input_limit)

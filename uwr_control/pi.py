@@ -18,13 +18,15 @@ of the error (anti-windup).
 
 from dataclasses import dataclass
 
-from uwr_control.base import ControlOutput, check_inputs, saturate
+import numpy as np
+
+from uwr_control.base import ControlOutput, check_inputs, saturate, saturate_batch
 from uwr_control.errors import ConfigError, InputError
 from uwr_control.model import NominalModel
 from uwr_control.trajectory import Reference
 from uwr_msgs_json.parameters import require_finite
 
-__all__ = ['PIConfig', 'PIController']
+__all__ = ['PIConfig', 'PIController', 'PIBatch']
 
 
 @dataclass(frozen=True)
@@ -82,3 +84,35 @@ class PIController:
         self._last_velocity_error = velocity_error
         self._last_saturated_sign = (1.0 if u < 0.0 else -1.0) if saturated else 0.0
         return ControlOutput(omega_ref, u, u_p + u_i, 0.0, velocity_error, 0.0, saturated)
+
+    def batch_law(self, runs: int) -> 'PIBatch':
+        """This controller over arrays of runs, its integrators at zero."""
+        return PIBatch(self, runs)
+
+
+class PIBatch:
+    """PIController.compute over arrays of runs, with its arithmetic and integrators."""
+
+    def __init__(self, scalar: PIController, runs: int) -> None:
+        """Take the scalar controller's gains; one integrator per run."""
+        self.config, self.model = scalar.config, scalar.model
+        self.integral = np.zeros(runs)
+        self.last_error = np.zeros(runs)
+        self.last_sign = np.zeros(runs)
+        self.last_t = None
+
+    def compute(self, t: float, x, xdot, reference) -> tuple:
+        """(u, Omega_ref, saturated) of every run; conditional integration as the scalar."""
+        config = self.config
+        if self.last_t is not None:
+            hold = self.last_sign * self.last_error <= 0.0
+            self.integral = np.where(hold, self.integral + (t - self.last_t) * self.last_error,
+                                     self.integral)
+        self.last_t = t
+        velocity_error = xdot - (reference[1] - config.position_gain * (x - reference[0]))
+        u_p = -config.velocity_gain * velocity_error
+        u_i = -config.integral_gain * self.integral
+        u, omega_ref, saturated = saturate_batch(u_p + u_i, self.model.input_limit)
+        self.last_error = velocity_error
+        self.last_sign = np.where(saturated, np.where(u < 0.0, 1.0, -1.0), 0.0)
+        return u, omega_ref, saturated

@@ -2,15 +2,17 @@
 
 from dataclasses import dataclass, field
 
-from uwr_control.base import ControlOutput, check_inputs, saturate
+import numpy as np
+
+from uwr_control.base import ControlOutput, check_inputs, saturate, saturate_batch
 from uwr_control.errors import ConfigError
 from uwr_control.lyapunov import npc_lyapunov_matrix
 from uwr_control.model import NominalModel, UncertaintyBounds
-from uwr_control.npc import NPCConfig, predictive_command
+from uwr_control.npc import NPCConfig, predictive_command, predictive_command_batch
 from uwr_control.trajectory import Reference
 from uwr_msgs_json.parameters import require_positive
 
-__all__ = ['BOUND_VARIANTS', 'RNPCConfig', 'RNPC']
+__all__ = ['BOUND_VARIANTS', 'RNPCConfig', 'RNPC', 'RNPCBatch']
 
 #: paper: (1 - 1/beta) as eq. (24) prints it; rigorous: (beta - 1), the true bound on
 #: |1 - g_hat/g| for 1/beta <= g_hat/g <= beta, under which the Lyapunov argument holds.
@@ -38,11 +40,12 @@ class RNPCConfig:
 class RNPC:
     """u = u_c + u_s with u_s = -sat(s / s_lim) |u~_c|_lim (eq. 28), s = P12 e + P22 edot."""
 
-    name = 'rnpc'
-
     def __init__(self, config: RNPCConfig = RNPCConfig(),
-                 model: NominalModel = NominalModel()) -> None:
-        """Build the controller; P comes from h and Q through the Lyapunov equation (20b)."""
+                 model: NominalModel = NominalModel(), name: str = 'rnpc') -> None:
+        """Build the controller; P comes from h and Q through the Lyapunov equation (20b).
+
+        name: how it reports itself (rnpc_ct: RNPC built with the C_T-covering bounds)."""
+        self.name = name
         self.config = config
         self.model = model
         self.lyapunov_matrix = npc_lyapunov_matrix(config.npc.h, config.q)
@@ -82,3 +85,33 @@ class RNPC:
         u, omega_ref, saturated = saturate(part.u_c + part.u_s, self.model.input_limit)
         return ControlOutput(omega_ref, u, part.u_c, part.u_s, s, mismatch / part.g_hat,
                              saturated)
+
+    def batch_law(self, runs: int) -> 'RNPCBatch':
+        """This controller over arrays of runs."""
+        return RNPCBatch(self)
+
+
+class RNPCBatch:
+    """RNPC.compute over arrays of runs, with its arithmetic (and its P, beta, F)."""
+
+    def __init__(self, scalar: RNPC) -> None:
+        """Take the scalar controller's constants."""
+        self.scalar = scalar
+
+    def compute(self, t: float, x, xdot, reference) -> tuple:
+        """(u, Omega_ref, saturated) of every run."""
+        c = self.scalar
+        x_d, xdot_d, xddot_d = reference
+        e, edot = x - x_d, xdot - xdot_d
+        f_hat = -c.model.drag_per_mass * xdot * np.abs(xdot)
+        h = c.config.npc.h
+        half_h2 = 0.5 * h * h
+        bracket = e + h * edot + half_h2 * (f_hat - xddot_d)
+        sliding = c._p12 * e + c._p22 * edot
+        mismatch = (c._gain_factor * (np.abs((2.0 / (h * h)) * (e + h * edot) - xddot_d)
+                                      + np.abs(f_hat))
+                    + c._beta * c._drift_gain * xdot * xdot)
+        sat = np.clip(sliding * (1.0 / c.config.s_lim), -1.0, 1.0)
+        u_c, u_s = predictive_command_batch(bracket, -sat * mismatch, h, c.config.npc.lam,
+                                            c.model)
+        return saturate_batch(u_c + u_s, c.model.input_limit)

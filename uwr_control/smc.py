@@ -2,13 +2,15 @@
 
 from dataclasses import dataclass, field
 
-from uwr_control.base import ControlOutput, check_inputs, saturate
+import numpy as np
+
+from uwr_control.base import ControlOutput, check_inputs, g_hat_batch, saturate, saturate_batch
 from uwr_control.errors import ConfigError
 from uwr_control.model import NominalModel, UncertaintyBounds
 from uwr_control.trajectory import Reference
 from uwr_msgs_json.parameters import require_finite, require_positive
 
-__all__ = ['SMCConfig', 'SlidingMode']
+__all__ = ['SMCConfig', 'SlidingMode', 'SlidingModeBatch']
 
 
 @dataclass(frozen=True)
@@ -60,3 +62,32 @@ class SlidingMode:
         u_s = switching / g_hat
         u, omega_ref, saturated = saturate(u_c + u_s, self.model.input_limit)
         return ControlOutput(omega_ref, u, u_c, u_s, s, gain / g_hat, saturated)
+
+    def batch_law(self, runs: int) -> 'SlidingModeBatch':
+        """This controller over arrays of runs."""
+        return SlidingModeBatch(self)
+
+
+class SlidingModeBatch:
+    """SlidingMode.compute over arrays of runs, with its arithmetic."""
+
+    def __init__(self, scalar: SlidingMode) -> None:
+        """Take the scalar controller's settings and model."""
+        self.config, self.model = scalar.config, scalar.model
+
+    def compute(self, t: float, x, xdot, reference) -> tuple:
+        """(u, Omega_ref, saturated) of every run."""
+        config, model = self.config, self.model
+        x_d, xdot_d, xddot_d = reference
+        e, edot = x - x_d, xdot - xdot_d
+        f_hat = -model.drag_per_mass * xdot * np.abs(xdot)
+        lam = config.lam
+        sliding = edot + lam * e
+        u_hat = -f_hat + xddot_d - lam * edot
+        beta = config.bounds.beta
+        gain = beta * (config.bounds.drift_gain * xdot * xdot + config.eta) \
+            + (beta - 1.0) * np.abs(u_hat)
+        sat = np.clip(sliding / config.phi, -1.0, 1.0)
+        switching = -gain * sat
+        g = g_hat_batch(model, u_hat + switching)
+        return saturate_batch(u_hat / g + switching / g, model.input_limit)

@@ -38,12 +38,18 @@ from typing import Any, Dict, Optional, Tuple
 from uwr_msgs_json.contract import LIMITS, MODES
 from uwr_msgs_json.errors import ContractError
 
-__all__ = ['VERSION', 'MAX_FRAME_BYTES', 'SEQ_WINDOW', 'BODIES', 'SENDS', 'SENSORS',
+__all__ = ['VERSION', 'DEFAULT_PORT', 'MAX_REJECTIONS', 'MAX_FRAME_BYTES', 'SEQ_WINDOW',
+           'BODIES', 'SENDS', 'SENSORS',
            'ProtocolError', 'KeyFileError', 'load_key', 'create_key_file', 'new_nonce',
            'Endpoint', 'FrameReader', 'encode_frame', 'parse_frame', 'HEADER_BYTES',
            'canonical', 'json_schema', 'is_loopback', 'peer_role']
 
 VERSION = 2
+#: The station's TCP port unless configured otherwise.
+DEFAULT_PORT = 7788
+#: Refused frames one connection may bring before either end closes it (and the bridge
+#: connects again).
+MAX_REJECTIONS = 100
 MAX_FRAME_BYTES = 4096
 HEADER_BYTES = 4
 SEQ_WINDOW = 1000

@@ -16,25 +16,31 @@ import threading
 import time
 from typing import Callable, Dict, Optional
 
-from uwr_msgs_json.station import Endpoint, FrameReader, ProtocolError
+from uwr_msgs_json.parameters import setting
+from uwr_msgs_json.station import (
+    DEFAULT_PORT,
+    MAX_REJECTIONS,
+    Endpoint,
+    FrameReader,
+    ProtocolError,
+)
 
 __all__ = ['LinkConfig', 'StationLink']
 
-MAX_REJECTIONS = 100  # per connection, then it is dropped and made again
-
-
 @dataclass(frozen=True)
 class LinkConfig:
-    """Where the station is and how the link behaves (seconds)."""
+    """Where the station is and how the link behaves (seconds): uwr_station_bridge's
+    parameters of the same names come from these fields."""
 
-    host: str = '127.0.0.1'
-    port: int = 7788
+    station_host: str = setting('127.0.0.1', 'station address')
+    station_port: int = setting(DEFAULT_PORT, 'station TCP port', 1, 65535)
     mode: str = 'lockstep'
-    heartbeat_period: float = 0.1
-    link_timeout: float = 0.5
-    connect_timeout: float = 1.0
-    reconnect_min: float = 0.1
-    reconnect_max: float = 2.0
+    heartbeat_period: float = setting(0.1, 'heartbeat period [s]', 1e-3, 60.0)
+    link_timeout: float = setting(0.5, 'nothing from the station for this long [s]: link '
+                                  'down', 1e-3, 60.0)
+    connect_timeout: float = setting(1.0, 'TCP connect timeout [s]', 1e-3, 60.0)
+    reconnect_min: float = setting(0.1, 'first reconnect delay [s] (doubles)', 1e-3, 60.0)
+    reconnect_max: float = setting(2.0, 'longest reconnect delay [s]', 1e-3, 600.0)
     frame_timeout: float = 1.0
 
 
@@ -114,7 +120,7 @@ class StationLink:
 
     def _connect(self) -> None:
         self.counts['connect_attempts'] += 1
-        sock = socket.create_connection((self.config.host, self.config.port),
+        sock = socket.create_connection((self.config.station_host, self.config.station_port),
                                         timeout=self.config.connect_timeout)
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         sock.settimeout(self.config.connect_timeout)

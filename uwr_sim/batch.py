@@ -1,8 +1,8 @@
 """Many closed loops at once: the plant and the controllers vectorized with numpy over runs.
 
 Each run has its own VaryingScenario (constant draws are the ones with zero waves); the
-arithmetic is that of the scalar code (`UWRPlant.advance`, the controllers' `compute`,
-`tracking_metrics`) applied to arrays, so a test proves the batch equal to
+arithmetic is that of the scalar code (`UWRPlant.advance`, each controller's batch law beside
+its `compute`, `tracking_metrics`) applied to arrays, so a test proves the batch equal to
 `run_closed_loop` run by run. Metrics are accumulated step by step: memory stays
 O(runs). A run that diverges is marked failed and frozen.
 """
@@ -13,16 +13,14 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from uwr_control.controllers import ControllerSettings
+from uwr_control.controllers import BATCH_CONTROLLERS, ControllerSettings, make_controller
 from uwr_control.model import NominalModel
 from uwr_control.trajectory import CosinePath
 from uwr_msgs_json.parameters import MOTOR_SPEED_LIMIT
 from uwr_msgs_json.time_base import sample_time
 from uwr_sim.plant import VaryingScenario
 
-__all__ = ['BATCH_CONTROLLERS', 'PlantBatch', 'BatchResult', 'run_batch']
-
-BATCH_CONTROLLERS = ('rnpc', 'rnpc_ct', 'npc', 'smc', 'pi')
+__all__ = ['PlantBatch', 'BatchResult', 'run_batch']
 
 
 @dataclass(frozen=True)
@@ -170,96 +168,6 @@ class _Plant:
         self.x, self.v, self.w = x, v, w
 
 
-def _saturate(u, limit: float):
-    saturated = np.abs(u) > limit
-    u = np.where(saturated, np.copysign(limit, u), u)
-    return u, np.copysign(np.sqrt(np.abs(u)), u), saturated
-
-
-def _g_hat(model: NominalModel, acceleration):
-    return np.where(acceleration >= 0.0, model.g_forward, model.g_backward)
-
-
-class _Controller:
-    """One of BATCH_CONTROLLERS over arrays, with the scalar classes' arithmetic."""
-
-    def __init__(self, settings: ControllerSettings, model: NominalModel, runs: int) -> None:
-        from uwr_control.lyapunov import npc_lyapunov_matrix
-        self.s, self.model = settings, model
-        self.name = settings.controller
-        self.bounds = settings.uncertainty_bounds(model)
-        if self.name in ('rnpc', 'rnpc_ct'):
-            q = ((settings.q11, settings.q12), (settings.q12, settings.q22))
-            p = npc_lyapunov_matrix(settings.h, q)
-            self.p12, self.p22 = float(p[0, 1]), float(p[1, 1])
-            beta = self.bounds.beta
-            self.gain_factor = (beta - 1.0) if settings.bound == 'rigorous' else \
-                (1.0 - 1.0 / beta)
-        self.integral = np.zeros(runs)
-        self.last_error = np.zeros(runs)
-        self.last_sign = np.zeros(runs)
-        self.started = False
-        self.last_t = 0.0
-
-    def _predictive(self, bracket, supervisory):
-        h, lam = self.s.h, self.s.lam
-        half_h2 = 0.5 * h * h
-        acceleration = supervisory - bracket / half_h2
-        g = _g_hat(self.model, acceleration)
-        if lam == 0.0:
-            u_c = -bracket / (half_h2 * g)
-        else:
-            scaled = half_h2 * g
-            u_c = -scaled / (scaled * scaled + lam) * bracket
-        return u_c, supervisory / g
-
-    def compute(self, t: float, x, xdot, reference):
-        x_d, xdot_d, xddot_d = reference
-        e, edot = x - x_d, xdot - xdot_d
-        s, model, name = self.s, self.model, self.name
-        f_hat = -model.drag_per_mass * xdot * np.abs(xdot)
-        if name == 'npc':
-            h = s.h
-            bracket = e + h * edot + 0.5 * h ** 2 * (f_hat - xddot_d)
-            u_c, _ = self._predictive(bracket, 0.0)
-            return _saturate(u_c, model.input_limit)
-        if name in ('rnpc', 'rnpc_ct'):
-            h = s.h
-            half_h2 = 0.5 * h * h
-            bracket = e + h * edot + half_h2 * (f_hat - xddot_d)
-            sliding = self.p12 * e + self.p22 * edot
-            mismatch = (self.gain_factor * (np.abs((2.0 / (h * h)) * (e + h * edot) - xddot_d)
-                                            + np.abs(f_hat))
-                        + self.bounds.beta * self.bounds.drift_gain * xdot * xdot)
-            sat = np.clip(sliding * (1.0 / s.s_lim), -1.0, 1.0)
-            u_c, u_s = self._predictive(bracket, -sat * mismatch)
-            return _saturate(u_c + u_s, model.input_limit)
-        if name == 'smc':
-            lam = s.smc_lambda
-            sliding = edot + lam * e
-            u_hat = -f_hat + xddot_d - lam * edot
-            beta = self.bounds.beta
-            gain = beta * (self.bounds.drift_gain * xdot * xdot + s.eta) \
-                + (beta - 1.0) * np.abs(u_hat)
-            sat = np.clip(sliding / s.phi, -1.0, 1.0)
-            switching = -gain * sat
-            g = _g_hat(model, u_hat + switching)
-            return _saturate(u_hat / g + switching / g, model.input_limit)
-        # pi: conditional integration, as PIController
-        if self.started:
-            dt = t - self.last_t
-            hold = self.last_sign * self.last_error <= 0.0
-            self.integral = np.where(hold, self.integral + dt * self.last_error, self.integral)
-        self.started, self.last_t = True, t
-        velocity_error = xdot - (xdot_d - s.position_gain * e)
-        u_p = -s.velocity_gain * velocity_error
-        u_i = -s.integral_gain * self.integral
-        u, omega_ref, saturated = _saturate(u_p + u_i, model.input_limit)
-        self.last_error = velocity_error
-        self.last_sign = np.where(saturated, np.where(u < 0.0, 1.0, -1.0), 0.0)
-        return u, omega_ref, saturated
-
-
 def run_batch(batch: PlantBatch, settings: ControllerSettings,
               model: NominalModel = NominalModel(), path: Optional[CosinePath] = None,
               steps: int = 2000, period_ns: int = 10_000_000,
@@ -273,7 +181,7 @@ def run_batch(batch: PlantBatch, settings: ControllerSettings,
     path = path or CosinePath()
     runs = batch.runs
     plant = _Plant(batch)
-    controller = _Controller(settings, model, runs)
+    controller = make_controller(settings, model).batch_law(runs)
     period = period_ns * 1e-9
     square_sum = np.zeros(runs)
     max_error = np.zeros(runs)

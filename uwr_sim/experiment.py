@@ -7,13 +7,12 @@ import os
 import sys
 from typing import Optional, Sequence
 
-from uwr_control.controllers import CONTROLLERS, ControllerSettings
+from uwr_control.controllers import BATCH_CONTROLLERS, CONTROLLERS, ControllerSettings
 from uwr_control.rnpc import BOUND_VARIANTS
 from uwr_control.trajectory import CosinePath
 from uwr_msgs_json.cli import add_settings_options, run_cli, settings_from_args
 from uwr_msgs_json.contract import TRACE_COLUMNS
 from uwr_msgs_json.time_base import period_nanoseconds
-from uwr_sim.batch import BATCH_CONTROLLERS
 from uwr_sim.closed_loop import ExperimentConfig, ExperimentResult, PlantConfig, run_experiment
 from uwr_sim.montecarlo import UncertaintyModel
 from uwr_sim.plant import SCENARIOS, THRUSTER_MODELS

@@ -13,11 +13,11 @@ from typing import Dict, List, Sequence
 
 import numpy as np
 
-from uwr_control.controllers import ControllerSettings
+from uwr_control.controllers import BATCH_CONTROLLERS, ControllerSettings
 from uwr_control.model import NominalModel
 from uwr_control.trajectory import CosinePath
 from uwr_msgs_json.parameters import check_ranges, setting
-from uwr_sim.batch import BATCH_CONTROLLERS, BatchResult, PlantBatch, run_batch, summary
+from uwr_sim.batch import BatchResult, PlantBatch, run_batch, summary
 from uwr_sim.closed_loop import PlantConfig, run_closed_loop
 
 __all__ = ['UncertaintyModel', 'draw', 'monte_carlo', 'regions', 'sweep', 'parse_sweep',

@@ -31,16 +31,22 @@ from uwr_control.metrics import LatencyTracker
 from uwr_msgs_json import contract, early_signals, station
 from uwr_msgs_json.cli import add_settings_options, run_cli, settings_from_args
 from uwr_msgs_json.parameters import check_ranges, setting
-from uwr_msgs_json.station import Endpoint, FrameReader, KeyFileError, ProtocolError, load_key
+from uwr_msgs_json.station import (
+    DEFAULT_PORT,
+    MAX_REJECTIONS,
+    Endpoint,
+    FrameReader,
+    KeyFileError,
+    ProtocolError,
+    load_key,
+)
 from uwr_msgs_json.time_base import period_nanoseconds
 from uwr_sim.closed_loop import PlantConfig, make_plant, make_sensor
 
-__all__ = ['EmulatorConfig', 'StationEmulator', 'main', 'DEFAULT_PORT']
+__all__ = ['EmulatorConfig', 'StationEmulator', 'main']
 
 PROGRAM = 'uwr_station_emulator'
-DEFAULT_PORT = 7788
 MAX_CLIENTS = 4
-MAX_REJECTIONS = 100  # per connection, then it is closed
 SENSORS_OK = {name: 'ok' for name in station.SENSORS}
 
 

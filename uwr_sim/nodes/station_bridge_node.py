@@ -24,9 +24,11 @@ from uwr_msgs_json import cdr, contract
 from uwr_msgs_json.ros.support import (
     SerializedNode,
     declare_parameter,
+    declare_settings,
     diagnostic_array,
     run_node,
     serialized,
+    settings_from_node,
 )
 from uwr_msgs_json.station import is_loopback, load_key
 from uwr_msgs_json.station_link import LinkConfig, StationLink
@@ -44,23 +46,10 @@ class StationBridge(SerializedNode):
         """Declare parameters, read the key, start the link, wire topics and timers."""
         super().__init__('uwr_station_bridge', **kwargs)
         self.mode, self.period_ns, self.total_steps = declare_loop_parameters(self)
-        declare_parameter(self, 'station_host', '127.0.0.1', 'station address',
-                          read_only=True)
-        declare_parameter(self, 'station_port', 7788, 'station TCP port', 1, 65535,
-                          read_only=True)
+        declare_settings(self, LinkConfig, skip=('mode', 'frame_timeout'), read_only=True)
         declare_parameter(self, 'key_file', '', 'pre-shared key file (64 to 256 hex digits, '
                           'owned by this user, mode 600); required, there is no default key',
                           read_only=True)
-        declare_parameter(self, 'heartbeat_period', 0.1, 'heartbeat period [s]', 1e-3, 60.0,
-                          read_only=True)
-        declare_parameter(self, 'link_timeout', 0.5, 'nothing from the station for this long '
-                          '[s]: link down', 1e-3, 60.0, read_only=True)
-        declare_parameter(self, 'connect_timeout', 1.0, 'TCP connect timeout [s]', 1e-3, 60.0,
-                          read_only=True)
-        declare_parameter(self, 'reconnect_min', 0.1, 'first reconnect delay [s] (doubles)',
-                          1e-3, 60.0, read_only=True)
-        declare_parameter(self, 'reconnect_max', 2.0, 'longest reconnect delay [s]', 1e-3,
-                          600.0, read_only=True)
         value = lambda name: self.get_parameter(name).value  # noqa: E731
         key = load_key(value('key_file'))
         self.counts = collections.Counter()
@@ -85,11 +74,8 @@ class StationBridge(SerializedNode):
                            if self.mode == 'lockstep' else None)
         self._command_sub = self.subscribe(JointState, contract.COMMAND, self._on_command,
                                            raw=True)
-        self.link = StationLink(key, LinkConfig(
-            host=value('station_host'), port=value('station_port'), mode=self.mode,
-            heartbeat_period=value('heartbeat_period'), link_timeout=value('link_timeout'),
-            connect_timeout=value('connect_timeout'), reconnect_min=value('reconnect_min'),
-            reconnect_max=value('reconnect_max')), self._on_frame, self._on_link)
+        self.link = StationLink(key, settings_from_node(self, LinkConfig, mode=self.mode),
+                                self._on_frame, self._on_link)
         self._last_command_wall: Optional[float] = None
         self._held_command = 0.0  # the last omega_ref sent to the station (realtime)
         if self.mode == 'lockstep':
