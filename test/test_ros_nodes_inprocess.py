@@ -49,12 +49,12 @@ def test_lockstep_equals_offline_step_for_step(executor_type, controller, durati
         for node in nodes:
             executor.add_node(node)
         assert spin_until(executor, lambda: sim.finished and len(probe.commands) == steps,
-                          timeout=120.0), f'lockstep stopped at step {sim.step}'
+                          timeout=120.0), f'lockstep stopped at step {sim.side.step}'
     finally:
         for node in nodes:
             node.destroy_node()
         ros.close()
-    assert sim.step == steps
+    assert sim.side.step == steps
     stamps = sorted(probe.commands)
     assert len(stamps) == steps
     for k, stamp in enumerate(stamps):

@@ -42,6 +42,7 @@ from uwr_msgs_json.station import (
 )
 from uwr_msgs_json.time_base import period_nanoseconds
 from uwr_sim.closed_loop import PlantConfig, make_plant, make_sensor
+from uwr_sim.plant_side import CommandHold, RealtimeClock
 
 __all__ = ['EmulatorConfig', 'StationEmulator', 'main']
 
@@ -105,19 +106,27 @@ class StationEmulator:
         self.selector.register(self.listener, selectors.EVENT_READ)
         self.clients: Dict[socket.socket, _Client] = {}
         self.active: Optional[_Client] = None
-        self.command = 0.0
         self.step = 0
-        self.failsafe_trips = 0
-        self.late_ticks = 0
         self.counts: Dict[str, int] = {}
         self.latency = LatencyTracker(kept=100_000)
+        self.hold = CommandHold(config.failsafe_timeout)  # commands only: heartbeats keep none
+        origin = config.time_origin
+        self.clock = RealtimeClock(self.period_ns, None if origin < 0 else round(origin * 1e9))
         self.command_events: list = []  # (monotonic time, command now held) on each change
         self.failsafe_checks: list = []  # per trip: (the check before, the check that tripped)
         self._last_check: Optional[float] = None
-        self._last_command: Optional[float] = None
         self._next_heartbeat = 0.0
         self._next_tick: Optional[float] = None
-        self._last_tick_ns: Optional[int] = None
+
+    @property
+    def command(self) -> float:
+        """The thrust command the robot holds [rad/s]."""
+        return self.hold.value
+
+    @property
+    def failsafe_trips(self) -> int:
+        """How often the fail-safe zeroed the command."""
+        return self.hold.trips
 
     # bookkeeping ------------------------------------------------------------------------
     def _count(self, name: str) -> None:
@@ -126,7 +135,7 @@ class StationEmulator:
     def stats(self) -> dict:
         """Counters, the fail-safe trips and the state-to-command latency percentiles [s]."""
         return {'counts': dict(sorted(self.counts.items())), 'step': self.step,
-                'failsafe_trips': self.failsafe_trips, 'late_ticks': self.late_ticks,
+                'failsafe_trips': self.failsafe_trips, 'late_ticks': self.clock.late_ticks,
                 **self.latency.percentiles()}
 
     # the server loop --------------------------------------------------------------------
@@ -271,7 +280,6 @@ class StationEmulator:
                 self._send(client, 'heartbeat', {'sent_ns': time.time_ns(),
                                                  'echo_ns': body['sent_ns']})
         elif frame_type == 'command':
-            self._last_command = now
             self._on_command(client, body, now)
         elif frame_type == 'error':
             self._count('bridge_errors')
@@ -289,15 +297,17 @@ class StationEmulator:
             self._count('unexpected_commands')
             return
         self._hold(body['omega_ref'], now)
-        self.plant.advance(self.command, self.period_ns * 1e-9)
+        self.plant.advance(self.hold.value, self.period_ns * 1e-9)
         self.step += 1
         self._send_state(client, self.step * self.period_ns)
 
     def _hold(self, command: float, now: float) -> None:
-        if command != self.command:
-            self.command_events.append((now, command))
-            del self.command_events[:-1000]
-        self.command = command
+        if self.hold.received(command, now):
+            self._held_changed(now)
+
+    def _held_changed(self, now: float) -> None:
+        self.command_events.append((now, self.hold.value))
+        del self.command_events[:-1000]
 
     def _send_state(self, client: _Client, stamp_ns: int) -> None:
         state = self.plant.state
@@ -310,11 +320,7 @@ class StationEmulator:
 
     # time -------------------------------------------------------------------------------
     def _start_realtime(self) -> None:
-        now_ns = time.time_ns()
-        origin = self.config.time_origin
-        origin_ns = now_ns if origin < 0 else round(origin * 1e9)
-        self.plant.reset(self.plant.state, (now_ns - origin_ns) * 1e-9)
-        self._last_tick_ns = now_ns
+        self.plant.reset(self.plant.state, self.clock.scenario_time(time.time_ns()))
         self._next_tick = time.monotonic()
 
     def _timers(self, now: float) -> None:
@@ -330,10 +336,9 @@ class StationEmulator:
                 reason = 'no_hello' if client.endpoint.session is None else 'unconfirmed'
                 self._count(f'rejected_{reason}')
                 self._close(client, reason)
-        if (self._last_command is not None and self.command != 0.0
-                and now - self._last_command > self.config.failsafe_timeout):
-            self._hold(0.0, now)
-            self.failsafe_trips += 1
+        if self.hold.expired(now):
+            self.hold.trip()
+            self._held_changed(now)
             self.failsafe_checks.append((self._last_check, now))
             _log(f'fail-safe: no command for {self.config.failsafe_timeout} s: thrust zeroed')
         self._last_check = now
@@ -345,13 +350,12 @@ class StationEmulator:
 
     def _tick(self, now: float) -> None:
         now_ns = time.time_ns()
-        if now_ns > self._last_tick_ns:
-            self.plant.advance(self.command, (now_ns - self._last_tick_ns) * 1e-9)
-        self._last_tick_ns = now_ns
+        advance_s = self.clock.advance(now_ns)  # a gap over 1.5 periods is a late tick
+        if advance_s > 0.0:
+            self.plant.advance(self.hold.value, advance_s)
         self._next_tick += self.period_ns * 1e-9
         if self._next_tick < now:  # overloaded: do not try to catch up in a burst
             self._next_tick = now + self.period_ns * 1e-9
-            self.late_ticks += 1  # a tick a whole period late: the host stalled this process
         self.step += 1
         if self.active is not None:
             self._send_state(self.active, now_ns)

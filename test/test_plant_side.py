@@ -1,0 +1,66 @@
+"""uwr_sim.plant_side: the plant side's rules once (the sim node, the bridge and the emulator
+call them): command order, the lockstep schedule, the realtime clock, the fail-safe."""
+
+from uwr_msgs_json.codec import CommandSample
+from uwr_sim.plant_side import CommandHold, Lockstep, PlantSide, RealtimeClock
+
+
+def test_commands_are_taken_in_order_once_and_watchdog_zeros_always():
+    side = PlantSide('realtime', 10_000_000)
+    side.state_sent(10, wall=1.0)
+    assert side.accept(CommandSample(10, 5.0), False, wall=1.002)
+    assert not side.accept(CommandSample(10, 5.0), False, wall=1.003)  # a copy
+    assert not side.accept(CommandSample(5, 4.0), False, wall=1.004)  # overtaken
+    assert side.accept(CommandSample(1, 0.0), True, wall=1.005)  # watchdog: its own clock
+    assert dict(side.counts) == {'states': 1, 'commands': 1, 'duplicate_commands': 1,
+                                 'out_of_order_commands': 1, 'watchdog_commands': 1}
+    assert side.latency.samples[0] == 1.002 - 1.0
+    side.state_sent(3, wall=2.0)  # time went back (a restarted station): order afresh
+    assert side.accept(CommandSample(3, 1.0), False, wall=2.001)
+
+
+def test_the_fail_safe_times_out_on_commands_not_on_time_alone():
+    hold = CommandHold(0.25)
+    assert not hold.expired(100.0)  # nothing held yet
+    assert hold.received(50.0, wall=1.0) and not hold.received(50.0, wall=1.2)
+    assert not hold.expired(1.45)  # 0.25 s after the last command: not yet
+    assert hold.expired(1.46)
+    hold.trip()
+    assert hold.value == 0.0 and hold.trips == 1 and not hold.expired(5.0)  # zero stays zero
+
+
+def test_lockstep_awaits_each_step_resends_when_overdue_and_ends_the_run():
+    lockstep = Lockstep(10_000_000, total_steps=2, step_timeout_s=1.0)
+    lockstep.start(wall=10.0)
+    lockstep.sent(lockstep.next_stamp_ns(), wall=10.0)
+    assert lockstep.resend_due(10.5) is None and lockstep.resend_due(11.0) == 0
+    assert not lockstep.answers(10_000_000) and lockstep.answers(0)
+    assert not lockstep.advance(wall=11.2) and lockstep.next_stamp_ns() == 10_000_000
+    assert lockstep.resend_due(20.0) is None  # nothing sent since: nothing awaited
+    lockstep.sent(10_000_000, wall=11.3)
+    assert lockstep.advance(wall=12.0)  # the second and last step
+    assert lockstep.finished and lockstep.run_wall_s == 2.0
+    assert not lockstep.answers(20_000_000) and lockstep.resend_due(99.0) is None
+
+
+def test_the_realtime_clock_sets_the_scenario_time_and_counts_late_ticks():
+    clock = RealtimeClock(10_000_000, origin_ns=4_000_000_000)
+    assert clock.scenario_time(5_000_000_000) == 1.0
+    assert clock.advance(5_010_000_000) == 10_000_000 * 1e-9 and clock.late_ticks == 0
+    assert clock.advance(5_025_000_000) == 15_000_000 * 1e-9 and clock.late_ticks == 0  # 1.5 T
+    assert clock.advance(5_041_000_000) == 16_000_000 * 1e-9 and clock.late_ticks == 1
+    assert clock.advance(5_041_000_000) == 0.0  # the clock did not move on
+    assert clock.elapsed_steps(5_041_000_000) == 4
+    assert RealtimeClock(10_000_000).scenario_time(123) == 0.0  # no origin: the first tick
+
+
+def test_the_diagnostics_carry_the_fail_safe_late_ticks_and_pace():
+    side = PlantSide('lockstep', 10_000_000, total_steps=1)
+    side.lockstep.start(wall=0.0)
+    side.lockstep.sent(0, wall=0.0)
+    side.lockstep.advance(wall=0.5)
+    side.hold.received(3.0, wall=0.0)
+    side.hold.trip()
+    side.clock.late_ticks = 2
+    assert side.values() == {'step': 1, 'command_timeouts': 1, 'late_ticks': 2,
+                             'steps_per_s': 2.0}

@@ -1,0 +1,193 @@
+"""The plant side of the loop once, without ROS or sockets.
+
+What uwr_sim_node, uwr_station_bridge and uwr_station_emulator share: which commands are
+taken (order, copies, watchdog zeros), the lockstep schedule (the step awaited, its resend,
+the end of the run), the realtime clock (the scenario's time origin, the time to advance,
+late ticks), the fail-safe that zeroes a held command when commands stop (commands only: a
+heartbeat is no command), and the state-to-command latency. Each caller keeps its own I/O.
+"""
+
+import collections
+from typing import Dict, Optional
+
+from uwr_control.metrics import LatencyTracker
+from uwr_msgs_json.codec import CommandSample
+
+__all__ = ['CommandHold', 'Lockstep', 'RealtimeClock', 'PlantSide']
+
+
+class CommandHold:
+    """The command the plant holds, and the fail-safe that zeroes it when commands stop."""
+
+    def __init__(self, timeout_s: float) -> None:
+        """timeout_s: no command for longer than this [s] and a non-zero hold becomes 0."""
+        self.timeout_s = timeout_s
+        self.value = 0.0
+        self.last_command_wall: Optional[float] = None
+        self.trips = 0
+
+    def received(self, omega_ref: float, wall: float) -> bool:
+        """Hold a command received at wall [s]; True when the held value changed."""
+        self.last_command_wall = wall
+        changed = omega_ref != self.value
+        self.value = omega_ref
+        return changed
+
+    def expired(self, wall: float) -> bool:
+        """True when a non-zero command is held and no command came for timeout_s."""
+        return (self.value != 0.0 and self.last_command_wall is not None
+                and wall - self.last_command_wall > self.timeout_s)
+
+    def trip(self) -> None:
+        """Zero the held command (the fail-safe acted), counted."""
+        self.value = 0.0
+        self.trips += 1
+
+
+class Lockstep:
+    """The lockstep schedule: the step awaited, when to send it again, the end of the run."""
+
+    def __init__(self, period_ns: int, total_steps: Optional[int],
+                 step_timeout_s: float) -> None:
+        """total_steps None: run for ever; step_timeout_s: resend a step unanswered this long."""
+        self.period_ns = period_ns
+        self.total_steps = total_steps
+        self.step_timeout_s = step_timeout_s
+        self.step = 0
+        self.awaiting_ns: Optional[int] = None
+        self.finished = False
+        self.started_wall: Optional[float] = None
+        self.run_wall_s: Optional[float] = None
+        self.last_sent_wall = 0.0
+
+    def start(self, wall: float) -> None:
+        """The run starts now (every participant matched)."""
+        self.started_wall = wall
+
+    def sent(self, stamp_ns: int, wall: float) -> None:
+        """The sample of stamp_ns went out at wall: its command is awaited."""
+        if self.started_wall is None:
+            self.started_wall = wall
+        self.awaiting_ns = stamp_ns
+        self.last_sent_wall = wall
+
+    def answers(self, stamp_ns: int) -> bool:
+        """True when a command of stamp_ns answers the step awaited."""
+        return not self.finished and stamp_ns == self.awaiting_ns
+
+    def advance(self, wall: float) -> bool:
+        """The step awaited was applied: on to the next; True when that ended the run."""
+        self.awaiting_ns = None
+        self.step += 1
+        if self.total_steps is not None and self.step >= self.total_steps:
+            self.finished = True
+            self.run_wall_s = wall - self.started_wall
+        return self.finished
+
+    def resend_due(self, wall: float) -> Optional[int]:
+        """The stamp to send again when its command is overdue, else None."""
+        if (self.awaiting_ns is None or self.finished
+                or wall - self.last_sent_wall < self.step_timeout_s):
+            return None
+        return self.awaiting_ns
+
+    def next_stamp_ns(self) -> int:
+        """The stamp of the current step."""
+        return self.step * self.period_ns
+
+
+class RealtimeClock:
+    """The realtime plant's ticks: the scenario time at the first, then how long to advance."""
+
+    def __init__(self, period_ns: int, origin_ns: Optional[int] = None) -> None:
+        """origin_ns: the clock time where the scenario's time (eq. 29) is 0; None: the first
+        tick."""
+        self.period_ns = period_ns
+        self.origin_ns = origin_ns
+        self.first_ns: Optional[int] = None
+        self.last_ns: Optional[int] = None
+        self.late_ticks = 0
+
+    def scenario_time(self, now_ns: int) -> float:
+        """The first tick, at now_ns: the scenario time [s] the plant starts at."""
+        self.first_ns = self.last_ns = now_ns
+        return (now_ns - (now_ns if self.origin_ns is None else self.origin_ns)) * 1e-9
+
+    def advance(self, now_ns: int) -> float:
+        """A later tick at now_ns: the time [s] to advance the plant by (0 if the clock did not
+        move on); a gap over 1.5 periods is a late tick (the host stalled this process)."""
+        since_ns = now_ns - self.last_ns
+        if 2 * since_ns > 3 * self.period_ns:
+            self.late_ticks += 1
+        self.last_ns = now_ns
+        return since_ns * 1e-9 if since_ns > 0 else 0.0
+
+    def elapsed_steps(self, now_ns: int) -> int:
+        """Whole control periods since the first tick."""
+        return (now_ns - self.first_ns) // self.period_ns
+
+
+class PlantSide:
+    """One plant side's bookkeeping: counts, command order, latency, fail-safe, schedule."""
+
+    def __init__(self, mode: str, period_ns: int, total_steps: Optional[int] = None,
+                 step_timeout_s: float = 1.0, command_timeout_s: float = 0.25,
+                 origin_ns: Optional[int] = None) -> None:
+        """mode lockstep | realtime (contract.MODES); the rest as the loop parameters say."""
+        self.mode = mode
+        self.period_ns = period_ns
+        self.total_steps = total_steps
+        self.counts: Dict[str, int] = collections.Counter()
+        self.latency = LatencyTracker()
+        self.newest_command_ns: Optional[int] = None
+        self.hold = CommandHold(command_timeout_s)
+        self.lockstep = Lockstep(period_ns, total_steps, step_timeout_s)
+        self.clock = RealtimeClock(period_ns, origin_ns)
+
+    @property
+    def step(self) -> int:
+        """The lockstep step, or the realtime samples sent."""
+        return self.lockstep.step
+
+    def refused(self) -> None:
+        """A command that broke the contract (its reason is the caller's to log)."""
+        self.counts['rejected_commands'] += 1
+
+    def accept(self, command: CommandSample, watchdog: bool, wall: float) -> bool:
+        """Whether to take a valid command; counted either way.
+
+        A command not newer than the newest one taken (a copy, or one delayed or reordered
+        on the way) is refused; watchdog zeros, stamped with the controller's clock, always
+        pass. The round trip of the state it answers is recorded.
+        """
+        if watchdog:
+            self.counts['watchdog_commands'] += 1
+            return True
+        newest = self.newest_command_ns
+        if newest is not None and command.stamp_ns <= newest:
+            self.counts['duplicate_commands' if command.stamp_ns == newest
+                        else 'out_of_order_commands'] += 1
+            return False
+        self.newest_command_ns = command.stamp_ns
+        self.counts['commands'] += 1
+        self.latency.answered(command.stamp_ns, wall)
+        return True
+
+    def state_sent(self, stamp_ns: int, wall: float) -> None:
+        """A state sample went out at wall; a stamp behind the newest command taken means time
+        went back (a restarted station, the wall clock stepped back): order starts afresh."""
+        if self.newest_command_ns is not None and stamp_ns < self.newest_command_ns:
+            self.newest_command_ns = None
+        self.latency.sent(stamp_ns, wall)
+        self.counts['states'] += 1
+
+    def values(self) -> Dict[str, object]:
+        """The diagnostics every plant side reports: step, counts, latency, pace."""
+        values = {'step': self.step, **self.counts, **self.latency.percentiles()}
+        if self.hold.trips:
+            values['command_timeouts'] = self.hold.trips
+        if self.clock.late_ticks:
+            values['late_ticks'] = self.clock.late_ticks
+        if self.lockstep.run_wall_s:
+            values['steps_per_s'] = self.step / self.lockstep.run_wall_s
+        return values
