@@ -155,7 +155,8 @@ def closed_loop(domain_id: int, mode: str, duration: float, period: float,
                            f'{done.stderr.strip()[-500:]}')
     with open(os.path.join(out, 'run.json')) as stream:
         run = json.load(stream)
-    sim = run['diagnostics']['uwr_sim_node: plant']
+    from uwr_msgs_json.contract import DIAGNOSTIC_NAMES
+    sim = run['diagnostics'][DIAGNOSTIC_NAMES['uwr_sim_node']]
     keys = ('steps_per_s', 'latency_p50_s', 'latency_p99_s', 'missed_commands', 'late_ticks',
             'commands', 'states')
     return ({key: float(value) for key, value in sim.items() if key in keys}

@@ -29,7 +29,8 @@ def run(plant: str, mode: str, duration: float, domain_id: int, folder: str) -> 
 
 
 def _plant_values(result: dict) -> dict:
-    name = 'uwr_sim_node: plant' if result['plant'] == 'sim' else 'uwr_station_bridge: link'
+    from uwr_msgs_json.contract import DIAGNOSTIC_NAMES
+    name = DIAGNOSTIC_NAMES['uwr_sim_node' if result['plant'] == 'sim' else 'uwr_station_bridge']
     return result['diagnostics'].get(name, {})
 
 

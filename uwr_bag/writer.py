@@ -28,6 +28,7 @@ from uwr_bag.metadata import (
     dump_metadata,
     qos_to_yaml,
 )
+from uwr_msgs_json.parameters import setting
 
 __all__ = ['COMPRESSIONS', 'WriterOptions', 'BagWriter', 'METADATA_FILE']
 
@@ -39,14 +40,20 @@ LIBRARY = 'uwr_bag (mcap python)'
 
 @dataclass(frozen=True)
 class WriterOptions:
-    """How a bag is written; sizes in bytes, durations in seconds, 0 = no limit."""
+    """How a bag is written; sizes in bytes, durations in seconds, 0 = no limit (the
+    recorder's parameters of the same names)."""
 
-    compression: str = 'zstd'
-    chunk_size: int = 1024 * 1024
-    chunk_duration: float = 1.0
-    split_size: int = 0
-    split_duration: float = 0.0
-    fsync: bool = True
+    compression: str = setting('zstd', f'chunk compression: {", ".join(COMPRESSIONS)}',
+                               read_only=True)
+    chunk_size: int = setting(1024 * 1024, 'close a chunk at this size [B]', 1024, 2 ** 31,
+                              read_only=True)
+    chunk_duration: float = setting(1.0, 'close a chunk this often [s]: what a crash can '
+                                    'lose', 0.01, 3600.0, read_only=True)
+    split_size: int = setting(0, 'start a new file at this size [B]; 0: never', 0, 2 ** 62,
+                              read_only=True)
+    split_duration: float = setting(0.0, 'start a new file after this much recorded time [s]; '
+                                    '0: never', 0.0, 1e9, read_only=True)
+    fsync: bool = setting(True, 'fsync each closed chunk', read_only=True)
 
     def __post_init__(self) -> None:
         """Refuse impossible options."""

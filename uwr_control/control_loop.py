@@ -5,6 +5,7 @@ parameter change swaps in, and the command: the node decodes and encodes around 
 `uwr_regress` replays a bag through it, so both compute bit for bit the same commands.
 """
 
+from dataclasses import dataclass, fields
 import time
 from typing import Mapping, NamedTuple, Optional, Tuple
 
@@ -14,22 +15,50 @@ from uwr_control.model import NominalModel
 from uwr_control.reference_buffer import ReferenceBuffer
 from uwr_control.trajectory import Reference
 from uwr_msgs_json.codec import ReferenceWindow, StateSample
-from uwr_msgs_json.parameters import INPUT_LIMIT, VehicleParameters
+from uwr_msgs_json.parameters import INPUT_LIMIT, NOMINAL_PARAMETERS, VehicleParameters, setting
 
-__all__ = ['MODEL_PARAMETERS', 'DEFAULT_STATE_TIMEOUT', 'controller_from_values', 'Answer',
-           'ControlLoop']
+__all__ = ['ModelSettings', 'TimingSettings', 'CONTROLLER_PARAMETERS', 'DEFAULT_STATE_TIMEOUT',
+           'controller_from_values', 'Answer', 'ControlLoop']
 
-#: Nominal-model parameters: name -> (VehicleParameters field, description, low, high).
-MODEL_PARAMETERS = {
-    'model_mass_kg': ('mass_kg', 'estimated total mass M_hat [kg]', 1e-3, 1e6),
-    'model_drag_coefficient': ('drag_coefficient', 'estimated drag C_D_hat [N s^2/m^2]',
-                               0.0, 1e6),
-    'model_thrust_forward': ('thrust_coefficient_forward',
-                             'estimated forward C_T_hat [N/(rad/s)^2]', 1e-9, 1.0),
-    'model_thrust_backward': ('thrust_coefficient_backward',
-                              'estimated backward C_T_hat [N/(rad/s)^2]', 1e-9, 1.0),
-}
 DEFAULT_STATE_TIMEOUT = 0.1  # s
+
+
+@dataclass(frozen=True)
+class ModelSettings:
+    """The controller's nominal model and input limit (uwr_controller_node's model_*
+    parameters and input_limit); validated when the model is built."""
+
+    model_mass_kg: float = setting(NOMINAL_PARAMETERS.mass_kg,
+                                   'estimated total mass M_hat [kg]', 1e-3, 1e6)
+    model_drag_coefficient: float = setting(NOMINAL_PARAMETERS.drag_coefficient,
+                                            'estimated drag C_D_hat [N s^2/m^2]', 0.0, 1e6)
+    model_thrust_forward: float = setting(NOMINAL_PARAMETERS.thrust_coefficient_forward,
+                                          'estimated forward C_T_hat [N/(rad/s)^2]', 1e-9, 1.0)
+    model_thrust_backward: float = setting(NOMINAL_PARAMETERS.thrust_coefficient_backward,
+                                           'estimated backward C_T_hat [N/(rad/s)^2]', 1e-9,
+                                           1.0)
+    input_limit: float = setting(INPUT_LIMIT, 'limit of |Omega|Omega|| [rad^2/s^2]', 1.0,
+                                 INPUT_LIMIT)
+
+    def model(self) -> NominalModel:
+        """The nominal model these settings give."""
+        return NominalModel(VehicleParameters(
+            self.model_mass_kg, self.model_drag_coefficient, self.model_thrust_forward,
+            self.model_thrust_backward), self.input_limit)
+
+
+@dataclass(frozen=True)
+class TimingSettings:
+    """When the controller node gives zero commands, and how often it checks."""
+
+    state_timeout: float = setting(DEFAULT_STATE_TIMEOUT, 'a state older than this [s], or '
+                                   'none for this long, gives 0', 1e-3, 3600.0)
+    watchdog_period: float = setting(0.01, 'watchdog check period [s]', 1e-3, 10.0,
+                                     read_only=True)
+
+
+#: The parameters that define the controller (a change of any builds it anew).
+CONTROLLER_PARAMETERS = (*ControllerSettings.names(), *(f.name for f in fields(ModelSettings)))
 
 
 def controller_from_values(values: Mapping[str, object]) -> Controller:
@@ -37,14 +66,10 @@ def controller_from_values(values: Mapping[str, object]) -> Controller:
 
     Missing names take their defaults; a bad value raises ConfigError (a ValueError).
     """
-    names = set(ControllerSettings.names())
-    settings = ControllerSettings(**{k: v for k, v in values.items() if k in names})
-    nominal = VehicleParameters()
-    vehicle = VehicleParameters(**{
-        field: values.get(name, getattr(nominal, field))
-        for name, (field, *_) in MODEL_PARAMETERS.items()})
-    return make_controller(settings, NominalModel(vehicle,
-                                                  values.get('input_limit', INPUT_LIMIT)))
+    def pick(settings_type: type):
+        names = {f.name for f in fields(settings_type)}
+        return settings_type(**{k: v for k, v in values.items() if k in names})
+    return make_controller(pick(ControllerSettings), pick(ModelSettings).model())
 
 
 class Answer(NamedTuple):

@@ -7,7 +7,7 @@ from typing import NamedTuple
 from uwr_control.errors import ConfigError
 from uwr_msgs_json.parameters import check_ranges, setting
 
-__all__ = ['Reference', 'CosinePath']
+__all__ = ['Reference', 'CosinePath', 'PreviewSettings']
 
 
 class Reference(NamedTuple):
@@ -49,3 +49,20 @@ class CosinePath:
         a = self.amplitude
         return Reference(a * (1.0 - math.cos(phase)), a * omega * math.sin(phase),
                          a * omega * omega * math.cos(phase))
+
+
+@dataclass(frozen=True)
+class PreviewSettings:
+    """How uwr_trajectory_node publishes the path: points per message and their spacing."""
+
+    rate_hz: float = setting(100.0, 'publishing rate without sim time [Hz]', 0.1, 10_000.0,
+                             read_only=True)
+    preview_points: int = setting(10, 'points per message (the first at the stamp)', 1,
+                                  10_000, read_only=True)
+    preview_step: float = setting(0.01, 'time between points [s]', 1e-4, 10.0, read_only=True)
+    time_origin: float = setting(-1.0, 'ROS time [s] where path time is 0; < 0: the node '
+                                 'start time', -1.0, 1e10, read_only=True)
+
+    def __post_init__(self) -> None:
+        """Refuse values outside their ranges."""
+        check_ranges(self, ConfigError)

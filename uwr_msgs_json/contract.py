@@ -13,7 +13,7 @@ __all__ = ['MODES', 'QosSpec', 'TopicSpec', 'TOPICS', 'STATE', 'THRUSTER_STATE',
            'REFERENCE',
            'COMMAND', 'CONTROLLER_STATUS', 'DIAGNOSTICS', 'CLOCK', 'THRUSTER_JOINT',
            'REFERENCE_JOINT', 'STATE_FRAME_ID', 'BODY_FRAME_ID', 'WATCHDOG_FRAME_ID', 'LIMITS',
-           'TRACE_COLUMNS']
+           'TRACE_COLUMNS', 'DIAGNOSTIC_NAMES']
 
 
 @dataclass(frozen=True)
@@ -123,3 +123,13 @@ LIMITS = {
 #: uwr_analyze reads back from a bag alike (SI units; u = Omega|Omega| [rad^2/s^2]).
 TRACE_COLUMNS = ('t', 'x', 'xdot', 'omega', 'thrust_force', 'x_d', 'xdot_d', 'xddot_d',
                  'omega_ref', 'u', 'u_c', 'u_s', 's', 'bound', 'saturated')
+
+#: The name of each node's /diagnostics status, by executable (the launcher reads them; a
+#: fault relay names its status after its topic: 'uwr_fault_relay: <topic>').
+DIAGNOSTIC_NAMES = {
+    'uwr_sim_node': 'uwr_sim_node: plant',
+    'uwr_station_bridge': 'uwr_station_bridge: link',
+    'uwr_controller_node': 'uwr_controller_node: control',
+    'uwr_trajectory_node': 'uwr_trajectory_node: reference',
+    'uwr_recorder': 'uwr_recorder: bag',
+}

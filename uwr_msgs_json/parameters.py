@@ -44,9 +44,11 @@ def require_positive(name: str, value: float, error: type = ParameterError) -> f
     return number
 
 
-def setting(default, description: str, low=None, high=None):
-    """A dataclass field carrying its description and inclusive range, for CLIs and nodes."""
-    return field(default=default, metadata={'description': description, 'range': (low, high)})
+def setting(default, description: str, low=None, high=None, read_only: bool = False):
+    """A dataclass field carrying its description, inclusive range and, for a node's
+    parameter, whether it is fixed at start (read_only): one schema for CLIs and nodes."""
+    return field(default=default, metadata={'description': description, 'range': (low, high),
+                                            'read_only': read_only})
 
 
 def check_ranges(instance, error: type = ParameterError) -> None:

@@ -41,6 +41,8 @@ class LinkConfig:
     connect_timeout: float = setting(1.0, 'TCP connect timeout [s]', 1e-3, 60.0)
     reconnect_min: float = setting(0.1, 'first reconnect delay [s] (doubles)', 1e-3, 60.0)
     reconnect_max: float = setting(2.0, 'longest reconnect delay [s]', 1e-3, 600.0)
+    key_file: str = setting('', 'pre-shared key file (64 to 256 hex digits, owned by this '
+                            'user, mode 600); required, there is no default key')
     frame_timeout: float = 1.0
 
 

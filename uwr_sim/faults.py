@@ -11,13 +11,31 @@ import heapq
 import random
 from typing import List, Optional, Tuple
 
-__all__ = ['FaultRates', 'FaultInjector', 'FAULTS', 'COUNTED']
+from uwr_msgs_json import contract
+from uwr_msgs_json.errors import ParameterError
+from uwr_msgs_json.parameters import setting
+
+__all__ = ['RelaySettings', 'FaultRates', 'FaultInjector', 'FAULTS', 'COUNTED']
 
 #: The faults, in the order the draw tries them.
 FAULTS = ('drop', 'duplicate', 'reorder', 'delay')
 #: The count each fate is reported under.
 COUNTED = {'pass': 'passed', 'drop': 'dropped', 'duplicate': 'duplicated',
            'reorder': 'reordered', 'delay': 'delayed'}
+
+
+@dataclasses.dataclass(frozen=True)
+class RelaySettings:
+    """Which topic uwr_fault_relay faults (it reads <topic>/pre_fault)."""
+
+    topic: str = setting(contract.STATE.name, 'contract topic to fault: '
+                         + ', '.join(sorted(contract.TOPICS)), read_only=True)
+
+    def __post_init__(self) -> None:
+        """Refuse a topic outside the contract."""
+        if self.topic not in contract.TOPICS:
+            raise ParameterError(f'topic must be one of {", ".join(sorted(contract.TOPICS))}, '
+                                 f'got {self.topic!r}')
 
 
 @dataclasses.dataclass(frozen=True)

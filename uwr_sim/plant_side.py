@@ -8,12 +8,60 @@ heartbeat is no command), and the state-to-command latency. Each caller keeps it
 """
 
 import collections
+from dataclasses import dataclass
 from typing import Dict, Optional
 
 from uwr_control.metrics import LatencyTracker
 from uwr_msgs_json.codec import CommandSample
+from uwr_msgs_json.contract import MODES
+from uwr_msgs_json.errors import ParameterError
+from uwr_msgs_json.parameters import check_ranges, setting
+from uwr_msgs_json.time_base import period_nanoseconds
 
-__all__ = ['CommandHold', 'Lockstep', 'RealtimeClock', 'PlantSide']
+__all__ = ['LoopSettings', 'CommandHold', 'Lockstep', 'RealtimeClock', 'PlantSide']
+
+
+@dataclass(frozen=True)
+class LoopSettings:
+    """The loop parameters of every plant-side node (the sim node, the station bridge)."""
+
+    mode: str = setting('lockstep', 'lockstep | realtime', read_only=True)
+    control_period: float = setting(0.01, 'control period [s]', 1e-4, 10.0, read_only=True)
+    duration: float = setting(0.0, 'simulated time to run [s]; 0 runs for ever', 0.0, 1e9,
+                              read_only=True)
+    time_origin: float = setting(-1.0, 'realtime: ROS time [s] where the scenario time of '
+                                 'eq. (29) is 0; < 0: the first tick (the sim node)', -1.0,
+                                 1e10, read_only=True)
+    min_state_subscribers: int = setting(
+        1, 'lockstep: matched /uwr/state subscribers needed to start', 0, 100)
+    min_clock_subscribers: int = setting(
+        0, 'lockstep: matched /clock subscribers needed to start', 0, 100)
+    step_timeout: float = setting(1.0, 'lockstep: wall time [s] before the current step is '
+                                  'sent again', 1e-3, 3600.0)
+    command_timeout: float = setting(0.25, 'realtime: no command for this long [s] of wall '
+                                     'time: thrust command 0 (the plant-side fail-safe, as '
+                                     'on the robot)', 1e-3, 60.0)
+
+    def __post_init__(self) -> None:
+        """Refuse an unknown mode and values outside their ranges."""
+        check_ranges(self)
+        if self.mode not in MODES:
+            raise ParameterError(f'mode must be one of {", ".join(MODES)}, got {self.mode!r}')
+
+    @property
+    def period_ns(self) -> int:
+        """The control period [ns]."""
+        return period_nanoseconds(self.control_period)
+
+    @property
+    def total_steps(self) -> Optional[int]:
+        """Lockstep steps (realtime: periods) to run; None: for ever."""
+        return round(self.duration * 1e9) // self.period_ns if self.duration > 0 else None
+
+    @property
+    def origin_ns(self) -> Optional[int]:
+        """time_origin [ns], or None (the first tick)."""
+        return None if self.time_origin < 0 else round(self.time_origin * 1e9)
 
 
 class CommandHold:
@@ -143,6 +191,12 @@ class PlantSide:
         self.hold = CommandHold(command_timeout_s)
         self.lockstep = Lockstep(period_ns, total_steps, step_timeout_s)
         self.clock = RealtimeClock(period_ns, origin_ns)
+
+    @classmethod
+    def of(cls, settings: LoopSettings) -> 'PlantSide':
+        """The plant side the loop settings describe."""
+        return cls(settings.mode, settings.period_ns, settings.total_steps,
+                   settings.step_timeout, settings.command_timeout, settings.origin_ns)
 
     @property
     def step(self) -> int:

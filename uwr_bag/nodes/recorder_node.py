@@ -16,21 +16,23 @@ from rclpy.exceptions import InvalidHandle
 from rclpy.qos import QoSProfile
 
 from uwr_bag.errors import BagError
+from uwr_bag.recording import RecorderSettings
 from uwr_bag.ros.qos import recording_profile, to_record
-from uwr_bag.writer import COMPRESSIONS, BagWriter, WriterOptions
+from uwr_bag.writer import BagWriter, WriterOptions
 from uwr_msgs_json import contract
 from uwr_msgs_json.ros.support import (
     SerializedNode,
-    declare_parameter,
+    declare_settings,
     diagnostic_array,
     qos_profile,
     run_node,
     serialized,
+    settings_from_node,
 )
 
 __all__ = ['RecorderNode', 'message_class', 'main']
 
-DIAGNOSTIC_NAME = 'uwr_recorder: bag'
+DIAGNOSTIC_NAME = contract.DIAGNOSTIC_NAMES['uwr_recorder']
 
 
 def message_class(type_name: str) -> type:
@@ -49,39 +51,16 @@ class RecorderNode(SerializedNode):
     def __init__(self, **kwargs) -> None:
         """Declare parameters, open the bag, subscribe to what is known, watch the graph."""
         super().__init__('uwr_recorder', **kwargs)
-        declare_parameter(self, 'output', '', 'bag directory to create; empty: '
-                          'uwr_bag_<UTC date-time> in the working directory', read_only=True)
-        declare_parameter(self, 'topics', list(contract.TOPICS),
-                          'topics to record (default: every topic of the uwr contract)',
-                          read_only=True)
-        declare_parameter(self, 'all_topics', False, 'record every topic found in the graph',
-                          read_only=True)
-        declare_parameter(self, 'compression', 'zstd',
-                          f'chunk compression: {", ".join(COMPRESSIONS)}', read_only=True)
-        declare_parameter(self, 'chunk_size', 1024 * 1024, 'close a chunk at this size [B]',
-                          1024, 2 ** 31, read_only=True)
-        declare_parameter(self, 'chunk_duration', 1.0, 'close a chunk this often [s]: '
-                          'what a crash can lose', 0.01, 3600.0, read_only=True)
-        declare_parameter(self, 'split_size', 0, 'start a new file at this size [B]; 0: never',
-                          0, 2 ** 62, read_only=True)
-        declare_parameter(self, 'split_duration', 0.0, 'start a new file after this much '
-                          'recorded time [s]; 0: never', 0.0, 1e9, read_only=True)
-        declare_parameter(self, 'fsync', True, 'fsync each closed chunk', read_only=True)
-        declare_parameter(self, 'queue_depth', 1000, 'subscription history depth [messages]',
-                          1, 1_000_000, read_only=True)
-        declare_parameter(self, 'discovery_period', 0.5, 'graph polling period [s]',
-                          0.01, 60.0, read_only=True)
-        value = self.get_parameter
-        options = WriterOptions(
-            compression=value('compression').value, chunk_size=value('chunk_size').value,
-            chunk_duration=value('chunk_duration').value, split_size=value('split_size').value,
-            split_duration=value('split_duration').value, fsync=value('fsync').value)
-        self.path = value('output').value or datetime.datetime.now(
+        declare_settings(self, RecorderSettings)
+        declare_settings(self, WriterOptions)
+        settings = settings_from_node(self, RecorderSettings)
+        self.path = settings.output or datetime.datetime.now(
             datetime.timezone.utc).strftime('uwr_bag_%Y%m%d-%H%M%S')
-        self.writer: Optional[BagWriter] = BagWriter(self.path, options)
-        self.depth = value('queue_depth').value
-        self.wanted: List[str] = list(value('topics').value)
-        self.all_topics = value('all_topics').value
+        self.writer: Optional[BagWriter] = BagWriter(self.path,
+                                                     settings_from_node(self, WriterOptions))
+        self.depth = settings.queue_depth
+        self.wanted: List[str] = list(settings.topics)
+        self.all_topics = settings.all_topics
         self.dropped = 0
         self.lost_in_transport = 0
         self.failure: Optional[str] = None
@@ -91,7 +70,7 @@ class RecorderNode(SerializedNode):
         self._matched: Dict[str, int] = {}
         self._diagnostics_pub = self.publisher(DiagnosticArray, contract.DIAGNOSTICS)
         self._discover()
-        self.every(value('discovery_period').value, self._discover, steady=True)
+        self.every(settings.discovery_period, self._discover, steady=True)
         self.every(0.1, self._flush, steady=True)
         self.every(1.0, self.report, steady=True)
         self.get_logger().info(f'recording into {os.path.abspath(self.path)}')

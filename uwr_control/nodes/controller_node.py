@@ -13,21 +13,20 @@ from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
 from uwr_control.control_loop import (
-    DEFAULT_STATE_TIMEOUT,
-    MODEL_PARAMETERS,
+    CONTROLLER_PARAMETERS,
     Answer,
     ControlLoop,
+    ModelSettings,
+    TimingSettings,
     controller_from_values,
 )
 from uwr_control.controllers import ControllerSettings
 from uwr_control.reference_buffer import NEW
 from uwr_msgs_json import cdr, contract
 from uwr_msgs_json.errors import ContractError
-from uwr_msgs_json.parameters import INPUT_LIMIT, VehicleParameters
 from uwr_msgs_json.ros.support import (
     SerializedNode,
     SetParametersResult,
-    declare_parameter,
     declare_realtime_priority,
     declare_settings,
     diagnostic_array,
@@ -38,6 +37,7 @@ from uwr_msgs_json.ros.support import (
 from uwr_msgs_json.status import encode_status
 
 __all__ = ['ControllerNode', 'main']
+
 
 class ControllerNode(SerializedNode):
     """One command per state sample, with the reference for the sample's stamp.
@@ -51,18 +51,8 @@ class ControllerNode(SerializedNode):
     def __init__(self, **kwargs) -> None:
         """Declare parameters, build the controller once, wire topics and the watchdog."""
         super().__init__('uwr_controller_node', **kwargs)
-        declare_settings(self, ControllerSettings)
-        nominal = VehicleParameters()
-        for name, (field, description, low, high) in MODEL_PARAMETERS.items():
-            declare_parameter(self, name, float(getattr(nominal, field)), description, low,
-                              high)
-        declare_parameter(self, 'input_limit', INPUT_LIMIT,
-                          'limit of |Omega|Omega|| [rad^2/s^2]', 1.0, INPUT_LIMIT)
-        declare_parameter(self, 'state_timeout', DEFAULT_STATE_TIMEOUT,
-                          'a state older than this [s], or none for this long, gives 0',
-                          1e-3, 3600.0)
-        declare_parameter(self, 'watchdog_period', 0.01, 'watchdog check period [s]',
-                          1e-3, 10.0, read_only=True)
+        for settings_type in (ControllerSettings, ModelSettings, TimingSettings):
+            declare_settings(self, settings_type)
         declare_realtime_priority(self)
         self.loop = ControlLoop(self._build(), self.get_parameter('state_timeout').value)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -90,7 +80,7 @@ class ControllerNode(SerializedNode):
     # configuration -------------------------------------------------------------------
     def _build(self, changes=()):
         return controller_from_values(parameter_values(
-            self, [*ControllerSettings.names(), *MODEL_PARAMETERS, 'input_limit'], changes))
+            self, CONTROLLER_PARAMETERS, changes))
 
     def _on_set_parameters(self, changes) -> SetParametersResult:
         try:
@@ -216,7 +206,7 @@ class ControllerNode(SerializedNode):
             values.update(trips=len(self.trip_checks), last_trip_after_s=tripped_at - answered,
                           last_trip_check_before_s=(before - answered) if before else 0.0)
         self._diagnostics_pub.publish(diagnostic_array(
-            self, 'uwr_controller_node: control', level, message, values))
+            self, contract.DIAGNOSTIC_NAMES['uwr_controller_node'], level, message, values))
 
 
 def main(args=None) -> int:

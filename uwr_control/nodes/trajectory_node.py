@@ -6,12 +6,11 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rosgraph_msgs.msg import Clock as ClockMessage
 from trajectory_msgs.msg import JointTrajectory
 
-from uwr_control.trajectory import CosinePath
+from uwr_control.trajectory import CosinePath, PreviewSettings
 from uwr_msgs_json import cdr, contract
 from uwr_msgs_json.errors import ContractError
 from uwr_msgs_json.ros.support import (
     SerializedNode,
-    declare_parameter,
     declare_settings,
     diagnostic_array,
     run_node,
@@ -35,21 +34,12 @@ class TrajectoryNode(SerializedNode):
         """Declare parameters, build the path once, publish on clock steps or a timer."""
         super().__init__('uwr_trajectory_node', **kwargs)
         declare_settings(self, CosinePath, read_only=True)
-        declare_parameter(self, 'rate_hz', 100.0, 'publishing rate without sim time [Hz]',
-                          0.1, 10_000.0, read_only=True)
-        declare_parameter(self, 'preview_points', 10,
-                          'points per message (the first at the stamp)', 1, 10_000,
-                          read_only=True)
-        declare_parameter(self, 'preview_step', 0.01, 'time between points [s]', 1e-4, 10.0,
-                          read_only=True)
-        declare_parameter(self, 'time_origin', -1.0,
-                          'ROS time [s] where path time is 0; < 0: the node start time',
-                          -1.0, 1e10, read_only=True)
+        declare_settings(self, PreviewSettings)
         self.path = settings_from_node(self, CosinePath)
-        self.step_ns = period_nanoseconds(self.get_parameter('preview_step').value)
-        count = self.get_parameter('preview_points').value
-        self.offsets_ns = [j * self.step_ns for j in range(count)]
-        origin = self.get_parameter('time_origin').value
+        preview = settings_from_node(self, PreviewSettings)
+        self.step_ns = period_nanoseconds(preview.preview_step)
+        self.offsets_ns = [j * self.step_ns for j in range(preview.preview_points)]
+        origin = preview.time_origin
         self.origin_ns = (self.get_clock().now().nanoseconds if origin < 0
                           else round(origin * 1e9))
         self.counts = collections.Counter()
@@ -59,7 +49,7 @@ class TrajectoryNode(SerializedNode):
         if self.get_parameter('use_sim_time').value:
             self.subscribe(ClockMessage, contract.CLOCK, self._on_clock, raw=True)
         else:
-            self.every(1.0 / self.get_parameter('rate_hz').value, self._on_timer)
+            self.every(1.0 / preview.rate_hz, self._on_timer)
         self.every(1.0, self.report, steady=True)
 
     def reference_message(self, stamp_ns: int) -> bytes:
@@ -95,7 +85,7 @@ class TrajectoryNode(SerializedNode):
     @serialized
     def report(self) -> None:
         self._diagnostics_pub.publish(diagnostic_array(
-            self, 'uwr_trajectory_node: reference', 'OK',
+            self, contract.DIAGNOSTIC_NAMES['uwr_trajectory_node'], 'OK',
             f'{self.counts["references"]} references', dict(self.counts)))
 
 

@@ -202,14 +202,17 @@ def declare_parameter(node: Node, name: str, default, description: str,
 
 def declare_settings(node: Node, settings_type: type, prefix: str = '',
                      skip: Sequence[str] = (), read_only: bool = False) -> None:
-    """Declare a parameter per field of a settings dataclass, from its metadata."""
+    """Declare a parameter per field of a settings dataclass, from its metadata (a field's
+    own read_only, or read_only for all); a tuple default is declared as a list."""
     for spec in dataclasses.fields(settings_type):
-        if spec.name in skip:
+        if spec.name in skip or 'description' not in spec.metadata:
             continue
         low, high = spec.metadata.get('range', (None, None))
         default = float(spec.default) if spec.type is float else spec.default
-        declare_parameter(node, prefix + spec.name, default,
-                          spec.metadata.get('description', ''), low, high, read_only)
+        if isinstance(default, tuple):
+            default = list(default)
+        declare_parameter(node, prefix + spec.name, default, spec.metadata['description'],
+                          low, high, read_only or spec.metadata.get('read_only', False))
 
 
 def parameter_values(node: Node, names: Iterable[str],

@@ -64,14 +64,14 @@ __all__ = ['NODES', 'default_params_file', 'Monitor', 'main']
 
 PROGRAM = 'closed_loop'
 NODES = (SIM, TRAJECTORY, CONTROLLER)
-RECORDER_DIAGNOSTIC = 'uwr_recorder: bag'
+RECORDER_DIAGNOSTIC = contract.DIAGNOSTIC_NAMES[RECORDER]
 #: Publishers the recorder must be matched with before the loop starts (one node each;
 #: /diagnostics from the three nodes and the recorder itself).
 RECORDED_PUBLISHERS = {**{topic.name: 1 for topic in contract.TOPICS.values()},
                        contract.DIAGNOSTICS.name: len(NODES) + 1}
-SIM_DIAGNOSTIC = 'uwr_sim_node: plant'
+SIM_DIAGNOSTIC = contract.DIAGNOSTIC_NAMES[SIM]
 EMULATOR = 'uwr_station_emulator'
-DONE_DIAGNOSTIC = {'sim': SIM_DIAGNOSTIC, 'bridge': 'uwr_station_bridge: link'}
+DONE_DIAGNOSTIC = {'sim': SIM_DIAGNOSTIC, 'bridge': contract.DIAGNOSTIC_NAMES[BRIDGE]}
 
 
 def default_params_file() -> str:

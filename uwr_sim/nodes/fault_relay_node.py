@@ -16,7 +16,6 @@ from uwr_msgs_json import contract
 from uwr_msgs_json.ros.support import (
     SerializedNode,
     SetParametersResult,
-    declare_parameter,
     declare_settings,
     diagnostic_array,
     qos_profile,
@@ -24,7 +23,7 @@ from uwr_msgs_json.ros.support import (
     serialized,
     settings_from_node,
 )
-from uwr_sim.faults import COUNTED, FAULTS, FaultInjector, FaultRates
+from uwr_sim.faults import COUNTED, FAULTS, FaultInjector, FaultRates, RelaySettings
 
 __all__ = ['FaultRelay', 'PRE_FAULT_SUFFIX', 'main']
 
@@ -38,16 +37,9 @@ class FaultRelay(SerializedNode):
     def __init__(self, **kwargs) -> None:
         """Declare parameters, check the topic is the contract's, wire input and output."""
         super().__init__('uwr_fault_relay', **kwargs)
-        declare_parameter(self, 'topic', contract.STATE.name,
-                          'contract topic to fault: ' + ', '.join(sorted(contract.TOPICS)),
-                          read_only=True)
+        declare_settings(self, RelaySettings)
         declare_settings(self, FaultRates)
-        name = self.get_parameter('topic').value
-        spec = contract.TOPICS.get(name)
-        if spec is None:
-            raise ValueError(f'topic must be one of {", ".join(sorted(contract.TOPICS))}, '
-                             f'got {name!r}')
-        self.spec = spec
+        self.spec = spec = contract.TOPICS[settings_from_node(self, RelaySettings).topic]
         self.injector = FaultInjector(settings_from_node(self, FaultRates))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         message_type = message_class(spec.type_name)

@@ -12,53 +12,24 @@ from sensor_msgs.msg import JointState
 
 from uwr_msgs_json import cdr, contract
 from uwr_msgs_json.codec import CommandSample
-from uwr_msgs_json.contract import MODES
 from uwr_msgs_json.errors import ContractError
 from uwr_msgs_json.ros.support import (
-    declare_parameter,
     declare_realtime_priority,
+    declare_settings,
     diagnostic_array,
+    settings_from_node,
 )
-from uwr_msgs_json.time_base import period_nanoseconds
-from uwr_sim.plant_side import PlantSide
+from uwr_sim.plant_side import LoopSettings, PlantSide
 
-__all__ = ['declare_loop_parameters', 'plant_side', 'decode_command', 'PlantTopics']
+__all__ = ['plant_side', 'decode_command', 'PlantTopics']
 
 
-def declare_loop_parameters(node) -> Tuple[str, int, Optional[int]]:
-    """Declare what every plant-side node shares (the sim node, the station bridge).
-
-    Returns (mode, control period [ns], lockstep steps to run or None).
-    """
-    declare_parameter(node, 'mode', 'lockstep', 'lockstep | realtime', read_only=True)
-    declare_parameter(node, 'control_period', 0.01, 'control period [s]', 1e-4, 10.0,
-                      read_only=True)
-    declare_parameter(node, 'duration', 0.0, 'simulated time to run [s]; 0 runs for ever',
-                      0.0, 1e9, read_only=True)
-    declare_parameter(node, 'min_state_subscribers', 1,
-                      'lockstep: matched /uwr/state subscribers needed to start', 0, 100)
-    declare_parameter(node, 'min_clock_subscribers', 0,
-                      'lockstep: matched /clock subscribers needed to start', 0, 100)
-    declare_parameter(node, 'step_timeout', 1.0,
-                      'lockstep: wall time [s] before the current step is sent again',
-                      1e-3, 3600.0)
-    declare_parameter(node, 'command_timeout', 0.25,
-                      'realtime: no command for this long [s] of wall time: thrust '
-                      'command 0 (the plant-side fail-safe, as on the robot)', 1e-3, 60.0)
+def plant_side(node, skip=()) -> PlantSide:
+    """Declare the loop parameters (LoopSettings but skip, and realtime_priority) on node;
+    its PlantSide. A bad value raises ValueError (run_node: one line, exit code 2)."""
+    declare_settings(node, LoopSettings, skip=skip)
     declare_realtime_priority(node)
-    mode = node.get_parameter('mode').value
-    if mode not in MODES:
-        raise ValueError(f'mode must be one of {", ".join(MODES)}, got {mode!r}')
-    period_ns = period_nanoseconds(node.get_parameter('control_period').value)
-    duration = node.get_parameter('duration').value
-    return mode, period_ns, (round(duration * 1e9) // period_ns if duration > 0 else None)
-
-
-def plant_side(node, origin_ns: Optional[int] = None) -> PlantSide:
-    """The PlantSide of a plant-side node, from the loop parameters it declared."""
-    mode, period_ns, total_steps = declare_loop_parameters(node)
-    return PlantSide(mode, period_ns, total_steps, node.get_parameter('step_timeout').value,
-                     node.get_parameter('command_timeout').value, origin_ns)
+    return PlantSide.of(settings_from_node(node, LoopSettings))
 
 
 def decode_command(node, data: bytes) -> Optional[Tuple[CommandSample, bool]]:

@@ -2,9 +2,9 @@
 
 import time
 
+from uwr_msgs_json import contract
 from uwr_msgs_json.ros.support import (
     SerializedNode,
-    declare_parameter,
     declare_settings,
     run_node,
     serialized,
@@ -28,11 +28,7 @@ class SimNode(SerializedNode):
         """Declare parameters, build the plant once, create publishers, subscription, timers."""
         super().__init__('uwr_sim_node', **kwargs)
         declare_settings(self, PlantConfig, read_only=True)
-        declare_parameter(self, 'time_origin', -1.0,
-                          'realtime: ROS time [s] where the scenario time of eq. (29) is 0; '
-                          '< 0: the first tick', -1.0, 1e10, read_only=True)
-        origin = self.get_parameter('time_origin').value
-        self.side = plant_side(self, None if origin < 0 else round(origin * 1e9))
+        self.side = plant_side(self)
         self.mode, self.period_ns = self.side.mode, self.side.period_ns
         self.counts = self.side.counts
         self.config = settings_from_node(self, PlantConfig)
@@ -151,7 +147,8 @@ class SimNode(SerializedNode):
             level = 'WARN'
         values = {'command_publishers': self.topics.command.get_publisher_count(),
                   **self.side.values()}
-        self.topics.publish_report('uwr_sim_node: plant', level, message, values)
+        self.topics.publish_report(contract.DIAGNOSTIC_NAMES['uwr_sim_node'], level, message,
+                                   values)
 
 
 def main(args=None) -> int:

@@ -12,9 +12,9 @@ the bridge itself sends the station a zero command, as uwr_sim_node zeroes its t
 import time
 from typing import Dict, Optional
 
+from uwr_msgs_json import contract
 from uwr_msgs_json.ros.support import (
     SerializedNode,
-    declare_parameter,
     declare_settings,
     run_node,
     serialized,
@@ -26,7 +26,7 @@ from uwr_sim.nodes.loop_support import PlantTopics, decode_command, plant_side
 
 __all__ = ['StationBridge', 'main', 'DIAGNOSTIC_NAME']
 
-DIAGNOSTIC_NAME = 'uwr_station_bridge: link'
+DIAGNOSTIC_NAME = contract.DIAGNOSTIC_NAMES['uwr_station_bridge']
 
 
 class StationBridge(SerializedNode):
@@ -35,13 +35,10 @@ class StationBridge(SerializedNode):
     def __init__(self, **kwargs) -> None:
         """Declare parameters, read the key, start the link, wire topics and timers."""
         super().__init__('uwr_station_bridge', **kwargs)
-        self.side = plant_side(self)
+        self.side = plant_side(self, skip=('time_origin',))
         self.mode, self.period_ns = self.side.mode, self.side.period_ns
         self.counts = self.side.counts
-        declare_settings(self, LinkConfig, skip=('mode', 'frame_timeout'), read_only=True)
-        declare_parameter(self, 'key_file', '', 'pre-shared key file (64 to 256 hex digits, '
-                          'owned by this user, mode 600); required, there is no default key',
-                          read_only=True)
+        declare_settings(self, LinkConfig, read_only=True)
         value = lambda name: self.get_parameter(name).value  # noqa: E731
         key = load_key(value('key_file'))
         self.started = False
