@@ -360,8 +360,46 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def run(args: argparse.Namespace) -> dict:
-    """Run the loop; return {'metrics', 'exit_codes', 'diagnostics', ...}."""
+@dataclasses.dataclass
+class RunPlan:
+    """Everything a run needs, worked out from the command line and the params file before
+    anything starts."""
+
+    args: argparse.Namespace
+    namespace: str
+    params_file: str
+    sim_params: dict
+    path: CosinePath
+    period_ns: int
+    steps: int
+    origin_ns: int
+    end_ns: int
+    bag: str
+    overrides: Dict[str, Dict[str, object]]  # executable -> its -p overrides
+    nodes: tuple  # the loop's executables, the recorder aside
+    env: dict
+    emulator_arguments: Optional[List[str]] = None
+    port_file: str = ''
+
+    @property
+    def record(self) -> bool:
+        """True when the run is recorded."""
+        return not self.args.no_record
+
+    @property
+    def lockstep(self) -> bool:
+        """True in lockstep mode."""
+        return self.args.mode == 'lockstep'
+
+    @property
+    def logs(self) -> str:
+        """The folder of the processes' logs."""
+        return os.path.join(self.args.out, 'logs')
+
+
+def plan_run(args: argparse.Namespace) -> RunPlan:
+    """Check the arguments, read the params file, and plan the nodes and their parameters;
+    ValueError naming what is wrong."""
     if not 0 <= args.domain_id <= 232:
         raise ValueError(f'--domain-id must be within [0, 232], got {args.domain_id}')
     if args.duration <= 0:
@@ -384,86 +422,60 @@ def run(args: argparse.Namespace) -> dict:
                          if key in path_params})
     steps = round(args.duration * 1e9) // period_ns
     os.makedirs(os.path.join(args.out, 'logs'), exist_ok=True)
-    record = not args.no_record
     bag = os.path.abspath(os.path.join(args.out, time.strftime('bag-%Y%m%d-%H%M%S',
                                                                time.gmtime())))
-    if record and os.path.exists(bag):
+    if not args.no_record and os.path.exists(bag):
         raise ValueError(f'{bag} exists already (one run per second per --out)')
-
     env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain_id), PYTHONFAULTHANDLER='1')
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = env['ROS_AUTOMATIC_DISCOVERY_RANGE']
     lockstep = args.mode == 'lockstep'
     origin_ns = 0 if lockstep else time.time_ns() + round(REALTIME_STARTUP_S * 1e9)
-    end_ns = origin_ns + steps * period_ns
     key = _station_key(args.key_file, args.out) if args.plant == 'bridge' else ''
-    plan = loop_nodes(controller=args.controller, mode=args.mode, plant=args.plant,
-                      record=record, duration=args.duration if lockstep else 0.0,
-                      control_period=period_ns * 1e-9,
-                      origin_s=None if lockstep else origin_ns * 1e-9, bag=bag, key_file=key,
-                      realtime_priority=args.realtime_priority)
-    overrides = {node.executable: dict(node.parameters) for node in plan}
-    nodes = tuple(node.executable for node in plan if node.executable != RECORDER)
-    emulator_arguments = None
+    nodes = loop_nodes(controller=args.controller, mode=args.mode, plant=args.plant,
+                       record=not args.no_record, duration=args.duration if lockstep else 0.0,
+                       control_period=period_ns * 1e-9,
+                       origin_s=None if lockstep else origin_ns * 1e-9, bag=bag, key_file=key,
+                       realtime_priority=args.realtime_priority)
+    plan = RunPlan(args, namespace, params_file, sim_params, path, period_ns, steps,
+                   origin_ns, origin_ns + steps * period_ns, bag,
+                   {node.executable: dict(node.parameters) for node in nodes},
+                   tuple(node.executable for node in nodes if node.executable != RECORDER),
+                   env)
     if args.plant == 'bridge':
-        port_file = os.path.abspath(os.path.join(args.out, 'station.port'))
-        if os.path.exists(port_file):
-            os.unlink(port_file)
-        emulator_arguments = _emulator_arguments(
-            sim_params, args.mode, period_ns * 1e-9, origin_ns, key, port_file,
+        plan.port_file = os.path.abspath(os.path.join(args.out, 'station.port'))
+        if os.path.exists(plan.port_file):
+            os.unlink(plan.port_file)
+        plan.emulator_arguments = _emulator_arguments(
+            sim_params, args.mode, period_ns * 1e-9, origin_ns, key, plan.port_file,
             os.path.abspath(os.path.join(args.out, 'station_stats.json')))
+    return plan
 
+
+def run(args: argparse.Namespace) -> dict:
+    """Run the loop; return {'metrics', 'exit_codes', 'diagnostics', ...}."""
+    plan = plan_run(args)
+    # The monitor's own participant reads the discovery range from this process's
+    # environment (rclpy has no option for it), so it gets what the nodes get.
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = plan.env['ROS_AUTOMATIC_DISCOVERY_RANGE']
     context = Context()
     rclpy.init(context=context, domain_id=args.domain_id,
                signal_handler_options=SignalHandlerOptions.NO)
-    log = LoopLog(path, origin_ns, end_ns)
-    monitor = Monitor(log, context, wait_for_recorder=record and lockstep,
-                      plant_diagnostic=DONE_DIAGNOSTIC[args.plant], namespace=namespace)
+    log = LoopLog(plan.path, plan.origin_ns, plan.end_ns)
+    monitor = Monitor(log, context, wait_for_recorder=plan.record and plan.lockstep,
+                      plant_diagnostic=DONE_DIAGNOSTIC[args.plant], namespace=plan.namespace)
     executor = make_executor(context)
     executor.add_node(monitor)
     spinner = BackgroundSpinner(executor)
     processes: Dict[str, subprocess.Popen] = {}
     interrupted = False
     try:
-        logs = os.path.join(args.out, 'logs')
-        if emulator_arguments is not None:
-            processes[EMULATOR] = _start_process(EMULATOR, emulator_arguments, logs, env)
-            overrides[BRIDGE]['station_port'] = _emulator_port(processes[EMULATOR], port_file)
-        for node in ((RECORDER,) if record else ()) + nodes:
-            processes[node] = _start(node, params_file, overrides[node], logs, env, namespace)
-        deadline = time.monotonic() + args.timeout
-        shown = -1
-        while True:
-            if STOP.is_set():
-                raise KeyboardInterrupt
-            done = monitor.count_answered()
-            if not args.quiet and done * 10 // steps > shown:
-                shown = done * 10 // steps
-                print(f'{PROGRAM}: {args.mode} {args.controller}: {done}/{steps} steps',
-                      file=sys.stderr)
-            if done >= steps:
-                if lockstep:  # the sim reports its pace once done
-                    _wait_for(lambda: monitor.sim_done(), 2.0)
-                break
-            if not lockstep and time.time_ns() > end_ns + 1_000_000_000:
-                break
-            dead = [name for name, process in processes.items() if process.poll() is not None]
-            if dead:
-                raise RuntimeError(f'{", ".join(dead)} exited early; see '
-                                   f'{os.path.join(args.out, "logs")}')
-            if time.monotonic() > deadline:
-                raise RuntimeError(f'timed out after {args.timeout} s at {done}/{steps} steps '
-                                   f'(received {dict(monitor.received)})')
-            time.sleep(0.02)
+        _start_all(plan, processes)
+        _supervise(plan, monitor, processes)
     except KeyboardInterrupt:
         interrupted = True
     finally:
         executables = {name: process.args[0] for name, process in processes.items()}
-        later = [{name: processes.pop(name)} for name in (EMULATOR, RECORDER)
-                 if name in processes]
-        codes = _stop(processes)  # then the station, and the recorder last: it records
-        for group in later:       # the nodes' final reports
-            codes.update(_stop(group))
+        codes = _stop_all(processes)
         spinner.stop()
         # As the nodes do (run_node): a launcher process keeps its participant, deleting it
         # just as the nodes' go away is the Fast DDS 2.14 deadlock; main() ends the process.
@@ -475,23 +487,82 @@ def run(args: argparse.Namespace) -> dict:
             rclpy.try_shutdown(context=context)
     if interrupted:
         raise KeyboardInterrupt
+    return _report(plan, monitor, log, codes, executables)
+
+
+def _start_all(plan: RunPlan, processes: Dict[str, subprocess.Popen]) -> None:
+    """Start the station emulator (bridge runs), the recorder and the loop's nodes."""
+    if plan.emulator_arguments is not None:
+        processes[EMULATOR] = _start_process(EMULATOR, plan.emulator_arguments, plan.logs,
+                                             plan.env)
+        plan.overrides[BRIDGE]['station_port'] = _emulator_port(processes[EMULATOR],
+                                                                plan.port_file)
+    for node in ((RECORDER,) if plan.record else ()) + plan.nodes:
+        processes[node] = _start(node, plan.params_file, plan.overrides[node], plan.logs,
+                                 plan.env, plan.namespace)
+
+
+def _supervise(plan: RunPlan, monitor: 'Monitor',
+               processes: Dict[str, subprocess.Popen]) -> None:
+    """Wait until the run's steps are answered (lockstep) or its time is over (realtime);
+    RuntimeError when a process exits early or the run times out."""
+    args, steps = plan.args, plan.steps
+    deadline = time.monotonic() + args.timeout
+    shown = -1
+    while True:
+        if STOP.is_set():
+            raise KeyboardInterrupt
+        done = monitor.count_answered()
+        if not args.quiet and done * 10 // steps > shown:
+            shown = done * 10 // steps
+            print(f'{PROGRAM}: {args.mode} {args.controller}: {done}/{steps} steps',
+                  file=sys.stderr)
+        if done >= steps:
+            if plan.lockstep:  # the sim reports its pace once done
+                _wait_for(lambda: monitor.sim_done(), 2.0)
+            return
+        if not plan.lockstep and time.time_ns() > plan.end_ns + 1_000_000_000:
+            return
+        dead = [name for name, process in processes.items() if process.poll() is not None]
+        if dead:
+            raise RuntimeError(f'{", ".join(dead)} exited early; see {plan.logs}')
+        if time.monotonic() > deadline:
+            raise RuntimeError(f'timed out after {args.timeout} s at {done}/{steps} steps '
+                               f'(received {dict(monitor.received)})')
+        time.sleep(0.02)
+
+
+def _stop_all(processes: Dict[str, subprocess.Popen]) -> Dict[str, int]:
+    """Stop the loop's nodes, then the station, and the recorder last (it records the
+    nodes' final reports); their exit codes."""
+    later = [{name: processes.pop(name)} for name in (EMULATOR, RECORDER) if name in processes]
+    codes = _stop(processes)
+    for group in later:
+        codes.update(_stop(group))
+    return codes
+
+
+def _report(plan: RunPlan, monitor: 'Monitor', log: LoopLog, codes: Dict[str, int],
+            executables: Dict[str, str]) -> dict:
+    """The run's metrics and record, written to metrics.json and run.json in --out."""
+    args = plan.args
     monitor.drain()
-    if not log.answered(origin_ns, end_ns):
-        raise RuntimeError('no state sample of the run got a command (overloaded?); see '
-                           f'{os.path.join(args.out, "logs")}')
-    metrics = log.metrics(origin_ns, end_ns)
+    if not log.answered(plan.origin_ns, plan.end_ns):
+        raise RuntimeError(f'no state sample of the run got a command (overloaded?); see '
+                           f'{plan.logs}')
+    metrics = log.metrics(plan.origin_ns, plan.end_ns)
     result = {'metrics': metrics, 'mode': args.mode, 'controller': args.controller,
-              'control_period_s': period_ns * 1e-9,
-              'exit_codes': codes, 'executables': executables, 'parameters': overrides,
-              'diagnostics': monitor.diagnostics,
-              'params_file': params_file, 'duplicates': log.duplicates, 'plant': args.plant}
+              'control_period_s': plan.period_ns * 1e-9,
+              'exit_codes': codes, 'executables': executables, 'parameters': plan.overrides,
+              'diagnostics': monitor.diagnostics, 'params_file': plan.params_file,
+              'duplicates': log.duplicates, 'plant': args.plant}
     stats = os.path.join(args.out, 'station_stats.json')
     if args.plant == 'bridge' and os.path.isfile(stats):
         with open(stats) as stream:
             result['station'] = json.load(stream)
-    if record:
-        result.update(_analyze_bag(bag, os.path.abspath(os.path.join(args.out,
-                                                                     'closed_loop.png'))))
+    if plan.record:
+        result.update(_analyze_bag(plan.bag, os.path.abspath(os.path.join(
+            args.out, 'closed_loop.png'))))
     with open(os.path.join(args.out, 'metrics.json'), 'w') as stream:
         json.dump(metrics, stream, indent=2, sort_keys=True)
     with open(os.path.join(args.out, 'run.json'), 'w') as stream:
