@@ -4,8 +4,9 @@ Recorder: a publisher process sends state-sized Odometry (serialized once, 724 B
 fixed rate for a few seconds; the highest rate at which uwr_recorder's bag holds every
 message is its sustained rate, with its CPU time per 1000 messages. Baseline: the same
 search for a bare rclpy subscriber process that only counts (one callback per message).
-Analysis: state messages decoded per second into numpy columns by uwr_bag.decode, next to
-rosbags' generic deserializer on the same messages.
+Analysis: state messages decoded per second by the analysis's decoder (the nodes' own,
+validating), and into numpy columns by uwr_bag.decode, next to rosbags' generic
+deserializer on the same messages.
 Usage: python benchmarks/bench_bag.py [--quick] [--json] [--domain-id N]
 """
 
@@ -149,10 +150,11 @@ def sustained(kind: str, domain_id: int, rates, duration: float, folder: str) ->
 
 
 def decode_rates(count: int) -> dict:
-    """Messages/s: uwr_bag.decode (analysis fields, all fields) and rosbags, same messages."""
-    from uwr_bag.analysis import ANALYSIS_FIELDS
+    """Messages/s, same messages: the analysis's decoder (the nodes' own, uwr_msgs_json.cdr,
+    validating every field), uwr_bag.decode's numpy columns (every field), rosbags."""
     from uwr_bag.decode import decode_columns
     from uwr_bag.msgdefs import typestore
+    from uwr_msgs_json import cdr
     store = typestore()
     generic = store.deserialize_cdr(_state_bytes(), 'nav_msgs/msg/Odometry')
     messages = []
@@ -160,8 +162,7 @@ def decode_rates(count: int) -> dict:
         generic.header.stamp.nanosec = index
         generic.pose.pose.position.x = index * 1e-3
         messages.append(store.serialize_cdr(generic, 'nav_msgs/msg/Odometry').tobytes())
-    fields = ANALYSIS_FIELDS[TOPIC]
-    decode_columns('nav_msgs/msg/Odometry', messages[:10], fields)  # warm the layout cache
+    decode_columns('nav_msgs/msg/Odometry', messages[:10])  # warm the layout cache
 
     def best_of(function, repeats=3) -> float:
         times = []
@@ -170,13 +171,13 @@ def decode_rates(count: int) -> dict:
             function()
             times.append(time.perf_counter() - started)
         return count / min(times)
-    ours = best_of(lambda: decode_columns('nav_msgs/msg/Odometry', messages, fields))
-    ours_all = best_of(lambda: decode_columns('nav_msgs/msg/Odometry', messages))
+    analysis = best_of(lambda: [cdr.decode_state(m) for m in messages])
+    columnar = best_of(lambda: decode_columns('nav_msgs/msg/Odometry', messages))
     theirs = best_of(lambda: [store.deserialize_cdr(m, 'nav_msgs/msg/Odometry').pose.pose
                               .position.x for m in messages], repeats=1)
-    return {'messages': count, 'uwr_fields_msgs_per_s': ours, 'uwr_all_fields_msgs_per_s':
-            ours_all, 'rosbags_msgs_per_s': theirs, 'ratio_fields': ours / theirs,
-            'ratio_all_fields': ours_all / theirs}
+    return {'messages': count, 'analysis_msgs_per_s': analysis,
+            'columnar_msgs_per_s': columnar, 'rosbags_msgs_per_s': theirs,
+            'ratio_analysis': analysis / theirs, 'ratio_columnar': columnar / theirs}
 
 
 def measure(quick: bool, domain_id: int) -> dict:
@@ -222,10 +223,10 @@ def main() -> None:
               + ', '.join(f'{t["rate"]:.0f}/s lost {t["lost"]}' for t in item['tried']))
     print(f'recorder / bare subscriber: {figures["recorder_over_baseline"]}')
     decode = figures['decode']
-    print(f'decode: uwr {decode["uwr_fields_msgs_per_s"]:.0f} msg/s (analysis fields), '
-          f'{decode["uwr_all_fields_msgs_per_s"]:.0f} msg/s (all fields); rosbags '
-          f'{decode["rosbags_msgs_per_s"]:.0f} msg/s; ratios {decode["ratio_fields"]:.1f}x, '
-          f'{decode["ratio_all_fields"]:.1f}x')
+    print(f'decode: analysis (the nodes\' decoders) {decode["analysis_msgs_per_s"]:.0f} msg/s, '
+          f'numpy columns {decode["columnar_msgs_per_s"]:.0f} msg/s (every field); rosbags '
+          f'{decode["rosbags_msgs_per_s"]:.0f} msg/s; ratios {decode["ratio_analysis"]:.1f}x, '
+          f'{decode["ratio_columnar"]:.1f}x')
     print(f'machine: {figures["machine"]}')
     return None
 

@@ -298,3 +298,49 @@ def test_regression_survives_a_recorder_that_took_a_burst_of_references(tmp_path
     report = json.loads(done.stdout)
     assert done.returncode == 0, done.stderr
     assert report['compared'] == report['equal'] == steps and report['not_replayed'] == 0
+
+
+def _loop_bag(path, edit):
+    """A bag of contract_objects(), each (topic, message) passed through edit first (None:
+    left out)."""
+    writer = BagWriter(str(path), WriterOptions())
+    for spec in contract.TOPICS.values():
+        writer.add_topic(spec.name, spec.type_name, [QosProfile(depth=spec.qos.depth)])
+    for index, item in enumerate(contract_objects()):
+        edited = edit(*item)
+        if edited is not None:
+            topic, message = edited
+            writer.write(topic, 1_000_000_000 + index * 1_000_000,
+                         serialize(message, contract.TOPICS[topic].type_name))
+    writer.close()
+    return str(path)
+
+
+def test_the_analysis_reads_each_message_by_the_nodes_rules(tmp_path):
+    """The joint is found by name, a message the nodes would refuse is refused (and counted),
+    and a bag from before 0.2 (F_T in the joint's effort, no thrust topic) still gives F_T."""
+    from uwr_bag.analysis import load_loop
+
+    def edit(topic, message):
+        stamp = message.header.stamp.nanosec + message.header.stamp.sec * 1_000_000_000 \
+            if hasattr(message, 'header') else None
+        if topic == contract.COMMAND.name:  # another joint listed first
+            message.name = ['pan', contract.THRUSTER_JOINT]
+            message.velocity = [999.0, *message.velocity]
+        if topic == contract.STATE.name and stamp == 7 * PERIOD_NS:
+            message.pose.pose.position.y = float('nan')  # the nodes refuse the whole message
+        if topic == contract.THRUSTER_STATE.name:
+            message.effort = [0.1 * (stamp // PERIOD_NS)]  # where 0.1 kept F_T
+        return None if topic == contract.THRUST.name else (topic, message)
+    record = load_loop(_loop_bag(tmp_path / 'bag', edit))
+    over = [step for step in range(STEPS) if -50.0 + step > 210.0]  # beyond the motor limit
+    hot = [step for step in range(STEPS) if 10.0 + step > 210.0]
+    assert record.refused == {contract.STATE.name: 1, contract.COMMAND.name: len(over),
+                              contract.THRUSTER_STATE.name: len(hot)}
+    steps = np.round(record.columns['t'] / (PERIOD_NS * 1e-9)).astype(int)
+    assert steps.tolist() == [s for s in range(STEPS) if s != 7 and s not in over]
+    assert record.columns['omega_ref'].tolist() == (-50.0 + steps).tolist()
+    valid = steps <= 200
+    assert record.columns['omega'][valid].tolist() == (10.0 + steps[valid]).tolist()
+    assert np.isnan(record.columns['omega'][~valid]).all()
+    assert np.allclose(record.columns['thrust_force'][valid], 0.1 * steps[valid])

@@ -39,7 +39,7 @@ def test_run_all_quick_measures_every_figure_and_renders_the_table(tmp_path):
     bag = figures['bag']
     slowest = bag['recorder']['tried'][0]
     assert slowest['lost'] == 0 and slowest['received'] == slowest['sent'] > 1000
-    assert bag['decode']['ratio_fields'] > 3.0
+    assert bag['decode']['ratio_analysis'] > 1.0 and bag['decode']['ratio_columnar'] > 3.0
     station = figures['station']
     assert station['lockstep']['metrics_equal']
     assert station['realtime_100hz']['station_latency_p50_s'] > 0.0

@@ -9,7 +9,7 @@ the one the controller status says it used).
 
 from dataclasses import dataclass, field
 import json
-from typing import Dict, Iterable, List, Optional, Sequence
+from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -17,21 +17,23 @@ from uwr_bag.decode import decode_columns
 from uwr_bag.errors import BagError
 from uwr_bag.reader import BagReader, check_intact
 from uwr_control.metrics import tracking_metrics
-from uwr_msgs_json import contract
+from uwr_msgs_json import cdr, contract
 from uwr_msgs_json.contract import TRACE_COLUMNS
 from uwr_msgs_json.dependencies import pyplot
+from uwr_msgs_json.errors import ContractError
 
 __all__ = ['LoopRecord', 'load_loop', 'loop_metrics', 'write_csv', 'plot_loop',
-           'ANALYSIS_FIELDS', 'published_and_recorded']
+           'DECODERS', 'published_and_recorded']
 
-#: Fields decoded per topic (header stamps always).
-ANALYSIS_FIELDS = {
-    contract.STATE.name: ['header', 'pose.pose.position.x', 'twist.twist.linear.x'],
-    contract.COMMAND.name: ['header', 'velocity'],
-    contract.THRUSTER_STATE.name: ['header', 'velocity', 'effort'],  # effort: F_T before 0.2
-    contract.THRUST.name: ['header', 'wrench.force.x'],
-    contract.REFERENCE.name: ['header', 'points[0].positions', 'points[0].velocities',
-                              'points[0].accelerations'],
+#: Each topic's decoder: the nodes' own (uwr_msgs_json.cdr), so a message they refuse is
+#: refused here too, and each field is read by the same rule (the thruster joint by name).
+#: A sample becomes a row of floats; the stamp is the row's first value.
+DECODERS = {
+    contract.STATE.name: lambda data: cdr.decode_state(data),
+    contract.COMMAND.name: lambda data: _answering(*cdr.decode_command(data)),
+    contract.THRUSTER_STATE.name: lambda data: cdr.decode_thruster_state(data),
+    contract.THRUST.name: lambda data: cdr.decode_thrust(data),
+    contract.REFERENCE.name: lambda data: _point_zero(cdr.decode_reference(data)),
 }
 STATUS_COLUMNS = ('u', 'u_c', 'u_s', 's', 'bound')
 
@@ -46,6 +48,7 @@ class LoopRecord:
     complete: bool
     problems: List[str] = field(default_factory=list)
     unanswered: int = 0
+    refused: Dict[str, int] = field(default_factory=dict)  # topic -> messages the nodes refuse
 
     @property
     def steps(self) -> int:
@@ -53,9 +56,14 @@ class LoopRecord:
         return len(self.columns['t'])
 
 
-def _stamps(columns) -> np.ndarray:
-    return (columns['header.stamp.sec'].astype(np.int64) * 1_000_000_000
-            + columns['header.stamp.nanosec'].astype(np.int64))
+def _answering(command, frame_id: str):
+    """A command that answers a state sample; None for a watchdog zero (it answers none)."""
+    return None if frame_id == contract.WATCHDOG_FRAME_ID else command
+
+
+def _point_zero(window):
+    """The reference at the message's stamp: (stamp, x_d, xdot_d, xddot_d)."""
+    return (window.stamp_ns, *window.points[0])
 
 
 def _first_by_stamp(stamps: np.ndarray):
@@ -64,15 +72,24 @@ def _first_by_stamp(stamps: np.ndarray):
     return unique, first
 
 
-def _decode(reader_messages: Dict[str, list], topic: str) -> Optional[dict]:
-    messages = reader_messages.get(topic)
-    if not messages:
+def _decode(reader_messages: Dict[str, list], topic: str,
+            refused: Dict[str, int]) -> Optional[Tuple[np.ndarray, np.ndarray]]:
+    """(stamps, values: a row per sample) of the topic's valid messages; None if it has none.
+    The messages its decoder refuses are counted in refused[topic]."""
+    decode = DECODERS[topic]
+    stamps, rows = [], []
+    for data in reader_messages.get(topic, ()):
+        try:
+            sample = decode(data)
+        except ContractError:
+            refused[topic] = refused.get(topic, 0) + 1
+            continue
+        if sample is not None:
+            stamps.append(sample[0])
+            rows.append(sample[1:])
+    if not rows:
         return None
-    try:
-        return decode_columns(contract.TOPICS[topic].type_name, messages,
-                              ANALYSIS_FIELDS[topic])
-    except BagError as error:
-        raise BagError(f'{topic}: {error}') from None
+    return np.array(stamps, dtype=np.int64), np.array(rows, dtype=float)
 
 
 def loop_topic_names(names: Iterable[str]) -> Dict[str, str]:
@@ -102,16 +119,15 @@ def load_loop(path: str) -> LoopRecord:
             raise BagError(f'{path}: {topic} is {types[topic]}, not {expected}')
     check_intact(reader)
     counts = {topic: len(messages) for topic, messages in by_topic.items()}
-    state = _decode(by_topic, contract.STATE.name)
-    command = _decode(by_topic, contract.COMMAND.name)
+    refused: Dict[str, int] = {}
+    state = _decode(by_topic, contract.STATE.name, refused)
+    command = _decode(by_topic, contract.COMMAND.name, refused)
     if state is None or command is None:
         raise BagError(f'{path}: no closed loop recorded (needs {contract.STATE.name} and '
                        f'{contract.COMMAND.name})')
-    state_stamps, state_rows = _first_by_stamp(_stamps(state))
-    answers = command['header.frame_id'] != contract.WATCHDOG_FRAME_ID
-    command_stamps = _stamps(command)[answers]
-    omega_refs = command['velocity'][answers, 0]
-    command_stamps, command_rows = _first_by_stamp(command_stamps)
+    state_stamps, state_rows = _first_by_stamp(state[0])
+    command_stamps, command_rows = _first_by_stamp(command[0])
+    omega_refs = command[1][:, 0]
     answered, in_state, in_command = np.intersect1d(state_stamps, command_stamps,
                                                     assume_unique=True, return_indices=True)
     if len(answered) == 0:
@@ -119,13 +135,13 @@ def load_loop(path: str) -> LoopRecord:
     rows = state_rows[in_state]
     columns = {
         't': answered * 1e-9,
-        'x': state['pose.pose.position.x'][rows],
-        'xdot': state['twist.twist.linear.x'][rows],
+        'x': state[1][rows, 0],
+        'xdot': state[1][rows, 1],
         'omega_ref': omega_refs[command_rows[in_command]],
     }
-    columns.update(_thruster_columns(_decode(by_topic, contract.THRUSTER_STATE.name),
-                                     _decode(by_topic, contract.THRUST.name), answered))
-    columns.update(_reference_columns(_decode(by_topic, contract.REFERENCE.name), answered))
+    columns.update(_thruster_columns(by_topic, refused, answered))
+    columns.update(_reference_columns(_decode(by_topic, contract.REFERENCE.name, refused),
+                                      answered))
     status, controller = _status_columns(by_topic.get(contract.CONTROLLER_STATUS.name, []),
                                          answered)
     for name in ('x_d', 'xdot_d', 'xddot_d'):  # the reference the controller used, if unrecorded
@@ -135,44 +151,57 @@ def load_loop(path: str) -> LoopRecord:
     columns = {name: columns[name] for name in TRACE_COLUMNS}
     return LoopRecord(columns=columns, controller=controller, counts=counts,
                       complete=reader.complete and not reader.problems,
-                      problems=reader.problems, unanswered=len(state_stamps) - len(answered))
+                      problems=reader.problems, unanswered=len(state_stamps) - len(answered),
+                      refused=refused)
 
 
 def _nan(count: int) -> np.ndarray:
     return np.full(count, np.nan)
 
 
-def _at_answered(columns: Optional[dict], field: str, answered: np.ndarray) -> np.ndarray:
-    """A field's value (a sequence's first element) at each answered stamp; NaN where the
-    topic has no message of that stamp."""
+def _at_answered(decoded: Optional[Tuple[np.ndarray, np.ndarray]],
+                 answered: np.ndarray) -> np.ndarray:
+    """A topic's value at each answered stamp; NaN where it has no message of that stamp."""
     values = _nan(len(answered))
-    if columns is None or (columns[field].ndim == 2 and columns[field].shape[1] == 0):
+    if decoded is None:
         return values
-    stamps, rows = _first_by_stamp(_stamps(columns))
+    stamps, rows = _first_by_stamp(decoded[0])
     where = np.searchsorted(stamps, answered)
     found = (where < len(stamps)) & (stamps[np.minimum(where, len(stamps) - 1)] == answered)
-    column = columns[field] if columns[field].ndim == 1 else columns[field][:, 0]
-    values[found] = column[rows[where[found]]]
+    values[found] = decoded[1][rows[where[found]], 0]
     return values
 
 
-def _thruster_columns(thruster: Optional[dict], thrust: Optional[dict],
+def _thruster_columns(by_topic: Dict[str, list], refused: Dict[str, int],
                       answered: np.ndarray) -> dict:
-    # F_T is on /uwr/thruster/thrust; bags recorded before 0.2 kept it in the joint's effort
-    force = (_at_answered(thrust, 'wrench.force.x', answered) if thrust is not None
-             else _at_answered(thruster, 'effort', answered))
-    return {'omega': _at_answered(thruster, 'velocity', answered), 'thrust_force': force}
+    thrust = _decode(by_topic, contract.THRUST.name, refused)
+    if thrust is None and by_topic.get(contract.THRUSTER_STATE.name):
+        thrust = _legacy_thrust(by_topic[contract.THRUSTER_STATE.name])
+    return {'omega': _at_answered(_decode(by_topic, contract.THRUSTER_STATE.name, refused),
+                                  answered),
+            'thrust_force': _at_answered(thrust, answered)}
 
 
-def _reference_columns(reference: Optional[dict], answered: np.ndarray) -> dict:
+def _legacy_thrust(messages: list) -> Optional[Tuple[np.ndarray, np.ndarray]]:
+    """F_T of bags recorded before 0.2, which kept it in the joint's effort (no decoder of
+    the nodes reads it: they never see such messages)."""
+    columns = decode_columns(contract.THRUSTER_STATE.type_name, messages, ['header', 'effort'])
+    if columns['effort'].ndim != 2 or columns['effort'].shape[1] == 0:
+        return None
+    stamps = (columns['header.stamp.sec'].astype(np.int64) * 1_000_000_000
+              + columns['header.stamp.nanosec'].astype(np.int64))
+    return stamps, columns['effort'][:, :1].astype(float)
+
+
+def _reference_columns(reference: Optional[Tuple[np.ndarray, np.ndarray]],
+                       answered: np.ndarray) -> dict:
     names = ('x_d', 'xdot_d', 'xddot_d')
     if reference is None:
         return {name: _nan(len(answered)) for name in names}
-    stamps, rows = _first_by_stamp(_stamps(reference))
-    sources = ('points[0].positions', 'points[0].velocities', 'points[0].accelerations')
+    stamps, rows = _first_by_stamp(reference[0])
     out = {}
-    for name, source in zip(names, sources):
-        values = np.interp(answered, stamps, reference[source][rows, 0])
+    for column, name in enumerate(names):
+        values = np.interp(answered, stamps, reference[1][rows, column])
         values[(answered < stamps[0]) | (answered > stamps[-1])] = np.nan
         out[name] = values
     return out
@@ -265,11 +294,12 @@ def plot_loop(record: LoopRecord, path: str, title: str = '') -> str:
 
 
 def summary(record: LoopRecord, metrics: dict) -> str:
-    """A JSON report: metrics, counts per topic, completeness and problems."""
+    """A JSON report: metrics, counts per topic, completeness, problems, and the messages
+    refused (per topic) as the nodes refuse them."""
     return json.dumps({'metrics': metrics, 'controller': record.controller,
                        'messages': record.counts, 'complete': record.complete,
-                       'problems': record.problems, 'unanswered_states': record.unanswered},
-                      sort_keys=True)
+                       'problems': record.problems, 'unanswered_states': record.unanswered,
+                       'refused': record.refused}, sort_keys=True)
 
 
 def published_and_recorded(path: str, nodes: Sequence[str]) -> Dict[str, tuple]:
