@@ -36,8 +36,8 @@ def _plant_values(result: dict) -> dict:
 
 def measure(quick: bool, domain_id: int) -> dict:
     """Every figure of this benchmark."""
-    realtime_s = 5.0 if quick else 30.0
-    lockstep_s = 2.0 if quick else 20.0
+    realtime_s = 3.0 if quick else 30.0
+    lockstep_s = 1.0 if quick else 20.0
     figures = {'machine': f'{platform.machine()}, {os.cpu_count()} cores, Python '
                           f'{platform.python_version()}'}
     with tempfile.TemporaryDirectory() as folder:

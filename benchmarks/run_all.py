@@ -14,6 +14,7 @@ import platform
 import signal
 import subprocess
 import sys
+import time
 from typing import List
 
 from bench_ros import both_realtime_sets
@@ -37,6 +38,7 @@ def _run(script: str, quick: bool, *extra: str) -> dict:
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                text=True, start_new_session=True,
                                env=dict(os.environ, PYTHONFAULTHANDLER='1'))
+    started = time.monotonic()
     try:
         output, errors = process.communicate(timeout=BUDGET_S[quick])
     except subprocess.TimeoutExpired:
@@ -50,6 +52,7 @@ def _run(script: str, quick: bool, *extra: str) -> dict:
                            f'was:\n{errors.strip()[-6000:]}') from None
     if process.returncode != 0:
         raise RuntimeError(f'{script} failed: {errors.strip()[-2000:]}')
+    print(f'run_all: {script} took {time.monotonic() - started:.1f} s', file=sys.stderr)
     return json.loads(output)
 
 
