@@ -64,3 +64,12 @@ def test_the_diagnostics_carry_the_fail_safe_late_ticks_and_pace():
     side.clock.late_ticks = 2
     assert side.values() == {'step': 1, 'command_timeouts': 1, 'late_ticks': 2,
                              'steps_per_s': 2.0}
+
+
+def test_lockstep_commands_for_another_step_are_counted_and_watchdog_zeros_ignored():
+    side = PlantSide('lockstep', 10_000_000, total_steps=5)
+    side.lockstep.sent(0, wall=0.0)
+    assert not side.answers_step(CommandSample(0, 0.0), True)  # a watchdog zero: no step
+    assert not side.answers_step(CommandSample(10_000_000, 1.0), False)
+    assert side.answers_step(CommandSample(0, 1.0), False)
+    assert side.counts == {'unexpected_commands': 1}

@@ -227,6 +227,16 @@ class PlantSide:
         self.latency.answered(command.stamp_ns, wall)
         return True
 
+    def answers_step(self, command: CommandSample, watchdog: bool) -> bool:
+        """Lockstep: True when a taken command answers the step awaited; one that answers
+        another is counted unexpected (watchdog zeros answer no step)."""
+        if watchdog:
+            return False
+        if not self.lockstep.answers(command.stamp_ns):
+            self.counts['unexpected_commands'] += 1
+            return False
+        return True
+
     def state_sent(self, stamp_ns: int, wall: float) -> None:
         """A state sample went out at wall; a stamp behind the newest command taken means time
         went back (a restarted station, the wall clock stepped back): order starts afresh."""

@@ -91,11 +91,9 @@ class SimNode(SerializedNode):
                 self._answered_since_tick = True
                 self._loop_closed = True
             return
-        lockstep = self.side.lockstep
-        if watchdog or not lockstep.answers(command.stamp_ns):
-            if not watchdog:
-                self.counts['unexpected_commands'] += 1
+        if not self.side.answers_step(command, watchdog):
             return
+        lockstep = self.side.lockstep
         self.plant.advance(command.omega_ref, self.period_ns * 1e-9)
         if lockstep.advance(time.monotonic()):
             self.get_logger().info(f'lockstep: {lockstep.step} steps done in '

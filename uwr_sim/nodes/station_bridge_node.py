@@ -126,11 +126,9 @@ class StationBridge(SerializedNode):
         if self.mode == 'realtime':  # the station holds it; watchdog zeros go through too
             self._forward(self._station_stamp.get(command.stamp_ns, None), command.omega_ref)
             return
-        lockstep = self.side.lockstep
-        if watchdog or not lockstep.answers(command.stamp_ns):
-            if not watchdog:
-                self.counts['unexpected_commands'] += 1
+        if not self.side.answers_step(command, watchdog):
             return
+        lockstep = self.side.lockstep
         if not self.link.send('command', {'stamp_ns': command.stamp_ns,
                                           'omega_ref': command.omega_ref}):
             return  # link down: the step is asked for again once it is back
