@@ -1,6 +1,10 @@
 """uwr_sim.plant_side: the plant side's rules once (the sim node, the bridge and the emulator
 call them): command order, the lockstep schedule, the realtime clock, the fail-safe."""
 
+import math
+
+import pytest
+
 from uwr_msgs_json.codec import CommandSample
 from uwr_sim.plant_side import CommandHold, Lockstep, PlantSide, RealtimeClock
 
@@ -73,3 +77,23 @@ def test_lockstep_commands_for_another_step_are_counted_and_watchdog_zeros_ignor
     assert not side.answers_step(CommandSample(10_000_000, 1.0), False)
     assert side.answers_step(CommandSample(0, 1.0), False)
     assert side.counts == {'unexpected_commands': 1}
+
+
+def test_a_late_tick_is_integrated_in_control_periods_so_the_plant_stays_finite():
+    """A stalled host (a realtime tick 2 s late) in one RK4 piece diverges the plant (seen:
+    the sim node dead of a math domain error); in pieces of one period it is the plant of
+    200 ordinary ticks."""
+    from uwr_sim.closed_loop import PlantConfig, make_plant
+    from uwr_sim.plant_side import advance_in_periods
+    one_piece = make_plant(PlantConfig())
+    with pytest.raises(ValueError):
+        one_piece.advance(210.0, 2.0)
+    late, ticked = make_plant(PlantConfig()), make_plant(PlantConfig())
+    advance_in_periods(late, 210.0, 2.0, 0.01)
+    for _ in range(200):
+        ticked.advance(210.0, 0.01)
+    assert late.state == pytest.approx(ticked.state, rel=1e-9)
+    assert all(math.isfinite(value) for value in late.state)
+    advance_in_periods(late, 0.0, 0.0, 0.01)  # no time: no step
+    advance_in_periods(late, 0.0, 0.015, 0.01)  # a period and a half
+    assert late.state != ticked.state

@@ -18,7 +18,8 @@ from uwr_msgs_json.errors import ParameterError
 from uwr_msgs_json.parameters import check_ranges, setting
 from uwr_msgs_json.time_base import period_nanoseconds
 
-__all__ = ['LoopSettings', 'CommandHold', 'Lockstep', 'RealtimeClock', 'PlantSide']
+__all__ = ['LoopSettings', 'CommandHold', 'Lockstep', 'RealtimeClock', 'PlantSide',
+           'advance_in_periods']
 
 
 @dataclass(frozen=True)
@@ -173,6 +174,21 @@ class RealtimeClock:
     def elapsed_steps(self, now_ns: int) -> int:
         """Whole control periods since the first tick."""
         return (now_ns - self.first_ns) // self.period_ns
+
+
+def advance_in_periods(plant, omega_ref: float, duration_s: float, period_s: float) -> None:
+    """Advance plant by duration_s holding omega_ref, in pieces of at most one control period.
+
+    A realtime tick that comes late (a stalled host) must not be integrated in one piece:
+    with its fixed RK4 sub-steps, a gap over about 1.4 s leaves RK4's stability region for
+    the thruster lag T_v = 0.05 s, and the plant diverges (seen: a sim node dead of
+    ``math domain error`` after a stall).
+    """
+    whole, rest = divmod(duration_s, period_s)
+    for _ in range(int(whole)):
+        plant.advance(omega_ref, period_s)
+    if rest > 0.0:
+        plant.advance(omega_ref, rest)
 
 
 class PlantSide:

@@ -42,7 +42,7 @@ from uwr_msgs_json.station import (
 )
 from uwr_msgs_json.time_base import period_nanoseconds
 from uwr_sim.closed_loop import PlantConfig, make_plant, make_sensor
-from uwr_sim.plant_side import CommandHold, RealtimeClock
+from uwr_sim.plant_side import CommandHold, RealtimeClock, advance_in_periods
 
 __all__ = ['EmulatorConfig', 'StationEmulator', 'main']
 
@@ -350,9 +350,8 @@ class StationEmulator:
 
     def _tick(self, now: float) -> None:
         now_ns = time.time_ns()
-        advance_s = self.clock.advance(now_ns)  # a gap over 1.5 periods is a late tick
-        if advance_s > 0.0:
-            self.plant.advance(self.hold.value, advance_s)
+        advance_in_periods(self.plant, self.hold.value,  # a gap over 1.5 periods: late tick
+                           self.clock.advance(now_ns), self.period_ns * 1e-9)
         self._next_tick += self.period_ns * 1e-9
         if self._next_tick < now:  # overloaded: do not try to catch up in a burst
             self._next_tick = now + self.period_ns * 1e-9

@@ -12,6 +12,7 @@ from uwr_msgs_json.ros.support import (
 )
 from uwr_sim.closed_loop import PlantConfig, make_plant, make_sensor
 from uwr_sim.nodes.loop_support import PlantTopics, decode_command, plant_side
+from uwr_sim.plant_side import advance_in_periods
 
 __all__ = ['SimNode', 'main']
 
@@ -119,9 +120,8 @@ class SimNode(SerializedNode):
             if hold.expired(time.monotonic()):
                 hold.trip()
                 self.get_logger().error('no command for command_timeout: thrust command 0')
-            advance_s = clock.advance(now_ns)
-            if advance_s > 0.0:
-                self.plant.advance(hold.value, advance_s)
+            advance_in_periods(self.plant, hold.value, clock.advance(now_ns),
+                               self.period_ns * 1e-9)
         if self.finished:
             return
         total = self.side.total_steps
