@@ -160,7 +160,7 @@ def decode_rates(count: int) -> dict:
     messages = []
     for index in range(count):
         generic.header.stamp.nanosec = index
-        generic.pose.pose.position.x = index * 1e-3
+        generic.pose.pose.position.x = (index % 1000) * 1e-3  # valid: within the 100 m limit
         messages.append(store.serialize_cdr(generic, 'nav_msgs/msg/Odometry').tobytes())
     decode_columns('nav_msgs/msg/Odometry', messages[:10])  # warm the layout cache
 
