@@ -94,6 +94,12 @@ def test_a_late_tick_is_integrated_in_control_periods_so_the_plant_stays_finite(
         ticked.advance(210.0, 0.01)
     assert late.state == pytest.approx(ticked.state, rel=1e-9)
     assert all(math.isfinite(value) for value in late.state)
-    advance_in_periods(late, 0.0, 0.0, 0.01)  # no time: no step
-    advance_in_periods(late, 0.0, 0.015, 0.01)  # a period and a half
-    assert late.state != ticked.state
+    pieces = []
+
+    class Recorder:
+        def advance(self, omega_ref, duration):
+            pieces.append(duration)
+    advance_in_periods(Recorder(), 0.0, 0.0, 0.01)  # no time: no step
+    advance_in_periods(Recorder(), 0.0, 0.0102, 0.01)  # an ordinary tick: one piece
+    advance_in_periods(Recorder(), 0.0, 0.016, 0.01)  # over 1.5 periods: two
+    assert pieces == [0.0102, 0.008, 0.008]

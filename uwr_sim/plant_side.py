@@ -177,18 +177,19 @@ class RealtimeClock:
 
 
 def advance_in_periods(plant, omega_ref: float, duration_s: float, period_s: float) -> None:
-    """Advance plant by duration_s holding omega_ref, in pieces of at most one control period.
+    """Advance plant by duration_s holding omega_ref, in equal pieces of about one control
+    period (an ordinary tick is one piece; none is over 1.5 periods).
 
     A realtime tick that comes late (a stalled host) must not be integrated in one piece:
     with its fixed RK4 sub-steps, a gap over about 1.4 s leaves RK4's stability region for
     the thruster lag T_v = 0.05 s, and the plant diverges (seen: a sim node dead of
     ``math domain error`` after a stall).
     """
-    whole, rest = divmod(duration_s, period_s)
-    for _ in range(int(whole)):
-        plant.advance(omega_ref, period_s)
-    if rest > 0.0:
-        plant.advance(omega_ref, rest)
+    if duration_s <= 0.0:
+        return
+    pieces = max(1, round(duration_s / period_s))
+    for _ in range(pieces):
+        plant.advance(omega_ref, duration_s / pieces)
 
 
 class PlantSide:
