@@ -193,7 +193,13 @@ def test_a_killed_controller_gets_zero_thrust_on_the_robot_side_through_the_brid
         'uwr_controller_node': start('uwr_controller_node'),
     }
     try:
-        assert wait_for(lambda: emulator.counts.get('received_command', 0) > 100, 60), 'no loop'
+        def commanding_thrust() -> bool:
+            # Kill it while it commands thrust: its last command non-zero and under 20 ms old
+            # (its watchdog, which would send zeros itself, needs 0.1 s without a state).
+            events = emulator.command_events
+            return (emulator.counts.get('received_command', 0) > 100 and bool(events)
+                    and events[-1][1] != 0.0 and time.monotonic() - events[-1][0] < 0.02)
+        assert wait_for(commanding_thrust, 60), 'no loop'
         processes['uwr_controller_node'].send_signal(signal.SIGKILL)
         killed = time.monotonic()
         processes['uwr_controller_node'].wait(timeout=10)
