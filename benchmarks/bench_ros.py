@@ -32,12 +32,18 @@ def _qos():
 
 
 def pong(domain_id: int) -> None:
-    """The echo side: every Odometry ping is answered by a JointState with its stamp."""
+    """The echo side: every Odometry ping is answered by a JointState with its stamp.
+
+    SIGTERM and SIGINT set a flag the spin loop checks, as in the nodes (run_node): rclpy's
+    own handlers once left a pong spinning after SIGTERM (a CI run hung on it)."""
+    from uwr_msgs_json import early_signals
+    early_signals.install()
     from nav_msgs.msg import Odometry
     import rclpy
-    from rclpy.executors import ExternalShutdownException
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
     from sensor_msgs.msg import JointState
-    rclpy.init(domain_id=domain_id)
+    rclpy.init(domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node('uwr_bench_pong')
     publisher = node.create_publisher(JointState, PONG, _qos())
 
@@ -49,10 +55,10 @@ def pong(domain_id: int) -> None:
         publisher.publish(reply)
 
     node.create_subscription(Odometry, PING, echo, _qos())
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    while not early_signals.STOP.is_set():
+        executor.spin_once(timeout_sec=0.1)
     # Deleting the participant while the ping's goes away can deadlock in Fast DDS 2.14 (the
     # nodes leave it to the OS for the same reason)
     from uwr_msgs_json.ros.support import end_process_keeping_participant
@@ -134,7 +140,12 @@ def ping_pong(domain_id: int, round_trips: int, period_s: float = 0.0) -> dict:
         executor.shutdown()
         node.destroy_node()  # its endpoints: the participant is the context's (see main)
         process.terminate()
-        process.wait(timeout=10)
+        try:
+            process.wait(timeout=10)
+        except subprocess.TimeoutExpired:  # never left alive holding our output open
+            print('bench_ros: the pong ignored SIGTERM for 10 s: killed', file=sys.stderr)
+            process.kill()
+            process.wait()
     rtts.sort()
     return {'round_trips_per_s': len(rtts) / sum(rtts), 'round_trips': len(rtts),
             'rtt_p50_s': rtts[len(rtts) // 2], 'rtt_p99_s': rtts[int(0.99 * len(rtts))],
