@@ -49,16 +49,17 @@ class Listener(Node):
     """Receive times of states and commands, and the clock values."""
 
     def __init__(self, context) -> None:
-        """Subscribe to state, command and /clock."""
+        """Subscribe to state, command and /clock, as an observer: it keeps every message (a
+        consumer keeps the newest 10, and a listener held up by a loaded host would lose some)."""
         super().__init__('player_listener', context=context)
         self.states, self.commands, self.clock = [], [], []
         state_type, command_type = type(encode_state(0, 0, 0)), type(encode_command(0, 0))
         self.create_subscription(state_type, contract.STATE.name,
                                  lambda m: self.states.append((time.monotonic(), m)),
-                                 qos_profile(contract.STATE, 'consumer'))
+                                 qos_profile(contract.STATE, 'observer'))
         self.create_subscription(command_type, contract.COMMAND.name,
                                  lambda m: self.commands.append(m),
-                                 qos_profile(contract.COMMAND, 'consumer'))
+                                 qos_profile(contract.COMMAND, 'observer'))
         self.create_subscription(Clock, contract.CLOCK.name,
                                  lambda m: self.clock.append(time_to_ns(m.clock)), 100)
 
