@@ -201,3 +201,18 @@ def test_pure_api_errors_are_value_errors_naming_the_parameter():
         RNPCConfig(s_lim=0.0)
     with pytest.raises(ControlError, match='mass_min must be < mass_max'):
         UncertaintyBounds.from_ranges(mass_max=50.0, mass_min=50.0)
+
+
+def test_the_control_loop_orders_states_against_the_newest_admitted_fresh_or_stale():
+    """A copy of a state still waiting for its reference is a duplicate, one older than a
+    state refused as stale is late: the order of what came is counted whatever was answered."""
+    from uwr_control.control_loop import ControlLoop
+    from uwr_control.reference_buffer import DUPLICATE, LATE, NEW
+    from uwr_msgs_json.codec import StateSample
+    loop = ControlLoop(make_controller(ControllerSettings(controller='pi')))
+    assert [loop.admit(stamp) for stamp in (10, 10, 20, 15, 20, 30)] == [
+        NEW, DUPLICATE, NEW, LATE, DUPLICATE, NEW]
+    assert loop.offer(StateSample(30, 0.0, 0.0)) is None  # no reference: pending
+    assert loop.admit(30) == DUPLICATE and loop.pending.stamp_ns == 30
+    loop.reset()  # time went back: what came before is forgotten
+    assert loop.admit(5) == NEW

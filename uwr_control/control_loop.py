@@ -12,7 +12,7 @@ from typing import Mapping, NamedTuple, Optional, Tuple
 from uwr_control.base import Controller, ControlOutput
 from uwr_control.controllers import ControllerSettings, make_controller
 from uwr_control.model import NominalModel
-from uwr_control.reference_buffer import ReferenceBuffer
+from uwr_control.reference_buffer import DUPLICATE, LATE, NEW, ReferenceBuffer
 from uwr_control.trajectory import Reference
 from uwr_msgs_json.codec import ReferenceWindow, StateSample
 from uwr_msgs_json.parameters import INPUT_LIMIT, NOMINAL_PARAMETERS, VehicleParameters, setting
@@ -91,7 +91,8 @@ class ControlLoop:
         self.state_timeout = state_timeout
         self.references = ReferenceBuffer()
         self.pending: Optional[StateSample] = None
-        self.last_stamp_ns: Optional[int] = None
+        self.last_stamp_ns: Optional[int] = None  # of the last sample answered
+        self.newest_stamp_ns: Optional[int] = None  # of the newest sample admitted
         self.gap_resets = 0  # controller resets after a gap (lost states, time jumped ahead)
         self._next_controller: Optional[Controller] = None
 
@@ -100,7 +101,19 @@ class ControlLoop:
         self.references = ReferenceBuffer()
         self.pending = None
         self.last_stamp_ns = None
+        self.newest_stamp_ns = None
         self.controller.reset()
+
+    def admit(self, stamp_ns: int) -> str:
+        """Order a state sample against the newest admitted: NEW (now the newest), DUPLICATE
+        (its stamp again) or LATE (older); fresh or stale, what it is in order is known."""
+        newest = self.newest_stamp_ns
+        if newest is not None and stamp_ns == newest:
+            return DUPLICATE
+        if newest is not None and stamp_ns < newest:
+            return LATE
+        self.newest_stamp_ns = stamp_ns
+        return NEW
 
     def replace_controller(self, controller: Controller) -> None:
         """Answer with controller from the next sample on."""

@@ -21,7 +21,7 @@ from uwr_control.control_loop import (
     controller_from_values,
 )
 from uwr_control.controllers import ControllerSettings
-from uwr_control.reference_buffer import NEW
+from uwr_control.reference_buffer import DUPLICATE, LATE, NEW
 from uwr_msgs_json import cdr, contract
 from uwr_msgs_json.errors import ContractError
 from uwr_msgs_json.ros.support import (
@@ -102,14 +102,15 @@ class ControllerNode(SerializedNode):
         except ContractError as error:
             self._refuse('rejected_states', f'state refused: {error}')
             return
-        last_stamp_ns = self.loop.last_stamp_ns
-        if sample.stamp_ns == last_stamp_ns and self._last_command is not None:
-            self.counts['duplicate_states'] += 1  # a lockstep resend: answer it again
-            self._command_pub.publish(self._last_command)
-            self._last_answer_wall = time.monotonic()
+        order = self.loop.admit(sample.stamp_ns)
+        if order == DUPLICATE:
+            self.counts['duplicate_states'] += 1
+            if sample.stamp_ns == self.loop.last_stamp_ns and self._last_command is not None:
+                self._command_pub.publish(self._last_command)  # a lockstep resend: again
+                self._last_answer_wall = time.monotonic()
             return
-        if last_stamp_ns is not None and sample.stamp_ns < last_stamp_ns:
-            self._refuse('out_of_order_states', 'state older than the last one: dropped')
+        if order == LATE:
+            self._refuse('out_of_order_states', 'state older than the newest one: dropped')
             return
         age = self.get_clock().now().nanoseconds - sample.stamp_ns
         if age > self.get_parameter('state_timeout').value * 1e9:
