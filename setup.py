@@ -21,6 +21,7 @@ CONSOLE_SCRIPTS = [
     'uwr_station_emulator = uwr_msgs_json.early_signals:station_emulator',
     'uwr_station_bridge = uwr_msgs_json.early_signals:station_bridge',
     'uwr_fault_relay = uwr_msgs_json.early_signals:fault_relay',
+    'uwr_lifecycle = uwr_msgs_json.early_signals:lifecycle',
 ]
 
 setup(

@@ -126,7 +126,7 @@ class LoopProbe(Node):
         except ContractError:
             self.refused += 1
             return
-        if message.header.frame_id == contract.WATCHDOG_FRAME_ID:
+        if message.header.frame_id in contract.ZERO_FRAME_IDS:
             self.watchdog_commands.append((time.monotonic(), sample))
         else:
             self.commands.setdefault(sample.stamp_ns, sample)

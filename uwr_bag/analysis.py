@@ -58,7 +58,7 @@ class LoopRecord:
 
 def _answering(command, frame_id: str):
     """A command that answers a state sample; None for a watchdog zero (it answers none)."""
-    return None if frame_id == contract.WATCHDOG_FRAME_ID else command
+    return None if frame_id in contract.ZERO_FRAME_IDS else command
 
 
 def _point_zero(window):

@@ -156,7 +156,7 @@ def replay(path: str, parameters: Dict[str, object]) -> RegressionReport:
         try:  # the nodes' own decoders, on the bytes they received
             if topic == contract.COMMAND.name:
                 command, frame_id = cdr.decode_command(message.data)
-                if frame_id == contract.WATCHDOG_FRAME_ID:
+                if frame_id in contract.ZERO_FRAME_IDS:
                     continue
                 if command.stamp_ns in recorded:
                     continue  # a lockstep resend answered again

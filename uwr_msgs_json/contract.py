@@ -12,7 +12,9 @@ from uwr_msgs_json.parameters import MOTOR_SPEED_LIMIT
 __all__ = ['MODES', 'QosSpec', 'TopicSpec', 'TOPICS', 'STATE', 'THRUSTER_STATE', 'THRUST',
            'REFERENCE',
            'COMMAND', 'CONTROLLER_STATUS', 'DIAGNOSTICS', 'CLOCK', 'THRUSTER_JOINT',
-           'REFERENCE_JOINT', 'STATE_FRAME_ID', 'BODY_FRAME_ID', 'WATCHDOG_FRAME_ID', 'LIMITS',
+           'REFERENCE_JOINT', 'STATE_FRAME_ID', 'BODY_FRAME_ID', 'WATCHDOG_FRAME_ID',
+           'DISARMED_FRAME_ID', 'ZERO_FRAME_IDS', 'ESTOP', 'OPERATOR_TOPICS', 'ALL_TOPICS',
+           'LIMITS',
            'TRACE_COLUMNS', 'DIAGNOSTIC_NAMES']
 
 
@@ -98,12 +100,27 @@ TOPICS: Dict[str, TopicSpec] = {spec.name: spec for spec in (
     STATE, THRUSTER_STATE, THRUST, REFERENCE, COMMAND, CONTROLLER_STATUS, DIAGNOSTICS,
     CLOCK)}
 
+ESTOP = TopicSpec(
+    '/uwr/estop', 'std_msgs/msg/Bool',
+    QosSpec(depth=1, transient_local=True, consumer_history=True),
+    'data true: emergency stop, latched (the controller and the bridge command zero and stay '
+    'disarmed until false is published and they are activated again); false: cleared. '
+    'Transient-local: a node started later still gets the last one')
+#: Topics an operator publishes (the loop's nodes only read them): in bags, not in the loop.
+OPERATOR_TOPICS: Dict[str, TopicSpec] = {ESTOP.name: ESTOP}
+#: Every contract topic: the loop's and the operator's.
+ALL_TOPICS: Dict[str, TopicSpec] = {**TOPICS, **OPERATOR_TOPICS}
+
 THRUSTER_JOINT = 'main_thruster'
 REFERENCE_JOINT = 'x'
 STATE_FRAME_ID = 'odom'
 BODY_FRAME_ID = 'base_link'
 #: header.frame_id of the controller's watchdog zero commands, which answer no state sample.
 WATCHDOG_FRAME_ID = 'watchdog'
+#: header.frame_id of the zero commands of a controller that is not active (or e-stopped).
+DISARMED_FRAME_ID = 'disarmed'
+#: Zero commands that answer no state sample: the plant applies them, nothing replays them.
+ZERO_FRAME_IDS = frozenset({WATCHDOG_FRAME_ID, DISARMED_FRAME_ID})
 #: How the plant side runs: lockstep (it owns /clock, one step per command) | realtime.
 MODES = ('lockstep', 'realtime')
 

@@ -1,4 +1,9 @@
-"""uwr_controller_node: RNPC (or NPC, SMC, PI) from /uwr/state and /uwr/reference to commands."""
+"""uwr_controller_node: RNPC (or NPC, SMC, PI) from /uwr/state and /uwr/reference to commands.
+
+A managed node: it starts unconfigured; configure builds the controller from its parameters,
+activate arms it, deactivate disarms it. Not active (or e-stopped) it commands only zero
+(frame_id 'disarmed') every watchdog_period, so nothing moves because a process started.
+"""
 
 import collections
 import time
@@ -9,7 +14,7 @@ from nav_msgs.msg import Odometry
 from rclpy.clock import JumpThreshold
 from rclpy.duration import Duration
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
+from std_msgs.msg import Bool, String
 from trajectory_msgs.msg import JointTrajectory
 
 from uwr_control.control_loop import (
@@ -25,8 +30,9 @@ from uwr_control.reference_buffer import DUPLICATE, LATE, NEW
 from uwr_msgs_json import cdr, contract
 from uwr_msgs_json.errors import ContractError
 from uwr_msgs_json.ros.support import (
-    SerializedNode,
+    ManagedNode,
     SetParametersResult,
+    TransitionCallbackReturn,
     declare_realtime_priority,
     declare_settings,
     diagnostic_array,
@@ -39,22 +45,26 @@ from uwr_msgs_json.status import encode_status
 __all__ = ['ControllerNode', 'main']
 
 
-class ControllerNode(SerializedNode):
-    """One command per state sample, with the reference for the sample's stamp.
+class ControllerNode(ManagedNode):
+    """Armed (active): one command per state sample, with the reference for its stamp.
 
     A state with no reference yet waits for it; a state older than state_timeout is dropped;
     no state answered for state_timeout of wall time (no state, or no reference for them)
     gives zero commands (frame_id 'watchdog') and ERROR. Time going backwards (a restarted
-    sim, a bag replayed in a loop) drops the references and resets the controller.
+    sim, a bag replayed in a loop) drops the references and resets the controller. True on
+    /uwr/estop disarms it at once and deactivates it; activation is refused while it holds.
     """
 
     def __init__(self, **kwargs) -> None:
-        """Declare parameters, build the controller once, wire topics and the watchdog."""
+        """Declare parameters, wire topics and the watchdog; unconfigured and disarmed."""
         super().__init__('uwr_controller_node', **kwargs)
         for settings_type in (ControllerSettings, ModelSettings, TimingSettings):
             declare_settings(self, settings_type)
         declare_realtime_priority(self)
-        self.loop = ControlLoop(self._build(), self.get_parameter('state_timeout').value)
+        self.loop: Optional[ControlLoop] = None  # built by configure
+        self.armed = False  # active and not e-stopped: only then a non-zero command
+        self.estop = False  # latched by true on /uwr/estop, cleared by false
+        self.configure_error = ''
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.counts = collections.Counter()
@@ -74,6 +84,7 @@ class ControllerNode(SerializedNode):
         self._diagnostics_pub = self.publisher(DiagnosticArray, contract.DIAGNOSTICS)
         self.subscribe(Odometry, contract.STATE, self._on_state, raw=True)
         self.subscribe(JointTrajectory, contract.REFERENCE, self._on_reference, raw=True)
+        self.subscribe(Bool, contract.ESTOP, self._on_estop)
         self.every(self.get_parameter('watchdog_period').value, self._watchdog, steady=True)
         self.every(1.0, self.report, steady=True)
 
@@ -83,6 +94,8 @@ class ControllerNode(SerializedNode):
             self, CONTROLLER_PARAMETERS, changes))
 
     def _on_set_parameters(self, changes) -> SetParametersResult:
+        if self.loop is None:  # unconfigured: ranges checked now, the rest by configure
+            return SetParametersResult(successful=True)
         try:
             candidate = self._build(changes)
         except ValueError as error:
@@ -93,6 +106,80 @@ class ControllerNode(SerializedNode):
                 self.loop.state_timeout = change.value
         return SetParametersResult(successful=True)
 
+    # lifecycle -----------------------------------------------------------------------
+    @serialized
+    def on_configure(self, state) -> TransitionCallbackReturn:
+        """Build the controller from the parameters; a bad value fails with the reason."""
+        try:
+            controller = self._build()
+        except ValueError as error:
+            self.configure_error = str(error)
+            self.get_logger().error(f'configure failed: {error}')
+            return TransitionCallbackReturn.FAILURE
+        self.configure_error = ''
+        self.loop = ControlLoop(controller, self.get_parameter('state_timeout').value)
+        self.get_logger().info(f'configured: {controller.name}')
+        return TransitionCallbackReturn.SUCCESS
+
+    @serialized
+    def on_activate(self, state) -> TransitionCallbackReturn:
+        """Arm, unless the e-stop holds."""
+        if self.estop:
+            self.get_logger().error('activate refused: the e-stop is latched (publish false '
+                                    f'on {contract.ESTOP.name} first)')
+            return TransitionCallbackReturn.FAILURE
+        self.armed = True
+        self.counts['activations'] += 1
+        self.get_logger().info('active: armed')
+        return TransitionCallbackReturn.SUCCESS
+
+    @serialized
+    def on_deactivate(self, state) -> TransitionCallbackReturn:
+        """Disarm: a zero command now, then zeros every watchdog_period."""
+        self._disarm()
+        self.get_logger().info('inactive: disarmed')
+        return TransitionCallbackReturn.SUCCESS
+
+    @serialized
+    def on_cleanup(self, state) -> TransitionCallbackReturn:
+        """Drop the controller (back to unconfigured)."""
+        self.loop = None
+        self._last_command = None
+        return TransitionCallbackReturn.SUCCESS
+
+    @serialized
+    def on_shutdown(self, state) -> TransitionCallbackReturn:
+        """Disarm for good."""
+        self._disarm()
+        return TransitionCallbackReturn.SUCCESS
+
+    @serialized
+    def on_error(self, state) -> TransitionCallbackReturn:
+        """A transition raised: disarm, back to unconfigured."""
+        self._disarm()
+        self.loop = None
+        return TransitionCallbackReturn.SUCCESS
+
+    def _disarm(self) -> None:
+        was_armed, self.armed = self.armed, False
+        if was_armed:
+            self._send_zero(contract.DISARMED_FRAME_ID)
+
+    @serialized
+    def _on_estop(self, message) -> None:
+        if not message.data:
+            if self.estop:
+                self.estop = False
+                self.get_logger().warning('e-stop cleared: activate to arm again')
+            return
+        if not self.estop:
+            self.counts['estops'] += 1
+            self.get_logger().error('e-stop: disarmed')
+        self.estop = True
+        self._disarm()
+        if self.lifecycle_state == 'active':
+            self.trigger_deactivate()
+
     # inputs --------------------------------------------------------------------------
     @serialized
     def _on_state(self, data: bytes) -> None:
@@ -101,6 +188,9 @@ class ControllerNode(SerializedNode):
             sample = cdr.decode_state(data)
         except ContractError as error:
             self._refuse('rejected_states', f'state refused: {error}')
+            return
+        if not self.armed:
+            self.counts['states_while_disarmed'] += 1
             return
         order = self.loop.admit(sample.stamp_ns)
         if order == DUPLICATE:
@@ -127,10 +217,13 @@ class ControllerNode(SerializedNode):
         except ContractError as error:
             self._refuse('rejected_references', f'reference refused: {error}')
             return
-        kind, answer = self.loop.add_reference(window)
+        if self.loop is None:
+            return
+        kind, answer = self.loop.add_reference(window)  # kept while disarmed: armed, at once
         if kind != NEW:  # a copy, or older than one already here (delayed, reordered)
             self.counts[f'{kind}_references'] += 1
-        self._publish(answer)
+        if self.armed:
+            self._publish(answer)
 
     def _refuse(self, counter: str, text: str) -> None:
         self.counts[counter] += 1
@@ -161,8 +254,19 @@ class ControllerNode(SerializedNode):
             solver_status=getattr(self.loop.controller, 'solver_status', ''),
             solver_failures=getattr(self.loop.controller, 'solver_failures', 0))))
 
+    def _send_zero(self, frame_id: str) -> None:
+        self._command_pub.publish(cdr.encode_command(max(0, self.get_clock().now().nanoseconds),
+                                                     0.0, frame_id))
+        self.counts['watchdog_commands' if frame_id == contract.WATCHDOG_FRAME_ID
+                    else 'disarmed_commands'] += 1
+
     @serialized
     def _watchdog(self) -> None:
+        if not self.armed:  # the plant holds zero thrust while nothing may move it
+            self._send_zero(contract.DISARMED_FRAME_ID)
+            if self.estop and self.lifecycle_state == 'active':
+                self.trigger_deactivate()  # activated as the e-stop came: leave active too
+            return
         # Command 0 unless a state was answered within state_timeout: no state at all, only
         # stale ones, or fresh states without a reference to track (trajectory lost).
         timeout = self.get_parameter('state_timeout').value
@@ -179,14 +283,13 @@ class ControllerNode(SerializedNode):
             self.trip_checks.append((previous, now, self._last_answer_wall))
             del self.trip_checks[:-100]
         self.tripped, self.trip_reason = True, reason
-        self._command_pub.publish(cdr.encode_command(max(0, self.get_clock().now().nanoseconds),
-                                                     0.0, contract.WATCHDOG_FRAME_ID))
-        self.counts['watchdog_commands'] += 1
+        self._send_zero(contract.WATCHDOG_FRAME_ID)
 
     @serialized
     def _on_time_jump(self, jump) -> None:
         self.counts['clock_jumps_back'] += 1
-        self.loop.reset()
+        if self.loop is not None:
+            self.loop.reset()
         self._last_command = None
         self.get_logger().warning(f'time went back {-jump.delta.nanoseconds * 1e-9:.3f} s: '
                                   'references dropped, controller reset')
@@ -195,13 +298,22 @@ class ControllerNode(SerializedNode):
     def report(self) -> None:
         rejected = sum(value for key, value in self.counts.items()
                        if key.startswith(('rejected', 'stale', 'out_of_order')))
-        if self.tripped:
+        name = self.loop.controller.name if self.loop is not None else 'no controller'
+        if self.estop:
+            level, message = 'ERROR', 'e-stop latched: disarmed'
+        elif self.configure_error:
+            level, message = 'ERROR', f'configure failed: {self.configure_error}'
+        elif not self.armed:
+            level, message = 'OK', f'{name}: {self.lifecycle_state}, disarmed'
+        elif self.tripped:
             level, message = 'ERROR', self.trip_reason
         elif rejected:
-            level, message = 'WARN', f'{self.loop.controller.name}: {rejected} inputs refused'
+            level, message = 'WARN', f'{name}: {rejected} inputs refused'
         else:
-            level, message = 'OK', f'{self.loop.controller.name}: running'
-        values = {**self.counts, 'gap_resets': self.loop.gap_resets}
+            level, message = 'OK', f'{name}: running'
+        values = {**self.counts, 'lifecycle': self.lifecycle_state,
+                  'armed': str(self.armed).lower(), 'estop': str(self.estop).lower(),
+                  'gap_resets': self.loop.gap_resets if self.loop is not None else 0}
         if self.trip_checks and self.trip_checks[-1][2] is not None:
             before, tripped_at, answered = self.trip_checks[-1]  # on this node's clock
             values.update(trips=len(self.trip_checks), last_trip_after_s=tripped_at - answered,

@@ -28,6 +28,8 @@ from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation
+from rclpy.lifecycle import LifecycleNodeMixin, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -36,7 +38,8 @@ from uwr_msgs_json import early_signals
 from uwr_msgs_json.contract import QosSpec, TopicSpec
 from uwr_msgs_json.dependencies import missing_module_message
 
-__all__ = ['serialized', 'SerializedNode', 'CountedPublisher', 'ACK_TIMEOUT_S', 'qos_profile',
+__all__ = ['serialized', 'SerializedNode', 'ManagedNode', 'TransitionCallbackReturn',
+           'CountedPublisher', 'ACK_TIMEOUT_S', 'qos_profile',
            'declare_settings', 'declare_parameter', 'settings_from_node', 'parameter_values',
            'diagnostic_array', 'LEVELS', 'EXECUTORS', 'make_executor', 'BackgroundSpinner',
            'REALTIME_PRIORITY', 'declare_realtime_priority', 'use_fifo_scheduling', 'run_node',
@@ -45,6 +48,7 @@ __all__ = ['serialized', 'SerializedNode', 'CountedPublisher', 'ACK_TIMEOUT_S', 
 
 #: How long a stopping node waits in all for its subscribers to acknowledge its messages [s].
 ACK_TIMEOUT_S = 5.0  # a recorder behind a 1 kHz lockstep loop needs more than 1 s
+RCLError = rclpy_implementation.RCLError
 LEVELS = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
           'ERROR': DiagnosticStatus.ERROR, 'STALE': DiagnosticStatus.STALE}
 
@@ -136,6 +140,38 @@ class SerializedNode(Node):
         """A timer of its own callback group, on the ROS clock or (steady) on wall time."""
         return self.create_timer(period, callback, callback_group=MutuallyExclusiveCallbackGroup(),
                                  clock=Clock(clock_type=ClockType.STEADY_TIME) if steady else None)
+
+
+class ManagedNode(LifecycleNodeMixin, SerializedNode):
+    """A SerializedNode that is a managed (lifecycle) node: it starts unconfigured and serves
+    change_state, get_state, get_available_states, get_available_transitions and
+    get_transition_graph under ~/, and publishes ~/transition_event, as rclcpp's do.
+
+    Subclasses override on_configure, on_activate, ... (run under the callback lock)."""
+
+    def __init__(self, node_name: str, **kwargs) -> None:
+        """Create the node, then its state machine and lifecycle services."""
+        SerializedNode.__init__(self, node_name, **kwargs)
+        LifecycleNodeMixin.__init__(self, enable_communication_interface=True)
+        service = self._service_change_state
+        service.callback = functools.partial(self._refusing_invalid, service.callback)
+
+    def _refusing_invalid(self, change_state, request, response):
+        """rclpy's change_state raises on a transition the current state has not (cleanup
+        while active): the executor then ends the process. Refuse it, as rclcpp does."""
+        try:
+            return change_state(request, response)
+        except (RCLError, RuntimeError) as error:
+            self.get_logger().warning(f'transition {request.transition.id} '
+                                      f'{request.transition.label!r} refused in state '
+                                      f'{self.lifecycle_state}: {error}')
+            response.success = False
+            return response
+
+    @property
+    def lifecycle_state(self) -> str:
+        """The label of the current lifecycle state (unconfigured, inactive, active, ...)."""
+        return self._state_machine.current_state[1]
 
 
 class CountedPublisher:

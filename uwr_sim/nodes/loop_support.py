@@ -41,7 +41,7 @@ def decode_command(node, data: bytes) -> Optional[Tuple[CommandSample, bool]]:
         node.side.refused()
         node.warn_throttled('command', f'command refused: {error}')
         return None
-    watchdog = frame_id == contract.WATCHDOG_FRAME_ID
+    watchdog = frame_id in contract.ZERO_FRAME_IDS
     if not node.side.accept(command, watchdog, time.monotonic()):
         return None
     return command, watchdog

@@ -7,14 +7,21 @@ arrive, commands forwarded as they come. On link loss nothing is published (no s
 the controller's watchdog trips) and the diagnostics say ERROR until the link is back.
 Realtime: when no command came for command_timeout (the controller died, the DDS path broke)
 the bridge itself sends the station a zero command, as uwr_sim_node zeroes its thrust.
+
+A managed node: configure opens the link (the station's states are published from then on),
+activate streams the commands to the station, deactivate sends it zero and keeps the link,
+cleanup closes it. True on /uwr/estop sends zero at once and deactivates it.
 """
 
 import time
 from typing import Dict, Optional
 
+from std_msgs.msg import Bool
+
 from uwr_msgs_json import contract
 from uwr_msgs_json.ros.support import (
-    SerializedNode,
+    ManagedNode,
+    TransitionCallbackReturn,
     declare_settings,
     run_node,
     serialized,
@@ -29,26 +36,29 @@ __all__ = ['StationBridge', 'main', 'DIAGNOSTIC_NAME']
 DIAGNOSTIC_NAME = contract.DIAGNOSTIC_NAMES['uwr_station_bridge']
 
 
-class StationBridge(SerializedNode):
-    """Publishes the robot's state reports; forwards thruster commands to it."""
+class StationBridge(ManagedNode):
+    """Publishes the robot's state reports; forwards thruster commands to it (active only)."""
 
     def __init__(self, **kwargs) -> None:
-        """Declare parameters, read the key, start the link, wire topics and timers."""
+        """Declare parameters, read the key, wire topics and timers; the link waits for
+        configure, the commands for activate."""
         super().__init__('uwr_station_bridge', **kwargs)
         self.side = plant_side(self, skip=('time_origin',))
         self.mode, self.period_ns = self.side.mode, self.side.period_ns
         self.counts = self.side.counts
         declare_settings(self, LinkConfig, read_only=True)
         value = lambda name: self.get_parameter(name).value  # noqa: E731
-        key = load_key(value('key_file'))
+        self._key = load_key(value('key_file'))  # a bad key file stops the node at once
+        self.link: Optional[StationLink] = None  # open from configure to cleanup
+        self.armed = False  # active and not e-stopped: commands go to the station
+        self.estop = False
         self.started = False
         self._last_state: Optional[dict] = None
         self._station_stamp: Dict[int, int] = {}  # realtime: ROS stamp -> station stamp
         self._stopping = False
 
         self.topics = PlantTopics(self, self.mode == 'lockstep', self._on_command)
-        self.link = StationLink(key, settings_from_node(self, LinkConfig, mode=self.mode),
-                                self._on_frame, self._on_link)
+        self.subscribe(Bool, contract.ESTOP, self._on_estop)
         if self.mode == 'lockstep':
             self._start_timer = self.every(0.01, self._try_start, steady=True)
             self.every(value('step_timeout'), self._resend, steady=True)
@@ -59,16 +69,88 @@ class StationBridge(SerializedNode):
         if not is_loopback(value('station_host')):
             self.get_logger().info(f'station at {value("station_host")}:'
                                    f'{value("station_port")} (not loopback)')
+
+    # lifecycle ---------------------------------------------------------------------------
+    @serialized
+    def on_configure(self, state) -> TransitionCallbackReturn:
+        """Open the link (it connects, and reconnects, in a thread of its own)."""
+        self.link = StationLink(self._key, settings_from_node(self, LinkConfig, mode=self.mode),
+                                self._on_frame, self._on_link)
         self.link.start()
+        return TransitionCallbackReturn.SUCCESS
+
+    @serialized
+    def on_activate(self, state) -> TransitionCallbackReturn:
+        """Stream commands to the station, unless the e-stop holds."""
+        if self.estop:
+            self.get_logger().error('activate refused: the e-stop is latched (publish false '
+                                    f'on {contract.ESTOP.name} first)')
+            return TransitionCallbackReturn.FAILURE
+        self.armed = True
+        if self.started and not self.side.lockstep.finished:
+            self.link.send('sync', {})  # lockstep: the station resends the step it waits on
+        return TransitionCallbackReturn.SUCCESS
+
+    @serialized
+    def on_deactivate(self, state) -> TransitionCallbackReturn:
+        """Send the station zero; keep the link."""
+        self._disarm()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state) -> TransitionCallbackReturn:
+        """Close the link."""
+        self._close_link()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state) -> TransitionCallbackReturn:
+        """Zero to the station, then close the link."""
+        with self.callback_lock:
+            self._disarm()
+        self._close_link()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state) -> TransitionCallbackReturn:
+        """A transition raised: zero to the station, close the link, back to unconfigured."""
+        return self.on_shutdown(state)
+
+    def _disarm(self) -> None:
+        was_armed, self.armed = self.armed, False
+        if was_armed and self.mode == 'realtime' and self.link is not None:
+            self._forward(None, 0.0)  # the station holds what it got last: zero
+
+    def _close_link(self) -> None:
+        """Detach the link under the lock, join its thread outside it (the thread may be
+        waiting for the lock to report a change)."""
+        with self.callback_lock:
+            link, self.link = self.link, None
+        if link is not None:
+            link.stop()
+
+    @serialized
+    def _on_estop(self, message) -> None:
+        if not message.data:
+            if self.estop:
+                self.estop = False
+                self.get_logger().warning('e-stop cleared: activate to stream commands again')
+            return
+        if not self.estop:
+            self.counts['estops'] += 1
+            self.get_logger().error('e-stop: zero to the station, commands no longer sent')
+        self.estop = True
+        self._disarm()
+        if self.lifecycle_state == 'active':
+            self.trigger_deactivate()
 
     # the link (its own thread) -----------------------------------------------------------
     def _on_link(self, up: bool, reason: str) -> None:
         if self._stopping:
             return
         with self.callback_lock:
+            if self.link is None:
+                return  # closed by cleanup meanwhile
             if up:
                 self.get_logger().info(f'link up: {reason}')
-                if self.started and not self.side.lockstep.finished:
+                if self.armed and self.started and not self.side.lockstep.finished:
                     self.link.send('sync', {})  # resume where the station is
             else:
                 self.counts['link_losses'] += 1
@@ -104,7 +186,7 @@ class StationBridge(SerializedNode):
     # ROS side ----------------------------------------------------------------------------
     @serialized
     def _try_start(self) -> None:
-        if self.link.up and self.topics.participants_matched() \
+        if self.armed and self.link.up and self.topics.participants_matched() \
                 and self.link.send('sync', {}):
             self._start_timer.cancel()
             self.started = True
@@ -113,12 +195,15 @@ class StationBridge(SerializedNode):
 
     @serialized
     def _resend(self) -> None:
-        if self.side.lockstep.resend_due(time.monotonic()) is not None \
+        if self.armed and self.side.lockstep.resend_due(time.monotonic()) is not None \
                 and self.link.send('sync', {}):
             self.counts['resent'] += 1
 
     @serialized
     def _on_command(self, data: bytes) -> None:
+        if not self.armed:  # the station was sent zero; nothing else goes out
+            self.counts['commands_while_disarmed'] += 1
+            return
         accepted = decode_command(self, data)
         if accepted is None:
             return
@@ -150,7 +235,8 @@ class StationBridge(SerializedNode):
     @serialized
     def _check_commands(self) -> None:
         """Realtime fail-safe: no command for command_timeout -> zero to the station."""
-        if self.side.hold.expired(time.monotonic()) and self._forward(None, 0.0):
+        if self.armed and self.side.hold.expired(time.monotonic()) \
+                and self._forward(None, 0.0):
             self.side.hold.trip()
             self.get_logger().error('no command for command_timeout: zero thrust sent to the '
                                     'station')
@@ -162,20 +248,29 @@ class StationBridge(SerializedNode):
         link = self.link
         if self._stopping:
             level, message = 'OK', f'{self.mode}: stopped at step {self.side.step}'
+        elif self.estop:
+            level, message = 'ERROR', 'e-stop latched: zero sent, commands held back'
+        elif link is None:
+            level, message = 'OK', f'{self.lifecycle_state}: no link (configure opens it)'
         elif not link.up:
             level, message = 'ERROR', f'link down: {link.last_reason}'
         else:
             level, message = 'OK', f'{self.mode}: step {self.side.step}'
             if self.side.lockstep.finished:
                 message += ' (done)'
+            elif not self.armed:
+                message += f' ({self.lifecycle_state}: commands held back)'
             elif self.mode == 'lockstep' and not self.started:
                 level, message = 'WARN', 'lockstep: waiting for participants'
-        rejected = {key: count for key, count in link.counts.items()
+        link_counts = link.counts if link is not None else {}
+        rejected = {key: count for key, count in link_counts.items()
                     if key.startswith('rejected')}
         if rejected and level == 'OK':
             level = 'WARN'
-        values = {'link': 'up' if link.up else 'down', **self.side.values(), **link.counts}
-        if link.round_trips:
+        values = {'link': 'up' if link is not None and link.up else 'down',
+                  **self.side.values(), **link_counts, 'lifecycle': self.lifecycle_state,
+                  'armed': str(self.armed).lower(), 'estop': str(self.estop).lower()}
+        if link is not None and link.round_trips:
             ordered = sorted(link.round_trips)
             values['heartbeat_rtt_p50_s'] = ordered[len(ordered) // 2]
         self.topics.publish_report(DIAGNOSTIC_NAME, level, message, values)
@@ -183,7 +278,7 @@ class StationBridge(SerializedNode):
     def destroy_node(self) -> None:
         """Stop the link, then the node."""
         self._stopping = True
-        self.link.stop()
+        self._close_link()
         super().destroy_node()
 
 
