@@ -2,9 +2,15 @@
 
 The node set and what each node gets over the params file come from uwr_sim.node_set, the
 launcher's own source, so the two cannot drift. Arguments (`k:=v`): controller, mode, plant,
-params_file, record, bag, duration, namespace, key_file (see LAUNCH_ARGUMENTS). With
+params_file, record, bag, duration, namespace, key_file, arm (see LAUNCH_ARGUMENTS). With
 plant:=bridge the station is the real one (station_host and station_port of the params
 file); uwr_station_emulator stands in for it only in uwr_closed_loop --plant bridge.
+
+The managed nodes (controller, bridge) are LifecycleNode actions taken through
+uwr_sim.node_set.lifecycle_plan by ChangeState events, as uwr_closed_loop does over their
+services: configured, and activated once configured (plant:=sim, or plant:=bridge arm:=true).
+Only the configure transition (configuring -> inactive) triggers the activation, so a node
+deactivated later (an e-stop) stays inactive.
 """
 
 import os
@@ -12,15 +18,21 @@ import time
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
+from launch.events import matches_action
 from launch.substitutions import LaunchConfiguration
-from launch_ros.actions import Node
+from launch_ros.actions import LifecycleNode, Node
+from launch_ros.event_handlers import OnStateTransition
+from launch_ros.events.lifecycle import ChangeState
+from lifecycle_msgs.msg import Transition
 
 from uwr_sim.node_set import (
     LAUNCH_ARGUMENTS,
+    MANAGED,
     REALTIME_STARTUP_S,
     SIM,
     check_namespace,
+    lifecycle_plan,
     load_params,
     loop_nodes,
     namespace_remaps,
@@ -43,10 +55,29 @@ def _nodes(context):
                       origin_s=time.time() + REALTIME_STARTUP_S if realtime else None,
                       bag=value('bag'), key_file=value('key_file'))
     namespace = check_namespace(value('namespace'))
-    return [Node(package='uwr', executable=node.executable, namespace=namespace,
-                 parameters=[params_file, dict(node.parameters)],
-                 remappings=list(namespace_remaps(namespace)), output='screen')
-            for node in plan]
+    transitions = dict(lifecycle_plan(value('plant'), value('arm').lower() == 'true'))
+    entities = []
+    for node in plan:
+        common = dict(package='uwr', executable=node.executable, namespace=namespace,
+                      parameters=[params_file, dict(node.parameters)],
+                      remappings=list(namespace_remaps(namespace)), output='screen')
+        if node.executable not in MANAGED:
+            entities.append(Node(**common))
+            continue
+        action = LifecycleNode(name=node.executable, **common)
+        entities.append(action)
+        if 'activate' in transitions[node.executable]:
+            entities.append(RegisterEventHandler(OnStateTransition(
+                target_lifecycle_node=action, start_state='configuring', goal_state='inactive',
+                entities=[_change_state(action, Transition.TRANSITION_ACTIVATE)])))
+        entities.append(_change_state(action, Transition.TRANSITION_CONFIGURE))
+    return entities
+
+
+def _change_state(action, transition_id: int) -> EmitEvent:
+    """An action asking the LifecycleNode action's node to take a transition."""
+    return EmitEvent(event=ChangeState(lifecycle_node_matcher=matches_action(action),
+                                       transition_id=transition_id))
 
 
 def generate_launch_description() -> LaunchDescription:

@@ -58,6 +58,24 @@ class SpinningExecutor(BackgroundSpinner):
         return wait_for(predicate, timeout)
 
 
+def armed(node):
+    """node (a managed node built in the test) configured and activated, as a lifecycle
+    manager would leave it before a run."""
+    from rclpy.lifecycle import TransitionCallbackReturn
+    assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+    assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+    return node
+
+
+def bring_up(lifecycle, *names: str, timeout: float = 30.0) -> None:
+    """Configure and activate the managed nodes names (processes) over their lifecycle
+    services, with a LifecycleClient made on a node the test spins."""
+    for name in names:
+        assert lifecycle.wait_for_services(name, timeout), f'{name}: no lifecycle services'
+        lifecycle.change(name, 'configure', timeout)
+        lifecycle.change(name, 'activate', timeout)
+
+
 def own_shm_segments(pid: int) -> list:
     """The Fast DDS segments process pid created: it holds their lock files open."""
     found = []

@@ -8,6 +8,7 @@ import inspect
 import json
 import os
 import sys
+import time
 import types
 
 from conftest import REPO
@@ -77,6 +78,53 @@ class Node(_Action):
                            'ros_arguments=None, arguments=None, **kwargs)')
 
 
+class LifecycleNode(Node):
+    """launch_ros.actions.LifecycleNode (Jazzy): a Node with a required namespace."""
+
+    SIGNATURE = _signature('(*, executable, name=None, namespace, node_name=None, '
+                           'package=None, exec_name=None, parameters=None, remappings=None, '
+                           'ros_arguments=None, arguments=None, **kwargs)')
+
+
+class EmitEvent(_Action):
+    """launch.actions.EmitEvent (Jazzy)."""
+
+    SIGNATURE = _signature('(*, event, **kwargs)')
+
+
+class RegisterEventHandler(_Action):
+    """launch.actions.RegisterEventHandler (Jazzy)."""
+
+    SIGNATURE = _signature('(event_handler)')
+
+
+class OnStateTransition(_Action):
+    """launch_ros.event_handlers.OnStateTransition (Jazzy): matches a StateTransition event,
+    whose start_state and goal_state are the TransitionEvent's state labels."""
+
+    SIGNATURE = _signature('(*, entities, target_lifecycle_node=None, transition=None, '
+                           'start_state=None, goal_state=None, matcher=None, **kwargs)')
+
+    def matches(self, action, event) -> bool:
+        """Whether the handler fires for event, a lifecycle_msgs TransitionEvent of action."""
+        wanted = self.arguments
+        return (wanted.get('target_lifecycle_node') in (None, action)
+                and wanted.get('transition') in (None, event.transition.label)
+                and wanted.get('start_state') in (None, event.start_state.label)
+                and wanted.get('goal_state') in (None, event.goal_state.label))
+
+
+class ChangeState(_Action):
+    """launch_ros.events.lifecycle.ChangeState (Jazzy)."""
+
+    SIGNATURE = _signature('(*, lifecycle_node_matcher, transition_id)')
+
+
+def matches_action(target_action):
+    """launch.events.matches_action (Jazzy)."""
+    return lambda action: action == target_action
+
+
 class LaunchDescription(_Action):
     """launch.LaunchDescription (Jazzy)."""
 
@@ -88,9 +136,15 @@ def launch_file(monkeypatch):
     """The launch file's module, loaded with the stand-in launch API."""
     modules = {'launch': {'LaunchDescription': LaunchDescription},
                'launch.actions': {'DeclareLaunchArgument': DeclareLaunchArgument,
-                                  'OpaqueFunction': OpaqueFunction},
+                                  'OpaqueFunction': OpaqueFunction, 'EmitEvent': EmitEvent,
+                                  'RegisterEventHandler': RegisterEventHandler},
+               'launch.events': {'matches_action': matches_action},
                'launch.substitutions': {'LaunchConfiguration': LaunchConfiguration},
-               'launch_ros': {}, 'launch_ros.actions': {'Node': Node}}
+               'launch_ros': {}, 'launch_ros.actions': {'Node': Node,
+                                                        'LifecycleNode': LifecycleNode},
+               'launch_ros.event_handlers': {'OnStateTransition': OnStateTransition},
+               'launch_ros.events': {},
+               'launch_ros.events.lifecycle': {'ChangeState': ChangeState}}
     for name, members in modules.items():
         module = types.ModuleType(name)
         module.__dict__.update(members)
@@ -103,6 +157,11 @@ def launch_file(monkeypatch):
 
 def _launch(launch_file, **given) -> list:
     """The Node actions the launch file makes for the given arguments (others: defaults)."""
+    return [entity for entity in _entities(launch_file, **given) if isinstance(entity, Node)]
+
+
+def _entities(launch_file, **given) -> list:
+    """Every action the launch file makes for the given arguments, in order."""
     description = launch_file.generate_launch_description()
     entities = description.arguments['initial_entities']
     declared = [e for e in entities if isinstance(e, DeclareLaunchArgument)]
@@ -162,3 +221,76 @@ def test_the_launch_file_starts_what_uwr_closed_loop_starts(launch_file, tmp_pat
     nodes = _launch(launch_file, duration='0.3', record='false')
     assert {node.arguments['executable']: node.arguments['parameters'][1]
             for node in nodes} == started
+
+
+def _transition_events(node) -> list:
+    """The TransitionEvents a managed node publishes for configure, activate, deactivate."""
+    from lifecycle_msgs.msg import TransitionEvent
+    from rclpy.node import Node as RclpyNode
+    events = []
+    listener = RclpyNode('uwr_test_transition_listener', context=node.context)
+    listener.create_subscription(TransitionEvent, f'/{node.get_name()}/transition_event',
+                                 events.append, 10)
+    from rclpy.executors import SingleThreadedExecutor
+    executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(listener)
+    try:
+        deadline = time.monotonic() + 10
+        while listener.count_publishers(f'/{node.get_name()}/transition_event') < 1:
+            assert time.monotonic() < deadline
+            executor.spin_once(timeout_sec=0.05)
+        for trigger in (node.trigger_configure, node.trigger_activate, node.trigger_deactivate):
+            trigger()
+        while len(events) < 6 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        executor.shutdown()
+        listener.destroy_node()
+    return events
+
+
+@pytest.mark.parametrize('given, activated', [
+    ({}, ['uwr_controller_node']),
+    ({'plant': 'bridge', 'key_file': '/etc/uwr/station.key'}, []),
+    ({'plant': 'bridge', 'key_file': '/etc/uwr/station.key', 'arm': 'true'},
+     ['uwr_station_bridge', 'uwr_controller_node'])])
+def test_managed_nodes_are_configured_and_activated_only_after_configure(
+        launch_file, ros, given, activated):
+    """Each managed node is a LifecycleNode sent configure; activate follows configuring ->
+    inactive only (what launch_ros's handler matches in the events our node really
+    publishes), so a deactivation (the e-stop) never re-arms it."""
+    from lifecycle_msgs.msg import Transition
+    entities = _entities(launch_file, **given)
+    managed = {e.arguments['executable']: e for e in entities if isinstance(e, LifecycleNode)}
+    assert sorted(managed) == sorted(
+        ['uwr_controller_node'] + (['uwr_station_bridge'] if given.get('plant') else []))
+    for executable, action in managed.items():
+        assert action.arguments['name'] == executable
+    emitted = [(e.arguments['event'].arguments['lifecycle_node_matcher'],
+                e.arguments['event'].arguments['transition_id'])
+               for e in entities if isinstance(e, EmitEvent)]
+    for action in managed.values():
+        assert [t for matcher, t in emitted if matcher(action)] == [
+            Transition.TRANSITION_CONFIGURE]
+    handlers = [e.arguments['event_handler'] for e in entities
+                if isinstance(e, RegisterEventHandler)]
+    assert sorted(h.arguments['target_lifecycle_node'].arguments['executable']
+                  for h in handlers) == sorted(activated)
+    node = ControllerNode(context=ros.context)
+    try:
+        events = _transition_events(node)
+    finally:
+        node.destroy_node()
+    assert [(e.start_state.label, e.goal_state.label) for e in events] == [
+        ('unconfigured', 'configuring'), ('configuring', 'inactive'),
+        ('inactive', 'activating'), ('activating', 'active'),
+        ('active', 'deactivating'), ('deactivating', 'inactive')]
+    for handler in handlers:
+        action = handler.arguments['target_lifecycle_node']
+        fired = [e for e in events if handler.matches(action, e)]
+        assert [(e.start_state.label, e.goal_state.label) for e in fired] == [
+            ('configuring', 'inactive')]
+        [activate] = handler.arguments['entities']
+        event = activate.arguments['event'].arguments
+        assert event['lifecycle_node_matcher'](action)
+        assert event['transition_id'] == Transition.TRANSITION_ACTIVATE

@@ -4,7 +4,7 @@ import pytest
 from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter
-from ros_helpers import LoopProbe, RosContext, spin_until
+from ros_helpers import LoopProbe, RosContext, armed, spin_until
 
 from uwr_control.controllers import ControllerSettings
 from uwr_control.nodes.controller_node import ControllerNode
@@ -24,8 +24,8 @@ def build_loop(context, duration, controller='rnpc', extra_sim=(), extra_control
         Parameter('duration', value=duration), Parameter('min_state_subscribers', value=2),
         Parameter('min_clock_subscribers', value=3), *extra_sim])
     trajectory = TrajectoryNode(context=context, parameter_overrides=SIM_TIME)
-    control = ControllerNode(context=context, parameter_overrides=[
-        *SIM_TIME, Parameter('controller', value=controller), *extra_controller])
+    control = armed(ControllerNode(context=context, parameter_overrides=[
+        *SIM_TIME, Parameter('controller', value=controller), *extra_controller]))
     return probe, sim, trajectory, control
 
 

@@ -64,6 +64,7 @@ def test_params_file_is_loaded(ros, tmp_path):
     node = ControllerNode(context=ros.context,
                           cli_args=['--ros-args', '--params-file', str(params)])
     try:
+        node.trigger_configure()
         assert node.get_parameter('h').value == 0.5
         assert node.loop.controller.name == 'smc'
     finally:
@@ -84,6 +85,7 @@ def _set(client, executor, name, value):
 
 def test_runtime_changes_are_validated_over_the_parameter_service(ros):
     node = ControllerNode(context=ros.context)
+    node.trigger_configure()  # configured: each change is checked against the others
     client_node = Node('uwr_test_param_client', context=ros.context)
     client = client_node.create_client(SetParameters, '/uwr_controller_node/set_parameters')
     executor = SingleThreadedExecutor(context=ros.context)
@@ -113,8 +115,7 @@ def test_runtime_changes_are_validated_over_the_parameter_service(ros):
         node.destroy_node()
 
 
-@pytest.mark.parametrize('line, reason', [
-    ('mass_min: 500.0', 'mass_min must be < mass_max'),  # in range, inconsistent
+@pytest.mark.parametrize('line, reason', [  # (inconsistent values: configure refuses them)
     ('h: .nan', 'out of range'),
     ('h: -.inf', 'out of range'),
     ('h: fast', "expecting type 'DOUBLE'"),

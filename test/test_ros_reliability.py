@@ -16,7 +16,7 @@ import pytest
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from ros_helpers import LoopProbe, SpinningExecutor, next_domain_id
+from ros_helpers import LoopProbe, SpinningExecutor, armed, bring_up, next_domain_id
 from rosgraph_msgs.msg import Clock
 from test_ros_safety import Injector
 
@@ -26,6 +26,7 @@ from uwr_control.nodes.controller_node import ControllerNode
 from uwr_control.trajectory import CosinePath
 from uwr_msgs_json import contract
 from uwr_msgs_json.parameters import INPUT_LIMIT
+from uwr_msgs_json.ros.lifecycle import LifecycleClient, LifecycleError
 from uwr_msgs_json.ros.messages import encode_clock, encode_reference, encode_state
 from uwr_msgs_json.ros.support import qos_profile
 from uwr_msgs_json.station import create_key_file
@@ -54,9 +55,9 @@ class ClockInjector(Injector):
 
 
 def _loop(ros, **parameters):
-    control = ControllerNode(context=ros.context, parameter_overrides=[
+    control = armed(ControllerNode(context=ros.context, parameter_overrides=[
         Parameter('use_sim_time', value=True),
-        *(Parameter(name, value=value) for name, value in parameters.items())])
+        *(Parameter(name, value=value) for name, value in parameters.items())]))
     injector = ClockInjector(ros.context)
     probe = LoopProbe(ros.context)
     executor = SingleThreadedExecutor(context=ros.context)
@@ -162,7 +163,7 @@ class Commands(Node):
         from sensor_msgs.msg import JointState
         self.create_subscription(
             JointState, contract.COMMAND.name, lambda m: self.received.append(
-                (time.monotonic(), m.header.frame_id == contract.WATCHDOG_FRAME_ID)),
+                (time.monotonic(), m.header.frame_id in contract.ZERO_FRAME_IDS)),
             qos_profile(contract.COMMAND, 'consumer'))
         self.create_subscription(  # all of them: the bag is compared with this
             Odometry, contract.STATE.name, lambda m: self.states.append(
@@ -238,6 +239,7 @@ def test_each_node_killed_and_restarted_the_loop_resumes(ros, tmp_path):
     names = ['uwr_recorder', 'uwr_sim_node', 'uwr_trajectory_node', 'uwr_controller_node']
     processes = {name: start(name) for name in names}
     probe = Commands(ros.context)
+    lifecycle = LifecycleClient(probe, ['uwr_controller_node'])
     executor = SingleThreadedExecutor(context=ros.context)
     executor.add_node(probe)
     spinner = SpinningExecutor(executor)
@@ -247,6 +249,7 @@ def test_each_node_killed_and_restarted_the_loop_resumes(ros, tmp_path):
     controller_trips = 'uwr_controller_node: control', 'trips'
     sim_started = 0.0
     try:
+        bring_up(lifecycle, 'uwr_controller_node')
         assert spinner.wait_for(lambda: probe.answers_since(0) > 100, 30), 'no loop'
         assert spinner.wait_for(lambda: probe.reported_since(*commands_at_sim, 0) > 0, 10)
         for victim in names:
@@ -281,6 +284,15 @@ def test_each_node_killed_and_restarted_the_loop_resumes(ros, tmp_path):
             back = time.monotonic()
             if victim == 'uwr_sim_node':
                 sim_started = back
+            if victim == 'uwr_controller_node':  # back unconfigured: never armed by itself
+                try:
+                    assert lifecycle.wait_for_services(victim, REJOIN_S)
+                    assert lifecycle.state(victim, REJOIN_S) == 'unconfigured'
+                    assert probe.answers_since(back) == 0
+                    bring_up(lifecycle, victim, timeout=REJOIN_S)
+                except (AssertionError, LifecycleError):
+                    _skip_if_fast_dds_stalled(probe, victim, back)
+                    raise
             # the loop resumes: commands answer states, and reach the plant again
             if not spinner.wait_for(lambda b=back: probe.answers_since(b) > 50, REJOIN_S):
                 _skip_if_fast_dds_stalled(probe, victim, back)
@@ -297,7 +309,8 @@ def test_each_node_killed_and_restarted_the_loop_resumes(ros, tmp_path):
             if process.poll() is None:
                 process.send_signal(signal.SIGINT)
         codes = {name: process.wait(timeout=20) for name, process in processes.items()}
-    print(f'time to a safe command after a kill: {safe_after}')
+    print(f'time to a safe command after a kill: {safe_after}; lifecycle calls asked '
+          f'again: {lifecycle.retries}')
     assert codes == {name: 0 for name in names}
     recordings = sorted(tmp_path.glob('bag*'))
     assert len(recordings) == 2  # the killed recorder's bag and the restarted one's
@@ -439,7 +452,7 @@ class FaultProbe(Node):
             JointState, contract.COMMAND.name + PRE_FAULT_SUFFIX,
             lambda m: self.commands.append((m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec,
                                             m.velocity[0],
-                                            m.header.frame_id == contract.WATCHDOG_FRAME_ID)),
+                                            m.header.frame_id in contract.ZERO_FRAME_IDS)),
             qos_profile(contract.COMMAND, 'observer'))
         self.create_subscription(DiagnosticArray, contract.DIAGNOSTICS.name, self._on_diagnostics,
                                  qos_profile(contract.DIAGNOSTICS, 'observer'))
@@ -492,6 +505,7 @@ def test_dropped_duplicated_reordered_delayed_messages_are_refused_and_counted(r
         processes[name] = subprocess.Popen([console_script(executable), '--ros-args', *arguments],
                                            env=env, stdout=log, stderr=subprocess.STDOUT)
     probe = FaultProbe(ros.context)
+    lifecycle = LifecycleClient(probe, ['uwr_controller_node'])
     clients = {short: AsyncParameterClient(probe, f'uwr_fault_relay_{short}')
                for short in FAULTED.values()}
     executor = SingleThreadedExecutor(context=ros.context)
@@ -507,6 +521,7 @@ def test_dropped_duplicated_reordered_delayed_messages_are_refused_and_counted(r
                    for result in future.result().results)
 
     try:
+        bring_up(lifecycle, 'uwr_controller_node')
         assert spinner.wait_for(lambda: len(probe.commands) > 100, 30), 'no loop'
         assert all(client.wait_for_services(5.0) for client in clients.values())
         set_rates({**RATES, 'delay_s': 0.1})

@@ -18,6 +18,7 @@ from rclpy.parameter import Parameter
 from ros_helpers import (
     LoopProbe,
     SpinningExecutor,
+    armed,
     next_domain_id,
     own_shm_segments,
     publishers_matched,
@@ -86,8 +87,8 @@ class Injector(Node):
 def refusal_rig(ros):
     """A controller and a sim that never starts, both fed by an Injector; a LoopProbe hears
     the commands. Yields (control, sim, injector, probe, spinner) once all are matched."""
-    control = ControllerNode(context=ros.context, parameter_overrides=[
-        Parameter('state_timeout', value=5.0)])
+    control = armed(ControllerNode(context=ros.context, parameter_overrides=[
+        Parameter('state_timeout', value=5.0)]))
     sim = SimNode(context=ros.context, parameter_overrides=[  # waits for ever: no states
         Parameter('min_state_subscribers', value=100)])
     injector = Injector(ros.context)

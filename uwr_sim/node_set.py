@@ -11,12 +11,15 @@ from uwr_msgs_json import contract
 from uwr_msgs_json.contract import MODES
 
 __all__ = ['SIM', 'TRAJECTORY', 'CONTROLLER', 'RECORDER', 'BRIDGE', 'PLANTS',
-           'REALTIME_STARTUP_S', 'LaunchArgument', 'LAUNCH_ARGUMENTS', 'NodeLaunch',
-           'load_params', 'node_params', 'namespace_remaps', 'check_namespace', 'loop_nodes']
+           'REALTIME_STARTUP_S', 'LaunchArgument', 'LAUNCH_ARGUMENTS', 'NodeLaunch', 'MANAGED',
+           'lifecycle_plan', 'arm_commands', 'load_params', 'node_params', 'namespace_remaps',
+           'check_namespace', 'loop_nodes']
 
 SIM, TRAJECTORY, CONTROLLER = 'uwr_sim_node', 'uwr_trajectory_node', 'uwr_controller_node'
 RECORDER, BRIDGE = 'uwr_recorder', 'uwr_station_bridge'
 PLANTS = ('sim', 'bridge')
+#: The managed (lifecycle) nodes: unconfigured at start, nothing moves until they are active.
+MANAGED = (BRIDGE, CONTROLLER)
 #: Realtime: the path starts this long after the launch, once every node has matched [s].
 REALTIME_STARTUP_S = 3.0
 
@@ -43,6 +46,8 @@ LAUNCH_ARGUMENTS = (
     LaunchArgument('duration', '0.0', 'lockstep: simulated time to run [s]; 0 runs for ever'),
     LaunchArgument('namespace', '', 'namespace of every node (two robots: robot1, robot2)'),
     LaunchArgument('key_file', '', "plant bridge: the station's pre-shared key file"),
+    LaunchArgument('arm', 'false', 'plant bridge: activate the controller and the bridge once '
+                   'configured (plant sim: always)', ('true', 'false')),
 )
 
 
@@ -52,6 +57,25 @@ class NodeLaunch:
 
     executable: str
     parameters: Dict[str, object] = field(default_factory=dict)
+
+
+def lifecycle_plan(plant: str, arm: bool) -> Tuple[Tuple[str, Tuple[str, ...]], ...]:
+    """What a launch does with the managed nodes, in order: (executable, transitions).
+
+    Each is configured; with the sim each is activated too, with the bridge (the real robot)
+    only when arm is given: otherwise an operator arms them (arm_commands).
+    """
+    if plant not in PLANTS:
+        raise ValueError(f'plant must be one of {PLANTS}, got {plant!r}')
+    managed = (CONTROLLER,) if plant == 'sim' else (CONTROLLER, BRIDGE)
+    transitions = ('configure', 'activate') if plant == 'sim' or arm else ('configure',)
+    return tuple((node, transitions) for node in managed)
+
+
+def arm_commands(namespace: str = '') -> Tuple[str, ...]:
+    """The commands that arm a configured bridge loop, controller first (ros2cli)."""
+    space = '/' + namespace.strip('/') if namespace.strip('/') else ''
+    return tuple(f'ros2 lifecycle set {space}/{node} activate' for node in (CONTROLLER, BRIDGE))
 
 
 def load_params(path: str) -> dict:

@@ -4,6 +4,7 @@
 import argparse
 import sys
 import threading
+import time
 from typing import Dict, Iterable, Optional, Sequence
 
 from lifecycle_msgs.msg import Transition
@@ -23,6 +24,13 @@ TRANSITIONS = {'configure': Transition.TRANSITION_CONFIGURE,
                'deactivate': Transition.TRANSITION_DEACTIVATE,
                'cleanup': Transition.TRANSITION_CLEANUP,
                'shutdown': None}  # by label: its id depends on the state it leaves
+#: The state each transition ends in when it succeeds.
+GOALS = {'configure': 'inactive', 'activate': 'active', 'deactivate': 'inactive',
+         'cleanup': 'unconfigured', 'shutdown': 'finalized'}
+#: How long one call waits for its answer before it is asked again [s]: a request or a
+#: response can be lost to a server that was just (re)started, whose endpoints the client's
+#: participant has not fully matched yet, and a service call is never resent by DDS.
+ATTEMPT_S = 2.0
 
 
 class LifecycleError(RuntimeError):
@@ -35,6 +43,7 @@ class LifecycleClient:
 
     def __init__(self, node: Node, names: Iterable[str]) -> None:
         """Clients for each node name (relative names resolve in node's namespace)."""
+        self.retries = 0  # calls asked again after ATTEMPT_S without an answer
         self._change: Dict[str, object] = {}
         self._get: Dict[str, object] = {}
         for name in names:
@@ -56,26 +65,48 @@ class LifecycleClient:
             request.transition.label = transition
         else:
             request.transition.id = TRANSITIONS[transition]
-        response = self._call(self._change[name], request, name, timeout)
-        if not response.success:
-            raise LifecycleError(f'{name} refused {transition} (in state '
-                                 f'{self.state(name, timeout)}; its log says why)')
+        deadline = time.monotonic() + timeout
+        while True:
+            response = self._call(self._change[name], request, name, deadline, once=True)
+            if response is not None and response.success:
+                return
+            # refused, or no answer: the request or only its response may have been lost
+            state = self.state(name, max(0.0, deadline - time.monotonic()))
+            if state == GOALS[transition]:
+                return  # it took the transition; the answer was what got lost
+            if response is not None:
+                raise LifecycleError(f'{name} refused {transition} (in state {state}; its '
+                                     'log says why)')
+            if time.monotonic() >= deadline:
+                raise LifecycleError(f'{name}: no answer to {transition} within '
+                                     f'{timeout:g} s (in state {state})')
+            self.retries += 1
 
     def state(self, name: str, timeout: float = 10.0) -> str:
         """name's current lifecycle state label."""
-        return self._call(self._get[name], GetState.Request(), name, timeout).current_state.label
+        response = self._call(self._get[name], GetState.Request(), name,
+                              time.monotonic() + timeout)
+        return response.current_state.label
 
-    def _call(self, client, request, name: str, timeout: float):
-        if not client.wait_for_service(timeout_sec=timeout):
-            raise LifecycleError(f'{client.srv_name} did not come up within {timeout:g} s '
+    def _call(self, client, request, name: str, deadline: float, once: bool = False):
+        """The response, asking again every ATTEMPT_S until deadline (once: None after one
+        unanswered attempt); LifecycleError when the service never came up or answered."""
+        if not client.wait_for_service(timeout_sec=max(0.0, deadline - time.monotonic())):
+            raise LifecycleError(f'{client.srv_name} did not come up in time '
                                  f'(is {name} running, and a managed node?)')
-        done = threading.Event()
-        future = client.call_async(request)
-        future.add_done_callback(lambda _: done.set())
-        if not done.wait(timeout):
+        while True:
+            done = threading.Event()
+            future = client.call_async(request)
+            future.add_done_callback(lambda _, done=done: done.set())
+            if done.wait(max(0.0, min(ATTEMPT_S, deadline - time.monotonic()))):
+                return future.result()
             future.cancel()
-            raise LifecycleError(f'{client.srv_name} did not answer within {timeout:g} s')
-        return future.result()
+            client.remove_pending_request(future)
+            if once:
+                return None
+            if time.monotonic() >= deadline:
+                raise LifecycleError(f'{client.srv_name} did not answer in time')
+            self.retries += 1
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:

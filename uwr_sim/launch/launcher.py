@@ -34,6 +34,7 @@ from uwr_msgs_json import cdr, contract, early_signals
 from uwr_msgs_json.codec import CommandSample, StateSample
 from uwr_msgs_json.contract import MODES
 from uwr_msgs_json.errors import ContractError
+from uwr_msgs_json.ros.lifecycle import LifecycleClient, LifecycleError
 from uwr_msgs_json.ros.support import (
     BackgroundSpinner,
     SerializedNode,
@@ -48,12 +49,15 @@ from uwr_sim.closed_loop import PlantConfig
 from uwr_sim.node_set import (
     BRIDGE,
     CONTROLLER,
+    MANAGED,
     PLANTS,
     REALTIME_STARTUP_S,
     RECORDER,
     SIM,
     TRAJECTORY,
+    arm_commands,
     check_namespace,
+    lifecycle_plan,
     load_params,
     loop_nodes,
     namespace_remaps,
@@ -100,9 +104,11 @@ class Monitor(SerializedNode):
     def __init__(self, log: LoopLog, context: Context, wait_for_recorder: bool = False,
                  plant_diagnostic: str = SIM_DIAGNOSTIC, namespace: str = '') -> None:
         """Subscribe (raw) with the contract's QoS in the loop's namespace; start the loop
-        once the recorder is ready."""
+        once the managed nodes are brought up (brought_up) and the recorder is ready."""
         super().__init__('uwr_closed_loop_monitor', context=context,
                          namespace='/' + namespace, cli_args=_ros_arguments(namespace))
+        self.lifecycle = LifecycleClient(self, MANAGED)
+        self.brought_up = threading.Event()
         self.log = log
         self.wait_for_recorder = wait_for_recorder
         self.plant_diagnostic = plant_diagnostic
@@ -124,12 +130,12 @@ class Monitor(SerializedNode):
 
     def _arm(self) -> None:
         # The sim starts once the state has all its subscribers: be one of them (the gate)
-        # only when the controller's status reaches us, so no early sample is missed; with a
-        # recorder, also wait until it is matched with every publisher of the loop. Once
+        # only when the controller is active (its first answer is to the first state); with
+        # a recorder, also wait until it is matched with every publisher of the loop. Once
         # statuses flow, the gate has done its work: drop it.
         if self._gate is None:
-            if self._topic_subscriptions[contract.CONTROLLER_STATUS].get_publisher_count() \
-                    >= 1 and (not self.wait_for_recorder or self.recorder_ready()):
+            if self.brought_up.is_set() and (not self.wait_for_recorder
+                                             or self.recorder_ready()):
                 self._gate = self.create_subscription(
                     Odometry, contract.STATE.endpoint_name, lambda data: None,
                     qos_profile(contract.STATE, 'observer'), raw=True)
@@ -347,6 +353,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--plant', choices=PLANTS, default='sim',
                         help='sim: uwr_sim_node; bridge: uwr_station_emulator (the robot side '
                         'of the station protocol) behind uwr_station_bridge')
+    parser.add_argument('--arm', action='store_true',
+                        help='--plant bridge: activate the controller and the bridge once '
+                        'configured (without it the loop waits to be armed: the command is '
+                        'printed); --plant sim is always armed')
     parser.add_argument('--key-file', help='--plant bridge: pre-shared key (default: a new '
                         'one in DIR/station.key)')
     parser.add_argument('--namespace', default='', metavar='NS',
@@ -470,6 +480,7 @@ def run(args: argparse.Namespace) -> dict:
     interrupted = False
     try:
         _start_all(plan, processes)
+        _bring_up(plan, monitor, processes)
         _supervise(plan, monitor, processes)
     except KeyboardInterrupt:
         interrupted = True
@@ -500,6 +511,43 @@ def _start_all(plan: RunPlan, processes: Dict[str, subprocess.Popen]) -> None:
     for node in ((RECORDER,) if plan.record else ()) + plan.nodes:
         processes[node] = _start(node, plan.params_file, plan.overrides[node], plan.logs,
                                  plan.env, plan.namespace)
+
+
+def _bring_up(plan: RunPlan, monitor: 'Monitor',
+              processes: Dict[str, subprocess.Popen]) -> None:
+    """Take the managed nodes through lifecycle_plan, as a lifecycle manager does, over
+    their services; RuntimeError with the node's own reason when one refuses."""
+    deadline = time.monotonic() + plan.args.timeout
+    armed = True
+    for node, transitions in lifecycle_plan(plan.args.plant, plan.args.arm):
+        while not monitor.lifecycle.wait_for_services(node, 0.2):
+            if STOP.is_set():
+                raise KeyboardInterrupt
+            if processes[node].poll() is not None:
+                raise RuntimeError(f'{node} exited early; see {plan.logs}')
+            if time.monotonic() > deadline:
+                raise RuntimeError(f'{node}: no lifecycle services within {plan.args.timeout} s')
+        for transition in transitions:
+            try:
+                monitor.lifecycle.change(node, transition)
+            except LifecycleError as error:
+                raise RuntimeError(f'{error}: {_last_error(plan, node)}') from None
+        armed = armed and 'activate' in transitions
+    if not armed and not plan.args.quiet:
+        print(f'{PROGRAM}: configured, not armed: nothing moves until you run\n  '
+              + '\n  '.join(arm_commands(plan.namespace))
+              + '\n(without ros2cli: uwr_lifecycle set NODE activate)', file=sys.stderr)
+    monitor.brought_up.set()
+
+
+def _last_error(plan: RunPlan, node: str) -> str:
+    """The last error or warning line of node's log (why it refused a transition)."""
+    try:
+        with open(os.path.join(plan.logs, node + '.log')) as stream:
+            lines = [line.strip() for line in stream if '[ERROR]' in line or '[WARN]' in line]
+    except OSError:
+        lines = []
+    return lines[-1] if lines else f'see {plan.logs}'
 
 
 def _supervise(plan: RunPlan, monitor: 'Monitor',
