@@ -21,7 +21,8 @@ def run(plant: str, mode: str, duration: float, domain_id: int, folder: str) -> 
     """One uwr_closed_loop run; its run.json."""
     out = os.path.join(folder, f'{plant}-{mode}')
     launcher = os.path.join(os.path.dirname(sys.executable), 'uwr_closed_loop')
-    subprocess.run([launcher, '--plant', plant, '--mode', mode, '--duration', str(duration),
+    subprocess.run([launcher, '--plant', plant, '--arm', '--mode', mode, '--duration',
+                    str(duration),
                     '--out', out, '--quiet', '--no-record', '--domain-id', str(domain_id)],
                    check=True, capture_output=True, text=True, timeout=600)
     with open(os.path.join(out, 'run.json')) as stream:

@@ -1,5 +1,7 @@
 """Helpers for tests over real rclpy and DDS: isolated contexts, spinning, collecting."""
 
+import contextlib
+import itertools
 import json
 import os
 import subprocess
@@ -74,6 +76,27 @@ def bring_up(lifecycle, *names: str, timeout: float = 30.0) -> None:
         assert lifecycle.wait_for_services(name, timeout), f'{name}: no lifecycle services'
         lifecycle.change(name, 'configure', timeout)
         lifecycle.change(name, 'activate', timeout)
+
+
+@contextlib.contextmanager
+def lifecycle_manager(context, *names: str):
+    """A LifecycleClient for names on a node of its own, spun while the block runs."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    from uwr_msgs_json.ros.lifecycle import LifecycleClient
+    node = Node(f'uwr_test_lifecycle_manager_{next(_MANAGERS)}', context=context)
+    client = LifecycleClient(node, names)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    spinner = SpinningExecutor(executor)
+    try:
+        yield client
+    finally:
+        spinner.stop()
+        node.destroy_node()
+
+
+_MANAGERS = itertools.count()
 
 
 def own_shm_segments(pid: int) -> list:

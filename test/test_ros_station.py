@@ -12,14 +12,22 @@ import numpy as np
 import pytest
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from ros_helpers import RosContext, SpinningExecutor, next_domain_id
+from ros_helpers import (
+    RosContext,
+    SpinningExecutor,
+    bring_up,
+    lifecycle_manager,
+    next_domain_id,
+)
 
 from uwr_bag.analysis import load_loop
 from uwr_msgs_json import contract
+from uwr_msgs_json.ros.lifecycle import LifecycleClient
 from uwr_msgs_json.ros.messages import encode_command
 from uwr_msgs_json.ros.support import qos_profile
 from uwr_msgs_json.station import create_key_file, load_key
 from uwr_sim.closed_loop import ExperimentConfig, PlantConfig, run_experiment
+from uwr_sim.node_set import MANAGED
 from uwr_sim.station_emulator import EmulatorConfig, StationEmulator
 
 pytestmark = pytest.mark.ros
@@ -31,13 +39,53 @@ def _env(domain_id: int) -> dict:
 
 
 def closed_loop(out, *arguments):
-    """uwr_closed_loop --plant bridge on a domain of its own; returns run.json."""
-    done = subprocess.run([console_script('uwr_closed_loop'), '--plant', 'bridge', '--out',
+    """uwr_closed_loop --plant bridge --arm on a domain of its own; returns run.json."""
+    done = subprocess.run([console_script('uwr_closed_loop'), '--plant', 'bridge', '--arm',
+                           '--out',
                            str(out), '--quiet', '--domain-id', str(next_domain_id()),
                            *arguments], capture_output=True, text=True, timeout=300,
                           env=_env(0))
     assert done.returncode == 0, done.stderr
     return json.loads((out / 'run.json').read_text())
+
+
+def test_a_bridge_loop_waits_unarmed_until_both_nodes_are_activated(tmp_path):
+    """Without --arm: configured (link up, controller built), not one step, the arming
+    commands printed; uwr_lifecycle activates the controller, then the bridge: it runs."""
+    domain_id = next_domain_id()
+    launcher = subprocess.Popen(
+        [console_script('uwr_closed_loop'), '--plant', 'bridge', '--out', str(tmp_path),
+         '--duration', '0.5', '--no-record', '--domain-id', str(domain_id), '--timeout', '120'],
+        stderr=subprocess.PIPE, text=True, env=_env(0))
+    lines = []
+    try:
+        for line in launcher.stderr:
+            lines.append(line)
+            if line.startswith('(without ros2cli'):
+                break
+        text = ''.join(lines)
+        assert 'configured, not armed' in text, text
+        assert 'ros2 lifecycle set /uwr_controller_node activate' in text
+        assert 'ros2 lifecycle set /uwr_station_bridge activate' in text
+        env = _env(domain_id)
+        for node in ('/uwr_controller_node', '/uwr_station_bridge'):
+            state = subprocess.run([console_script('uwr_lifecycle'), 'get', node], env=env,
+                                   capture_output=True, text=True, timeout=60)
+            assert state.stdout.strip() == 'inactive', (node, state.stderr)
+        assert launcher.poll() is None and not any('steps' in line and not
+                                                   line.split()[-2].startswith('0/')
+                                                   for line in lines)
+        for node in ('/uwr_controller_node', '/uwr_station_bridge'):
+            armed = subprocess.run([console_script('uwr_lifecycle'), 'set', node, 'activate'],
+                                   env=env, capture_output=True, text=True, timeout=60)
+            assert armed.returncode == 0 and armed.stdout.strip() == f'{node}: active', (
+                armed.stdout, armed.stderr)
+        rest = launcher.communicate(timeout=120)[1]
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+    assert launcher.returncode == 0, rest
+    assert json.loads((tmp_path / 'run.json').read_text())['metrics']['steps'] == 50
 
 
 @pytest.mark.slow
@@ -125,10 +173,12 @@ def test_link_loss_trips_the_watchdog_and_the_loop_resumes(tmp_path):
         'uwr_controller_node': start('uwr_controller_node'),
     }
     probe = CommandProbe(ros.context)
+    lifecycle = LifecycleClient(probe, MANAGED)
     executor = SingleThreadedExecutor(context=ros.context)
     executor.add_node(probe)
     spinner = SpinningExecutor(executor)
     try:
+        bring_up(lifecycle, 'uwr_controller_node', 'uwr_station_bridge')
         assert spinner.wait_for(lambda: probe.answered_since(0) > 100, 30), 'no loop'
         processes['uwr_station_emulator'].send_signal(signal.SIGKILL)
         killed = time.monotonic()
@@ -178,7 +228,8 @@ def test_a_killed_controller_gets_zero_thrust_on_the_robot_side_through_the_brid
     stop = threading.Event()
     serving = threading.Thread(target=emulator.serve, args=(stop,), daemon=True)
     serving.start()
-    env = _env(next_domain_id())
+    ros = RosContext()
+    env = _env(ros.domain_id)
     logs = {}
 
     def start(name, *arguments):
@@ -193,6 +244,9 @@ def test_a_killed_controller_gets_zero_thrust_on_the_robot_side_through_the_brid
         'uwr_controller_node': start('uwr_controller_node'),
     }
     try:
+        with lifecycle_manager(ros.context, *MANAGED) as lifecycle:
+            bring_up(lifecycle, 'uwr_controller_node', 'uwr_station_bridge')
+
         def commanding_thrust() -> bool:
             # Kill it while it commands thrust: its last command non-zero and under 20 ms old
             # (its watchdog, which would send zeros itself, needs 0.1 s without a state).
@@ -214,6 +268,7 @@ def test_a_killed_controller_gets_zero_thrust_on_the_robot_side_through_the_brid
         _stop(processes, logs)
         stop.set()
         serving.join(timeout=5)
+        ros.close()
     bridge_log = (tmp_path / 'uwr_station_bridge.log').read_text()
     assert 'no command for command_timeout: zero thrust sent to the station' in bridge_log
     assert 'link up: connected from 127.0.0.1:' in bridge_log

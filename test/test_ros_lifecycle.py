@@ -1,0 +1,324 @@
+"""Managed nodes over real DDS: nothing moves before activation, only zeros after deactivate,
+the e-stop or a failed configure; all through the standard lifecycle services."""
+
+import threading
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from lifecycle_msgs.msg import TransitionEvent
+from lifecycle_msgs.srv import GetAvailableTransitions
+import pytest
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from ros_helpers import SpinningExecutor
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool
+from test_ros_safety import Injector
+
+from uwr_control.nodes.controller_node import ControllerNode
+from uwr_msgs_json import contract
+from uwr_msgs_json.ros.lifecycle import LifecycleClient, LifecycleError
+from uwr_msgs_json.ros.messages import encode_command, encode_reference, encode_state
+from uwr_msgs_json.ros.support import qos_profile
+from uwr_msgs_json.station import create_key_file, load_key
+from uwr_sim.closed_loop import PlantConfig
+from uwr_sim.nodes.station_bridge_node import StationBridge
+from uwr_sim.station_emulator import EmulatorConfig, StationEmulator
+
+pytestmark = pytest.mark.ros
+CONTROLLER = 'uwr_controller_node'
+PERIOD_S = 0.01  # the control period of the fed loop, and the controller's watchdog_period
+
+
+class Operator(Injector):
+    """Feeds a 100 Hz loop (states at rest, references 0.1 m away: every answer is a non-zero
+    command), hears the commands, the transition events and the diagnostics, publishes the
+    e-stop and calls the lifecycle services."""
+
+    def __init__(self, context, managed=(CONTROLLER,), feed: bool = True) -> None:
+        """Publishers, subscriptions, lifecycle clients; feeding starts at once."""
+        super().__init__(context)
+        self.commands = []  # (arrival [monotonic s], frame_id, omega_ref)
+        self.events = []  # (start label, goal label) of the controller's transitions
+        self.reports = {}
+        self.estop = self.create_publisher(Bool, contract.ESTOP.name,
+                                           qos_profile(contract.ESTOP))
+        self.create_subscription(JointState, contract.COMMAND.name, lambda m: self.commands.append(
+            (time.monotonic(), m.header.frame_id, m.velocity[0])),
+            qos_profile(contract.COMMAND, 'observer'))
+        self.create_subscription(TransitionEvent, f'/{CONTROLLER}/transition_event',
+                                 lambda m: self.events.append((m.start_state.label,
+                                                               m.goal_state.label)), 10)
+        self.create_subscription(DiagnosticArray, contract.DIAGNOSTICS.name, lambda m: [
+            self.reports.__setitem__(s.name, {p.key: p.value for p in s.values})
+            for s in m.status], qos_profile(contract.DIAGNOSTICS, 'observer'))
+        self.lifecycle = LifecycleClient(self, managed)
+        self.transitions = self.create_client(GetAvailableTransitions,
+                                              f'/{CONTROLLER}/get_available_transitions')
+        if feed:
+            self.create_timer(PERIOD_S, self._feed)
+
+    def _feed(self) -> None:
+        stamp_ns = self.get_clock().now().nanoseconds
+        self.reference.publish(encode_reference(stamp_ns, [0], [(0.1, 0.0, 0.0)]))
+        self.state.publish(encode_state(stamp_ns, 0.0, 0.0))
+
+    def commands_matched(self) -> bool:
+        """True once the controller's command publisher reaches us."""
+        return self.count_publishers(contract.COMMAND.name) >= 1
+
+    def since(self, t: float) -> list:
+        """The commands that arrived after t: (frame_id, omega_ref)."""
+        return [(frame, omega) for arrival, frame, omega in list(self.commands) if arrival > t]
+
+    def stop(self, value: bool) -> float:
+        """Publish the e-stop (true) or clear it (false); when it was published."""
+        published = time.monotonic()
+        self.estop.publish(Bool(data=value))
+        return published
+
+
+def _answering(commands) -> list:
+    return [omega for frame, omega in commands if frame not in contract.ZERO_FRAME_IDS]
+
+
+def _zeros_from_the_first(commands) -> bool:
+    """From the first disarmed zero on (the one the transition or the stop sent), nothing but
+    disarmed zeros: the command topic is ordered, so a later arrival was published later
+    (what was in flight before it may still come first: it is not counted against)."""
+    first = next((i for i, (frame, _) in enumerate(commands)
+                  if frame == contract.DISARMED_FRAME_ID), None)
+    return first is not None and _only_disarmed_zeros(commands[first:])
+
+
+def _only_disarmed_zeros(commands) -> bool:
+    return bool(commands) and all(frame == contract.DISARMED_FRAME_ID and omega == 0.0
+                                  for frame, omega in commands)
+
+
+@pytest.fixture
+def rig(ros):
+    """An unconfigured controller (its own process's node, in-process) and an Operator."""
+    control = ControllerNode(context=ros.context, parameter_overrides=[
+        Parameter('watchdog_period', value=PERIOD_S)])
+    operator = Operator(ros.context)
+    executor = SingleThreadedExecutor(context=ros.context)
+    for node in (control, operator):
+        executor.add_node(node)
+    spinner = SpinningExecutor(executor)
+    try:
+        assert operator.lifecycle.wait_for_services(CONTROLLER, 10)
+        assert spinner.wait_for(lambda: operator.state.get_subscription_count() >= 1
+                                and operator.commands_matched(), 10)
+        yield control, operator, spinner
+    finally:
+        spinner.stop()
+        for node in (control, operator):
+            node.destroy_node()
+
+
+def _window(spinner, seconds: float) -> float:
+    """Let the loop run for seconds; when it started."""
+    start = time.monotonic()
+    time.sleep(seconds)
+    return start
+
+
+def test_the_controller_is_armed_only_while_active_through_the_lifecycle_services(rig):
+    control, operator, spinner = rig
+    lifecycle = operator.lifecycle
+    assert lifecycle.state(CONTROLLER) == 'unconfigured'
+    start = _window(spinner, 0.5)  # fed valid states and references: zeros only
+    assert _only_disarmed_zeros(operator.since(start))
+    assert len(operator.since(start)) >= 10  # at the watchdog period: the plant holds zero
+
+    lifecycle.change(CONTROLLER, 'configure')
+    assert lifecycle.state(CONTROLLER) == 'inactive'
+    start = _window(spinner, 0.3)
+    assert _only_disarmed_zeros(operator.since(start))
+
+    lifecycle.change(CONTROLLER, 'activate')
+    activated = time.monotonic()
+    assert spinner.wait_for(lambda: len(_answering(operator.since(activated))) > 20, 5)
+    assert all(omega != 0.0 for omega in _answering(operator.since(activated)))
+
+    deactivated = time.monotonic()
+    lifecycle.change(CONTROLLER, 'deactivate')
+    time.sleep(0.3)
+    assert _zeros_from_the_first(operator.since(deactivated))
+    assert len(operator.since(deactivated)) >= 10  # zeros at the watchdog period
+    assert lifecycle.state(CONTROLLER) == 'inactive'
+
+    lifecycle.change(CONTROLLER, 'activate')  # armed again: it answers again
+    again = time.monotonic()
+    assert spinner.wait_for(lambda: len(_answering(operator.since(again))) > 20, 5)
+
+    future = operator.transitions.call_async(GetAvailableTransitions.Request())
+    assert spinner.wait_for(future.done, 5)
+    labels = {t.transition.label for t in future.result().available_transitions}
+    assert labels == {'deactivate', 'shutdown'}
+    with pytest.raises(LifecycleError, match='refused cleanup'):  # not from active
+        lifecycle.change(CONTROLLER, 'cleanup')
+    assert lifecycle.state(CONTROLLER) == 'active'  # the node lives on, as it was
+
+    lifecycle.change(CONTROLLER, 'deactivate')
+    lifecycle.change(CONTROLLER, 'cleanup')
+    assert lifecycle.state(CONTROLLER) == 'unconfigured' and control.loop is None
+    configure = [('unconfigured', 'configuring'), ('configuring', 'inactive')]
+    activate = [('inactive', 'activating'), ('activating', 'active')]
+    deactivate = [('active', 'deactivating'), ('deactivating', 'inactive')]
+    cleanup = [('inactive', 'cleaningup'), ('cleaningup', 'unconfigured')]
+    expected = configure + activate + deactivate + activate + deactivate + cleanup
+    assert spinner.wait_for(lambda: len(operator.events) >= len(expected), 5)
+    assert operator.events == expected  # on ~/transition_event (the refusal: no event)
+
+
+def test_the_estop_zeroes_within_a_period_and_holds_until_cleared_and_activated(rig):
+    control, operator, spinner = rig
+    lifecycle = operator.lifecycle
+    lifecycle.change(CONTROLLER, 'configure')
+    lifecycle.change(CONTROLLER, 'activate')
+    armed = time.monotonic()
+    assert spinner.wait_for(lambda: len(_answering(operator.since(armed))) > 20, 5)
+
+    stopped = operator.stop(True)  # (how fast: benchmarks/bench_ros.py measures it)
+    assert spinner.wait_for(lambda: lifecycle.state(CONTROLLER) == 'inactive', 5)
+    time.sleep(0.3)
+    assert _zeros_from_the_first(operator.since(stopped))
+    with pytest.raises(LifecycleError, match='refused activate'):
+        lifecycle.change(CONTROLLER, 'activate')  # latched: refused
+    assert spinner.wait_for(lambda: operator.reports.get(
+        'uwr_controller_node: control', {}).get('estop') == 'true', 5)
+    assert operator.reports['uwr_controller_node: control']['estops'] == '1'
+
+    cleared = operator.stop(False)
+    assert spinner.wait_for(lambda: not control.estop, 5)
+    time.sleep(0.2)  # cleared is not armed: still only zeros until activated
+    assert _only_disarmed_zeros(operator.since(cleared))
+    lifecycle.change(CONTROLLER, 'activate')
+    again = time.monotonic()
+    assert spinner.wait_for(lambda: len(_answering(operator.since(again))) > 20, 5)
+    assert control.counts['estops'] == 1
+
+
+def test_a_restarted_controller_finds_the_latched_estop_and_stays_disarmed(ros):
+    """Transient-local: a stop published before the node existed still holds it."""
+    operator = Operator(ros.context)
+    executor = SingleThreadedExecutor(context=ros.context)
+    executor.add_node(operator)
+    spinner = SpinningExecutor(executor)
+    control = None
+    try:
+        operator.stop(True)
+        control = ControllerNode(context=ros.context)
+        executor.add_node(control)
+        assert spinner.wait_for(lambda: control.estop, 10)
+        operator.lifecycle.change(CONTROLLER, 'configure')
+        with pytest.raises(LifecycleError, match='refused activate'):
+            operator.lifecycle.change(CONTROLLER, 'activate')
+        start = _window(spinner, 0.3)
+        assert _only_disarmed_zeros(operator.since(start))
+    finally:
+        spinner.stop()
+        for node in (control, operator):
+            if node is not None:
+                node.destroy_node()
+
+
+def test_a_bad_parameter_fails_configure_with_the_reason_and_stays_unconfigured(ros):
+    control = ControllerNode(context=ros.context, parameter_overrides=[
+        Parameter('mass_min', value=500.0)])  # in range, above mass_max: inconsistent
+    operator = Operator(ros.context)
+    executor = SingleThreadedExecutor(context=ros.context)
+    for node in (control, operator):
+        executor.add_node(node)
+    spinner = SpinningExecutor(executor)
+    try:
+        with pytest.raises(LifecycleError, match='refused configure'):
+            operator.lifecycle.change(CONTROLLER, 'configure')
+        assert operator.lifecycle.state(CONTROLLER) == 'unconfigured'
+        assert 'mass_min must be < mass_max' in control.configure_error
+        assert spinner.wait_for(lambda: any(  # and its diagnostics say why
+            'configure failed: mass_min must be < mass_max' in status.message
+            for status in list(operator.diagnostics)), 5)
+        start = _window(spinner, 0.3)
+        assert _only_disarmed_zeros(operator.since(start))
+        # fixed while unconfigured (the value is only range-checked now), configure passes
+        control.set_parameters([Parameter('mass_min', value=50.0)])
+        operator.lifecycle.change(CONTROLLER, 'configure')
+        assert operator.lifecycle.state(CONTROLLER) == 'inactive'
+    finally:
+        spinner.stop()
+        for node in (control, operator):
+            node.destroy_node()
+
+
+def test_the_bridge_streams_commands_to_the_station_only_while_active(ros, tmp_path):
+    """configure opens the link (states flow), activate forwards commands, deactivate sends
+    the station zero and keeps the link, the e-stop does the same, cleanup closes it."""
+    key = tmp_path / 'station.key'
+    create_key_file(str(key))
+    emulator = StationEmulator(load_key(str(key)), PlantConfig(),
+                               EmulatorConfig(mode='realtime', failsafe_timeout=30.0), port=0)
+    stop = threading.Event()
+    serving = threading.Thread(target=emulator.serve, args=(stop,), daemon=True)
+    serving.start()
+    bridge = StationBridge(context=ros.context, parameter_overrides=[
+        Parameter('mode', value='realtime'), Parameter('station_port', value=emulator.port),
+        Parameter('key_file', value=str(key))])
+    operator = Operator(ros.context, managed=('uwr_station_bridge',), feed=False)
+    states = []
+    operator.create_subscription(JointState, contract.THRUSTER_STATE.name,
+                                 lambda m: states.append(time.monotonic()),
+                                 qos_profile(contract.THRUSTER_STATE, 'observer'))
+    executor = SingleThreadedExecutor(context=ros.context)
+    for node in (bridge, operator):
+        executor.add_node(node)
+    spinner = SpinningExecutor(executor)
+    commanding = threading.Event()
+
+    def command_thrust():  # a controller that never stops asking for 50 rad/s
+        while not stop.is_set():
+            if commanding.is_set():
+                operator.command.publish(encode_command(time.time_ns(), 50.0))
+            time.sleep(PERIOD_S)
+    threading.Thread(target=command_thrust, daemon=True).start()
+    lifecycle = operator.lifecycle
+    name = 'uwr_station_bridge'
+    try:
+        assert lifecycle.wait_for_services(name, 10)
+        commanding.set()
+        time.sleep(0.5)
+        assert emulator.active is None and not states  # unconfigured: no link
+        lifecycle.change(name, 'configure')
+        assert spinner.wait_for(lambda: bridge.link.up and len(states) > 10, 10)
+        time.sleep(0.3)
+        assert emulator.counts.get('received_command', 0) == 0  # inactive: none forwarded
+        lifecycle.change(name, 'activate')
+        assert spinner.wait_for(lambda: emulator.command == 50.0, 5)
+        lifecycle.change(name, 'deactivate')
+        assert spinner.wait_for(lambda: emulator.command == 0.0, 5)  # sent before the reply
+        received = emulator.counts['received_command']
+        time.sleep(0.3)
+        assert emulator.counts['received_command'] == received and emulator.command == 0.0
+        assert bridge.link.up  # the link is kept
+        lifecycle.change(name, 'activate')
+        assert spinner.wait_for(lambda: emulator.command == 50.0, 5)
+        operator.stop(True)
+        assert spinner.wait_for(lambda: emulator.command == 0.0, 5)
+        assert spinner.wait_for(lambda: lifecycle.state(name) == 'inactive', 5)
+        time.sleep(0.3)
+        assert emulator.command == 0.0
+        operator.stop(False)
+        assert spinner.wait_for(lambda: not bridge.estop, 5)
+        lifecycle.change(name, 'cleanup')
+        assert bridge.link is None
+        assert spinner.wait_for(lambda: emulator.active is None, 5)
+    finally:
+        commanding.clear()
+        spinner.stop()
+        for node in (bridge, operator):
+            node.destroy_node()
+        stop.set()
+        serving.join(timeout=5)
+    assert emulator.failsafe_trips == 0  # zero came from the bridge, not the robot's timeout
