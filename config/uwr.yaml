@@ -91,6 +91,7 @@
       - /uwr/controller/status
       - /diagnostics
       - /clock
+      - /uwr/estop            # the operator's e-stop (std_msgs/Bool), when one is published
     all_topics: false         # also record every other topic found in the graph
     compression: zstd         # chunk compression: zstd | lz4 | none
     chunk_size: 1048576       # bytes: close a chunk at this size

@@ -15,8 +15,9 @@ class RecorderSettings:
 
     output: str = setting('', 'bag directory to create; empty: uwr_bag_<UTC date-time> in the '
                           'working directory', read_only=True)
-    topics: Tuple[str, ...] = setting(tuple(contract.TOPICS), 'topics to record (default: '
-                                      'every topic of the uwr contract)', read_only=True)
+    topics: Tuple[str, ...] = setting(tuple(contract.ALL_TOPICS), 'topics to record '
+                                      '(default: every topic of the uwr contract)',
+                                      read_only=True)
     all_topics: bool = setting(False, 'record every topic found in the graph', read_only=True)
     queue_depth: int = setting(1000, 'subscription history depth [messages]', 1, 1_000_000,
                                read_only=True)

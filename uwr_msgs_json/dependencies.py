@@ -16,6 +16,7 @@ ROSDEP_KEYS: Dict[str, str] = {
     'nav_msgs': 'nav_msgs', 'sensor_msgs': 'sensor_msgs',
     'trajectory_msgs': 'trajectory_msgs', 'diagnostic_msgs': 'diagnostic_msgs',
     'rosgraph_msgs': 'rosgraph_msgs', 'rcl_interfaces': 'rcl_interfaces',
+    'lifecycle_msgs': 'lifecycle_msgs',
     'numpy': 'python3-numpy', 'yaml': 'python3-yaml', 'matplotlib': 'python3-matplotlib',
     'casadi': 'casadi-pip',
 }

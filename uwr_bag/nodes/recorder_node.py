@@ -85,7 +85,7 @@ class RecorderNode(SerializedNode):
         graph = dict(self.get_topic_names_and_types())
         names = set(graph) if self.all_topics else set(self.wanted)
         for name in sorted(names - set(self._recorded) - self._bag_names):
-            spec = contract.TOPICS.get(name)
+            spec = contract.ALL_TOPICS.get(name)
             if spec is not None:  # in the bag as resolved here (a namespace, a remap)
                 self._record(name, spec.type_name, qos_profile(spec, 'observer'),
                              [qos_profile(spec)], self.resolve_topic_name(spec.endpoint_name))
