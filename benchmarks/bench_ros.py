@@ -6,7 +6,9 @@ counting round trips longer than the 10 ms period); lockstep control steps/s thr
 uwr_closed_loop (three node processes); realtime state-to-command latency p50/p99 at 100 Hz
 and 1 kHz, missed commands and late sim ticks, as the sim measures them. The ping-pongs and
 realtime runs twice: normal scheduling, then SCHED_FIFO (--priority) for the pingers and the
-loop nodes alike (skipped, and said, where the OS refuses it).
+loop nodes alike (skipped, and said, where the OS refuses it). The e-stop latency: true
+published on /uwr/estop to the first zero command of an active uwr_controller_node process
+fed at 100 Hz, next to one control period plus the ping-pong p99.
 Usage: python benchmarks/bench_ros.py [--quick] [--json] [--domain-id N] [--priority P]
 """
 
@@ -174,6 +176,111 @@ def closed_loop(domain_id: int, mode: str, duration: float, period: float,
             | {'rms_error_m': run['metrics']['rms_error_m']})
 
 
+def estop_latency(domain_id: int, stops: int, period_s: float = 0.01) -> dict:
+    """Stop published -> first disarmed zero command, for stops activations of a controller
+    process fed states and references every period_s; its percentiles [s]."""
+    import threading
+
+    from nav_msgs.msg import Odometry
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Bool
+    from trajectory_msgs.msg import JointTrajectory
+
+    from uwr_msgs_json import contract
+    from uwr_msgs_json.ros.lifecycle import LifecycleClient, LifecycleError
+    from uwr_msgs_json.ros.messages import encode_reference, encode_state
+    from uwr_msgs_json.ros.support import BackgroundSpinner, qos_profile
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+    controller = subprocess.Popen(
+        [os.path.join(os.path.dirname(sys.executable), 'uwr_controller_node'), '--ros-args',
+         '-p', f'watchdog_period:={period_s}'], env=env,
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    node = rclpy.create_node('uwr_bench_operator', context=_ping_context(domain_id))
+    state = node.create_publisher(Odometry, contract.STATE.name, qos_profile(contract.STATE))
+    reference = node.create_publisher(JointTrajectory, contract.REFERENCE.name,
+                                      qos_profile(contract.REFERENCE))
+    estop = node.create_publisher(Bool, contract.ESTOP.name, qos_profile(contract.ESTOP))
+    arrivals = []  # (perf_counter, frame_id)
+    node.create_subscription(JointState, contract.COMMAND.name, lambda m: arrivals.append(
+        (time.perf_counter(), m.header.frame_id)), qos_profile(contract.COMMAND, 'observer'))
+    lifecycle = LifecycleClient(node, ['uwr_controller_node'])
+    executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    spinner = BackgroundSpinner(executor)
+    feeding = threading.Event()
+
+    def feed() -> None:
+        while not feeding.is_set():
+            stamp_ns = time.time_ns()
+            reference.publish(encode_reference(stamp_ns, [0], [(0.1, 0.0, 0.0)]))
+            state.publish(encode_state(stamp_ns, 0.0, 0.0))
+            time.sleep(period_s)
+    feeder = threading.Thread(target=feed, daemon=True)
+    feeder.start()
+
+    def first_after(t: float, answering: bool, timeout: float = 10.0) -> float:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            for arrived, frame in list(arrivals):
+                if arrived > t and (frame == '' if answering
+                                    else frame == contract.DISARMED_FRAME_ID):
+                    return arrived
+            time.sleep(0.001)
+        raise RuntimeError('no ' + ('answer' if answering else 'zero') + ' from the controller')
+    latencies = []
+    try:
+        if not lifecycle.wait_for_services('uwr_controller_node', 30.0):
+            raise RuntimeError('uwr_controller_node: no lifecycle services')
+        lifecycle.change('uwr_controller_node', 'configure')
+        for _ in range(stops):
+            for _attempt in range(50):  # the release (a topic) may trail the activation
+                try:
+                    lifecycle.change('uwr_controller_node', 'activate')
+                    break
+                except LifecycleError:
+                    time.sleep(0.02)
+            else:
+                raise RuntimeError('uwr_controller_node refused activate for 1 s after the '
+                                   'e-stop was released')
+            first_after(time.perf_counter(), answering=True)
+            time.sleep(5 * period_s)
+            stopped = time.perf_counter()
+            estop.publish(Bool(data=True))
+            latencies.append(first_after(stopped, answering=False) - stopped)
+            estop.publish(Bool(data=False))
+            del arrivals[:-100]
+    finally:
+        feeding.set()
+        feeder.join(timeout=5)
+        spinner.stop()
+        node.destroy_node()
+        controller.terminate()
+        try:
+            controller.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            controller.kill()
+            controller.wait()
+    latencies.sort()
+    return {'stops': len(latencies), 'control_period_s': period_s,
+            'latency_p50_s': latencies[len(latencies) // 2],
+            'latency_p99_s': latencies[int(0.99 * len(latencies))],
+            'latency_max_s': latencies[-1]}
+
+
+def estop_row(figures: dict) -> str:
+    """The e-stop latency row: p99 against one control period plus the ping-pong p99."""
+    stop, ping = figures['estop'], figures['ping_pong']
+    allowance = stop['control_period_s'] + ping['rtt_p99_s']
+    return markdown_row(
+        f'e-stop: /uwr/estop true → first zero command ({stop["stops"]} stops, 100 Hz loop)',
+        f'p50 {stop["latency_p50_s"] * 1e3:.2f} / p99 {stop["latency_p99_s"] * 1e3:.2f} ms',
+        f'period {stop["control_period_s"] * 1e3:.0f} ms + ping-pong p99 '
+        f'{ping["rtt_p99_s"] * 1e3:.2f} ms', stop['latency_p99_s'] / allowance, '{:.2f}×',
+        '≤ period + ping-pong p99', stop['latency_p99_s'] <= allowance)
+
+
 @contextlib.contextmanager
 def scheduling(priority: int):
     """This process (and what it starts meanwhile) under SCHED_FIFO at priority; 0: as is."""
@@ -224,6 +331,7 @@ def measure(quick: bool, domain_id: int, priority: int) -> dict:
     """Every figure, with its in-run baseline and ratio: normal scheduling, then SCHED_FIFO."""
     normal = realtime(quick, domain_id, 0)
     lockstep = closed_loop(domain_id + 1, 'lockstep', 1.0 if quick else 20.0, 0.01)
+    stop = estop_latency(domain_id + 1, 20 if quick else 200)
     refusal = fifo_refusal()
     fifo = ({'priority': priority, 'not_permitted': refusal} if refusal
             else {'priority': priority} | realtime(quick, domain_id, priority))
@@ -232,7 +340,7 @@ def measure(quick: bool, domain_id: int, priority: int) -> dict:
                    f'{platform.python_implementation()} {platform.python_version()}',
         'lockstep': lockstep | {'ratio_to_ping_pong': lockstep['steps_per_s']
                                 / normal['ping_pong']['round_trips_per_s']},
-        'fifo': fifo, 'quick': quick,
+        'estop': stop, 'fifo': fifo, 'quick': quick,
     }
 
 
@@ -300,7 +408,7 @@ def table_text(figures: dict) -> str:
                      f'ping-pong {base["round_trips_per_s"]:.0f} round trips/s',
                      lock['ratio_to_ping_pong'], '{:.2f}', '≥ 0.5',
                      lock['ratio_to_ping_pong'] >= 0.5),
-        *both_realtime_sets(figures)])
+        *both_realtime_sets(figures), estop_row(figures)])
 
 
 def main() -> None:

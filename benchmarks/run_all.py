@@ -17,7 +17,7 @@ import sys
 import time
 from typing import List
 
-from bench_ros import both_realtime_sets
+from bench_ros import both_realtime_sets, estop_row
 from bench_ros import markdown_row as _row
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -124,6 +124,7 @@ def table(f: dict) -> str:
              lock['steps_per_s'] >= 0.5 * ping['round_trips_per_s']),
     ]
     rows += both_realtime_sets(ros)
+    rows.append(estop_row(ros))
     rows += [
         _row('recorder, state-sized msg/s with zero loss',
              f'{rec["sustained_msgs_per_s"]:.0f}',

@@ -36,6 +36,8 @@ def test_run_all_quick_measures_every_figure_and_renders_the_table(tmp_path):
     assert at_100['latency_p99_s'] >= at_100['latency_p50_s'] > 0.0
     at_1k = ros['realtime_1khz']  # may overload the machine; then it says so
     assert 'failed' in at_1k or at_1k['latency_p99_s'] >= at_1k['latency_p50_s'] > 0.0
+    stop = ros['estop']
+    assert stop['stops'] == 20 and stop['latency_max_s'] >= stop['latency_p50_s'] > 0.0
     bag = figures['bag']
     slowest = bag['recorder']['tried'][0]
     assert slowest['lost'] == 0 and slowest['received'] == slowest['sent'] > 1000
@@ -47,6 +49,7 @@ def test_run_all_quick_measures_every_figure_and_renders_the_table(tmp_path):
     assert tracking['nmpc'] > 0.0 and tracking['rnpc'] > 0.0
     table = done.stdout
     assert table.count('\n| ') >= 15 and '| RNPC compute per control step |' in table
+    assert '| e-stop: /uwr/estop true → first zero command (20 stops' in table
     readme = tmp_path / 'performance.md'
     shutil.copy(os.path.join(REPO, 'docs', 'performance.md'), readme)
     sys.path.insert(0, os.path.join(REPO, 'benchmarks'))
