@@ -22,6 +22,7 @@ CONSOLE_SCRIPTS = [
     'uwr_station_bridge = uwr_msgs_json.early_signals:station_bridge',
     'uwr_fault_relay = uwr_msgs_json.early_signals:fault_relay',
     'uwr_lifecycle = uwr_msgs_json.early_signals:lifecycle',
+    'uwr_estop = uwr_msgs_json.early_signals:estop',
 ]
 
 setup(

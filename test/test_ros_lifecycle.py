@@ -322,3 +322,34 @@ def test_the_bridge_streams_commands_to_the_station_only_while_active(ros, tmp_p
         stop.set()
         serving.join(timeout=5)
     assert emulator.failsafe_trips == 0  # zero came from the bridge, not the robot's timeout
+
+
+def test_uwr_estop_stops_and_releases_a_running_controller(rig, ros):
+    """The operator's command: true disarms and deactivates; --release clears; --hold keeps
+    the stop published until SIGINT (exit 0 each time, the subscribers acknowledged)."""
+    import os
+    import signal
+    import subprocess
+
+    from conftest import console_script
+    control, operator, spinner = rig
+    operator.lifecycle.change(CONTROLLER, 'configure')
+    operator.lifecycle.change(CONTROLLER, 'activate')
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros.domain_id))
+    done = subprocess.run([console_script('uwr_estop')], env=env, capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 0 and 'e-stop published to' in done.stderr, done.stderr
+    assert spinner.wait_for(lambda: operator.lifecycle.state(CONTROLLER) == 'inactive', 5)
+    assert control.estop and not control.armed
+    done = subprocess.run([console_script('uwr_estop'), '--release'], env=env,
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0 and 'released published to' in done.stderr, done.stderr
+    assert spinner.wait_for(lambda: not control.estop, 5)
+    held = subprocess.Popen([console_script('uwr_estop'), '--hold'], env=env,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        assert 'e-stop published to' in held.stderr.readline()
+        assert spinner.wait_for(lambda: control.estop, 5)
+    finally:
+        held.send_signal(signal.SIGINT)
+        assert held.wait(timeout=30) == 0

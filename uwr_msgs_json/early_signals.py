@@ -21,7 +21,7 @@ from uwr_msgs_json.dependencies import missing_module_message
 __all__ = ['STOP', 'install', 'run_entry', 'sim_node', 'trajectory_node', 'controller_node',
            'recorder', 'station_bridge', 'fault_relay', 'station_emulator', 'player',
            'closed_loop', 'run_tool', 'experiment', 'reproduce_paper', 'analyze', 'regress',
-           'bag', 'lifecycle']
+           'bag', 'lifecycle', 'estop']
 
 #: Set by SIGINT or SIGTERM.
 STOP = threading.Event()
@@ -88,3 +88,4 @@ analyze = functools.partial(run_tool, 'uwr_bag.analyze')
 regress = functools.partial(run_tool, 'uwr_bag.regress')
 bag = functools.partial(run_tool, 'uwr_bag.cli')
 lifecycle = functools.partial(run_tool, 'uwr_msgs_json.ros.lifecycle')
+estop = functools.partial(run_tool, 'uwr_msgs_json.ros.estop')
