@@ -24,8 +24,8 @@ TOPIC = '/uwr/state'
 
 
 def _env(domain_id: int) -> dict:
-    return dict(os.environ, ROS_DOMAIN_ID=str(domain_id),
-                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    from uwr_msgs_json.ros.support import discovery_environment
+    return discovery_environment(dict(os.environ, ROS_DOMAIN_ID=str(domain_id)))
 
 
 def _state_bytes() -> bytes:

@@ -421,7 +421,8 @@ def main() -> None:
                         metavar='1-99', help='SCHED_FIFO priority of the second realtime set')
     parser.add_argument('--pong', action='store_true', help=argparse.SUPPRESS)
     args = parser.parse_args()
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    from uwr_msgs_json.ros.support import discovery_environment
+    os.environ.update(discovery_environment(os.environ))
     if args.pong:
         pong(args.domain_id)
         return

@@ -9,6 +9,10 @@ import pytest
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BIN = os.path.dirname(sys.executable)
+# What the launcher gives its nodes (uwr_msgs_json.ros.support.discovery_environment), for
+# every process a test starts: Fast DDS announcing every 0.5 s (config/fastdds.xml says why)
+os.environ.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', os.path.join(REPO, 'config',
+                                                                      'fastdds.xml'))
 
 
 @pytest.fixture

@@ -43,7 +43,7 @@ __all__ = ['serialized', 'SerializedNode', 'ManagedNode', 'TransitionCallbackRet
            'declare_settings', 'declare_parameter', 'settings_from_node', 'parameter_values',
            'diagnostic_array', 'LEVELS', 'EXECUTORS', 'make_executor', 'BackgroundSpinner',
            'REALTIME_PRIORITY', 'declare_realtime_priority', 'use_fifo_scheduling', 'run_node',
-           'end_process_keeping_participant',
+           'end_process_keeping_participant', 'config_file', 'discovery_environment',
            'SetParametersResult']
 
 #: How long a stopping node waits in all for its subscribers to acknowledge its messages [s].
@@ -409,6 +409,36 @@ def end_process_keeping_participant(code: int) -> None:
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(code)
+
+
+def config_file(name: str) -> str:
+    """config/<name> of the source tree, else of the installed package's share; ValueError
+    when neither has it."""
+    source_tree = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    here = os.path.join(source_tree, 'config', name)
+    if os.path.isfile(here):
+        return here
+    from ament_index_python.packages import get_package_share_directory
+    try:
+        return os.path.join(get_package_share_directory('uwr'), 'config', name)
+    except (LookupError, ValueError, OSError) as error:
+        raise ValueError(f'no config/{name} beside the source and no installed uwr package '
+                         f'({error})') from None
+
+
+def discovery_environment(env: Dict[str, str]) -> Dict[str, str]:
+    """env with the discovery settings of the uwr processes, where it has none of its own:
+    ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and config/fastdds.xml as the Fast DDS profile
+    (announcements every 0.5 s: a participant started next to running ones is found in
+    about that, not in their 3 s default period)."""
+    env = dict(env)
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    if 'FASTRTPS_DEFAULT_PROFILES_FILE' not in env:
+        try:
+            env['FASTRTPS_DEFAULT_PROFILES_FILE'] = config_file('fastdds.xml')
+        except ValueError:
+            pass  # an install without it: Fast DDS's defaults
+    return env
 
 
 def run_node(build: Callable[[], Node], args: Optional[Sequence[str]] = None,

@@ -38,6 +38,8 @@ from uwr_msgs_json.ros.lifecycle import LifecycleClient, LifecycleError
 from uwr_msgs_json.ros.support import (
     BackgroundSpinner,
     SerializedNode,
+    config_file,
+    discovery_environment,
     end_process_keeping_participant,
     make_executor,
     qos_profile,
@@ -80,16 +82,10 @@ DONE_DIAGNOSTIC = {'sim': SIM_DIAGNOSTIC, 'bridge': contract.DIAGNOSTIC_NAMES[BR
 
 def default_params_file() -> str:
     """config/uwr.yaml of the source tree, else of the installed package share."""
-    source_tree = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    here = os.path.join(source_tree, 'config', 'uwr.yaml')
-    if os.path.isfile(here):
-        return here
-    from ament_index_python.packages import get_package_share_directory
     try:
-        return os.path.join(get_package_share_directory('uwr'), 'config', 'uwr.yaml')
-    except (LookupError, ValueError, OSError) as error:
-        raise ValueError(f'no config/uwr.yaml beside the source and no installed uwr package '
-                         f'({error}): source install/setup.bash, or give --params') from None
+        return config_file('uwr.yaml')
+    except ValueError as error:
+        raise ValueError(f'{error}: source install/setup.bash, or give --params') from None
 
 
 class Monitor(SerializedNode):
@@ -233,8 +229,8 @@ def _ros_arguments(namespace: str) -> List[str]:
               for item in ('-r', f'{source}:={target}'))]
 
 
-def _start(node: str, params_file: str, overrides: Dict[str, object], logs: str,
-           env: dict, namespace: str = '') -> subprocess.Popen:
+def _start_node(node: str, params_file: str, overrides: Dict[str, object], logs: str,
+                env: dict, namespace: str = '') -> subprocess.Popen:
     arguments = [*_ros_arguments(namespace), '--ros-args', '--params-file', params_file]
     for key, value in overrides.items():
         text = ('true' if value else 'false') if isinstance(value, bool) else str(value)
@@ -385,11 +381,29 @@ class RunPlan:
     origin_ns: int
     end_ns: int
     bag: str
-    overrides: Dict[str, Dict[str, object]]  # executable -> its -p overrides
-    nodes: tuple  # the loop's executables, the recorder aside
     env: dict
+    key: str = ''  # the station key file (bridge runs)
+    overrides: Dict[str, Dict[str, object]] = dataclasses.field(default_factory=dict)
+    nodes: tuple = ()  # the loop's executables, the recorder aside
     emulator_arguments: Optional[List[str]] = None
     port_file: str = ''
+
+    def start_clock(self, origin_ns: int) -> None:
+        """Plan the nodes for a path that starts at origin_ns (realtime; lockstep: 0): their
+        parameters and the emulator's command line carry it."""
+        args = self.args
+        self.origin_ns, self.end_ns = origin_ns, origin_ns + self.steps * self.period_ns
+        nodes = loop_nodes(controller=args.controller, mode=args.mode, plant=args.plant,
+                           record=self.record, duration=args.duration if self.lockstep else 0.0,
+                           control_period=self.period_ns * 1e-9,
+                           origin_s=None if self.lockstep else origin_ns * 1e-9, bag=self.bag,
+                           key_file=self.key, realtime_priority=args.realtime_priority)
+        self.overrides = {node.executable: dict(node.parameters) for node in nodes}
+        self.nodes = tuple(node.executable for node in nodes if node.executable != RECORDER)
+        if args.plant == 'bridge':
+            self.emulator_arguments = _emulator_arguments(
+                self.sim_params, args.mode, self.period_ns * 1e-9, origin_ns, self.key,
+                self.port_file, os.path.abspath(os.path.join(args.out, 'station_stats.json')))
 
     @property
     def record(self) -> bool:
@@ -436,37 +450,29 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
                                                                time.gmtime())))
     if not args.no_record and os.path.exists(bag):
         raise ValueError(f'{bag} exists already (one run per second per --out)')
-    env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain_id), PYTHONFAULTHANDLER='1')
-    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    lockstep = args.mode == 'lockstep'
-    origin_ns = 0 if lockstep else time.time_ns() + round(REALTIME_STARTUP_S * 1e9)
+    env = discovery_environment(dict(os.environ, ROS_DOMAIN_ID=str(args.domain_id),
+                                     PYTHONFAULTHANDLER='1'))
     key = _station_key(args.key_file, args.out) if args.plant == 'bridge' else ''
-    nodes = loop_nodes(controller=args.controller, mode=args.mode, plant=args.plant,
-                       record=not args.no_record, duration=args.duration if lockstep else 0.0,
-                       control_period=period_ns * 1e-9,
-                       origin_s=None if lockstep else origin_ns * 1e-9, bag=bag, key_file=key,
-                       realtime_priority=args.realtime_priority)
-    plan = RunPlan(args, namespace, params_file, sim_params, path, period_ns, steps,
-                   origin_ns, origin_ns + steps * period_ns, bag,
-                   {node.executable: dict(node.parameters) for node in nodes},
-                   tuple(node.executable for node in nodes if node.executable != RECORDER),
-                   env)
+    plan = RunPlan(args, namespace, params_file, sim_params, path, period_ns, steps, 0, 0,
+                   bag, env, key)
     if args.plant == 'bridge':
         plan.port_file = os.path.abspath(os.path.join(args.out, 'station.port'))
         if os.path.exists(plan.port_file):
             os.unlink(plan.port_file)
-        plan.emulator_arguments = _emulator_arguments(
-            sim_params, args.mode, period_ns * 1e-9, origin_ns, key, plan.port_file,
-            os.path.abspath(os.path.join(args.out, 'station_stats.json')))
+    # realtime: provisional (so the plan is complete and checked now); run() starts the
+    # clock again once the controller is up
+    plan.start_clock(0 if plan.lockstep else time.time_ns() + round(REALTIME_STARTUP_S * 1e9))
     return plan
 
 
 def run(args: argparse.Namespace) -> dict:
     """Run the loop; return {'metrics', 'exit_codes', 'diagnostics', ...}."""
     plan = plan_run(args)
-    # The monitor's own participant reads the discovery range from this process's
-    # environment (rclpy has no option for it), so it gets what the nodes get.
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = plan.env['ROS_AUTOMATIC_DISCOVERY_RANGE']
+    # The monitor's own participant reads the discovery range and profile from this
+    # process's environment (rclpy has no option for them), so it gets what the nodes get.
+    for name in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'FASTRTPS_DEFAULT_PROFILES_FILE'):
+        if name in plan.env:
+            os.environ[name] = plan.env[name]
     context = Context()
     rclpy.init(context=context, domain_id=args.domain_id,
                signal_handler_options=SignalHandlerOptions.NO)
@@ -479,8 +485,17 @@ def run(args: argparse.Namespace) -> dict:
     processes: Dict[str, subprocess.Popen] = {}
     interrupted = False
     try:
-        _start_all(plan, processes)
-        _bring_up(plan, monitor, processes)
+        _start(plan, processes, (RECORDER,) if plan.record else ())
+        _start(plan, processes, (CONTROLLER,))
+        _bring_up(plan, monitor, processes, (CONTROLLER,))
+        if not plan.lockstep:  # the path starts once the controller is ready for it
+            plan.start_clock(time.time_ns() + round(REALTIME_STARTUP_S * 1e9))
+            log.origin_ns, log.end_ns = plan.origin_ns, plan.end_ns
+        _start(plan, processes, tuple(node for node in plan.nodes if node != CONTROLLER))
+        _bring_up(plan, monitor, processes, tuple(node for node in plan.nodes
+                                                  if node in MANAGED and node != CONTROLLER))
+        _report_arming(plan)
+        monitor.brought_up.set()
         _supervise(plan, monitor, processes)
     except KeyboardInterrupt:
         interrupted = True
@@ -501,25 +516,26 @@ def run(args: argparse.Namespace) -> dict:
     return _report(plan, monitor, log, codes, executables)
 
 
-def _start_all(plan: RunPlan, processes: Dict[str, subprocess.Popen]) -> None:
-    """Start the station emulator (bridge runs), the recorder and the loop's nodes."""
-    if plan.emulator_arguments is not None:
-        processes[EMULATOR] = _start_process(EMULATOR, plan.emulator_arguments, plan.logs,
-                                             plan.env)
-        plan.overrides[BRIDGE]['station_port'] = _emulator_port(processes[EMULATOR],
-                                                                plan.port_file)
-    for node in ((RECORDER,) if plan.record else ()) + plan.nodes:
-        processes[node] = _start(node, plan.params_file, plan.overrides[node], plan.logs,
-                                 plan.env, plan.namespace)
+def _start(plan: RunPlan, processes: Dict[str, subprocess.Popen], nodes: tuple) -> None:
+    """Start nodes (the bridge after the station emulator, whose port it gets)."""
+    for node in nodes:
+        if node == BRIDGE:
+            processes[EMULATOR] = _start_process(EMULATOR, plan.emulator_arguments, plan.logs,
+                                                 plan.env)
+            plan.overrides[BRIDGE]['station_port'] = _emulator_port(processes[EMULATOR],
+                                                                    plan.port_file)
+        processes[node] = _start_node(node, plan.params_file, plan.overrides[node], plan.logs,
+                                      plan.env, plan.namespace)
 
 
-def _bring_up(plan: RunPlan, monitor: 'Monitor',
-              processes: Dict[str, subprocess.Popen]) -> None:
-    """Take the managed nodes through lifecycle_plan, as a lifecycle manager does, over
-    their services; RuntimeError with the node's own reason when one refuses."""
+def _bring_up(plan: RunPlan, monitor: 'Monitor', processes: Dict[str, subprocess.Popen],
+              nodes: tuple) -> None:
+    """Take the managed nodes among nodes through lifecycle_plan, as a lifecycle manager
+    does, over their services; RuntimeError with the node's own reason when one refuses."""
     deadline = time.monotonic() + plan.args.timeout
-    armed = True
     for node, transitions in lifecycle_plan(plan.args.plant, plan.args.arm):
+        if node not in nodes:
+            continue
         while not monitor.lifecycle.wait_for_services(node, 0.2):
             if STOP.is_set():
                 raise KeyboardInterrupt
@@ -532,12 +548,17 @@ def _bring_up(plan: RunPlan, monitor: 'Monitor',
                 monitor.lifecycle.change(node, transition)
             except LifecycleError as error:
                 raise RuntimeError(f'{error}: {_last_error(plan, node)}') from None
-        armed = armed and 'activate' in transitions
-    if not armed and not plan.args.quiet:
+
+
+def _report_arming(plan: RunPlan) -> None:
+    """Say how to arm a loop the launcher left configured only (a bridge run without --arm)."""
+    if all('activate' in transitions
+           for _, transitions in lifecycle_plan(plan.args.plant, plan.args.arm)):
+        return
+    if not plan.args.quiet:
         print(f'{PROGRAM}: configured, not armed: nothing moves until you run\n  '
               + '\n  '.join(arm_commands(plan.namespace))
               + '\n(without ros2cli: uwr_lifecycle set NODE activate)', file=sys.stderr)
-    monitor.brought_up.set()
 
 
 def _last_error(plan: RunPlan, node: str) -> str:
