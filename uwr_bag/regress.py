@@ -73,6 +73,10 @@ class RegressionReport:
     not_replayed: int = 0  # recorded commands the replay produced no answer for
     not_recorded: int = 0  # replayed answers with no recorded command
     complete: bool = True
+    #: where the replay stopped, if it did: the sample left waiting for a reference [ns]
+    #: and the reference stamps the bag still held back then (what was missing)
+    stuck_at_ns: Optional[int] = None
+    held_references_ns: List[int] = field(default_factory=list)
 
     @property
     def max_abs_difference(self) -> float:
@@ -87,6 +91,8 @@ class RegressionReport:
                                       'replayed': m.replayed, 'difference': m.difference}
                                      for m in self.mismatches[:10]],
                 'not_replayed': self.not_replayed, 'not_recorded': self.not_recorded,
+                'stuck_at': None if self.stuck_at_ns is None else self.stuck_at_ns * 1e-9,
+                'held_references': [stamp * 1e-9 for stamp in self.held_references_ns[:10]],
                 'bit_for_bit': self.compared > 0 and not self.mismatches
                 and not self.not_replayed, 'complete': self.complete}
 
@@ -177,6 +183,9 @@ def replay(path: str, parameters: Dict[str, object]) -> RegressionReport:
             continue  # the node refuses these too
     report = RegressionReport(controller=loop.controller.name,
                               complete=reader.complete and not reader.problems)
+    if loop.pending is not None:  # no reference the bag holds ever spanned this sample
+        report.stuck_at_ns = loop.pending.stamp_ns
+        report.held_references_ns = sorted(stamp for stamp, _, _ in held)
     for stamp in sorted(recorded):
         if stamp not in replayed:
             report.not_replayed += 1
@@ -241,6 +250,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         first = report.mismatches[0] if report.mismatches else None
         where = (f'; first at t = {first.stamp_ns * 1e-9:.6f} s ({first.recorded!r} recorded, '
                  f'{first.replayed!r} replayed)' if first else '')
+        if report.stuck_at_ns is not None:
+            where += (f'; the replay waited from t = {report.stuck_at_ns * 1e-9:.6f} s on for '
+                      'a reference spanning it')
         print(f'{PROGRAM}: {len(report.mismatches)} of {report.compared} commands differ, '
               f'max |difference| {report.max_abs_difference:.6g} rad/s, '
               f'{report.not_replayed} not replayed{where}', file=sys.stderr)
