@@ -121,7 +121,8 @@ def test_two_loops_in_two_namespaces_on_one_domain_each_equal_offline(tmp_path):
         assert all(topic.startswith(f'/{name}/') for topic in topics), topics  # its own only
     done = subprocess.run([console_script('uwr_regress'), run['bag']], capture_output=True,
                           text=True, timeout=120)
-    assert done.returncode == 0, (done.stderr, done.stdout)  # a namespaced bag replays too
+    assert done.returncode == 0, (done.stderr, done.stdout, run.get('bag_messages'),
+                                  run['diagnostics'].get('uwr_recorder: bag'))  # replays too
 
 
 def test_a_bad_namespace_is_one_line_and_exit_2(tmp_path):
