@@ -236,3 +236,33 @@ def test_all_topics_sigterm_and_the_recorders_own_report(tmp_path):
     assert reports and {'messages_written', 'dropped', 'lost_in_transport',
                         'topic /chatter'} <= {pair.key for pair in reports[-1].values}
     assert reader.problems == []
+
+
+def test_log_times_never_go_back_on_a_topic_whatever_order_the_reader_queued(ros, tmp_path):
+    """Two writers' samples stamped in two transport threads may reach the recorder a few
+    microseconds out of order: each is written in the order taken, at a time not before the
+    topic's last (CI saw a /diagnostics bag go back 23 us)."""
+    from rclpy.parameter import Parameter
+
+    from uwr_bag.nodes.recorder_node import RecorderNode
+    from uwr_bag.reader import BagReader
+    node = RecorderNode(context=ros.context, parameter_overrides=[
+        Parameter('output', value=str(tmp_path / 'bag'))])
+    try:
+        for topic in ('/diagnostics', '/uwr/controller/status'):
+            node.writer.add_topic(topic, contract.TOPICS[topic].type_name)
+        taken = [('/diagnostics', 1_000_000, b'\x00\x01\x00\x00' + b'a'),
+                 ('/diagnostics', 999_977, b'\x00\x01\x00\x00' + b'b'),  # 23 us back
+                 ('/uwr/controller/status', 500, b'\x00\x01\x00\x00' + b'c'),
+                 ('/diagnostics', 1_000_100, b'\x00\x01\x00\x00' + b'd')]
+        for topic, received, data in taken:
+            node._store(topic, data, {'received_timestamp': received,
+                                      'source_timestamp': received})
+    finally:
+        node.destroy_node()
+    written = [(m.topic, m.log_time_ns, m.data[-1:]) for m in BagReader(
+        str(tmp_path / 'bag')).messages(['/diagnostics'])]
+    assert written == [('/diagnostics', 1_000_000, b'a'), ('/diagnostics', 1_000_000, b'b'),
+                       ('/diagnostics', 1_000_100, b'd')]
+    [status] = BagReader(str(tmp_path / 'bag')).messages(['/uwr/controller/status'])
+    assert status.log_time_ns == 500  # per topic: another topic's times are its own

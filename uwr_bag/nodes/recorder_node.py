@@ -63,6 +63,7 @@ class RecorderNode(SerializedNode):
         self.all_topics = settings.all_topics
         self.dropped = 0
         self.lost_in_transport = 0
+        self._log_ns: Dict[str, int] = {}  # bag topic -> the log time last written
         self.failure: Optional[str] = None
         self.closed_count = 0  # messages in the bag once it is closed
         self._recorded: Dict[str, object] = {}
@@ -132,9 +133,13 @@ class RecorderNode(SerializedNode):
         if self.writer is None or self.failure is not None:
             self.dropped += 1
             return
+        # Log time is the receive time, never going back on a topic: the samples of two
+        # writers (four nodes' /diagnostics) are stamped in two transport threads, and the
+        # reader may queue them a few microseconds out of that order (measured: 23 us).
+        log_ns = max(info['received_timestamp'], self._log_ns.get(topic, 0))
+        self._log_ns[topic] = log_ns
         try:
-            self.writer.write(topic, info['received_timestamp'], data,
-                              info['source_timestamp'],
+            self.writer.write(topic, log_ns, data, info['source_timestamp'],
                               info.get('publication_sequence_number') or 0)
         except (OSError, BagError) as error:
             self.dropped += 1
