@@ -198,7 +198,7 @@ def test_the_estop_zeroes_within_a_period_and_holds_until_cleared_and_activated(
     lifecycle.change(CONTROLLER, 'activate')
     again = time.monotonic()
     assert spinner.wait_for(lambda: len(_answering(operator.since(again))) > 20, 5)
-    assert control.counts['estops'] == 1
+    assert control.estops == 1
 
 
 def test_a_restarted_controller_finds_the_latched_estop_and_stays_disarmed(ros):

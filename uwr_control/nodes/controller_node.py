@@ -14,7 +14,7 @@ from nav_msgs.msg import Odometry
 from rclpy.clock import JumpThreshold
 from rclpy.duration import Duration
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Bool, String
+from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
 from uwr_control.control_loop import (
@@ -62,8 +62,6 @@ class ControllerNode(ManagedNode):
             declare_settings(self, settings_type)
         declare_realtime_priority(self)
         self.loop: Optional[ControlLoop] = None  # built by configure
-        self.armed = False  # active and not e-stopped: only then a non-zero command
-        self.estop = False  # latched by true on /uwr/estop, cleared by false
         self.configure_error = ''
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -84,7 +82,7 @@ class ControllerNode(ManagedNode):
         self._diagnostics_pub = self.publisher(DiagnosticArray, contract.DIAGNOSTICS)
         self.subscribe(Odometry, contract.STATE, self._on_state, raw=True)
         self.subscribe(JointTrajectory, contract.REFERENCE, self._on_reference, raw=True)
-        self.subscribe(Bool, contract.ESTOP, self._on_estop)
+        self.watch_estop()
         self.every(self.get_parameter('watchdog_period').value, self._watchdog, steady=True)
         self.every(1.0, self.report, steady=True)
 
@@ -124,11 +122,8 @@ class ControllerNode(ManagedNode):
     @serialized
     def on_activate(self, state) -> TransitionCallbackReturn:
         """Arm, unless the e-stop holds."""
-        if self.estop:
-            self.get_logger().error('activate refused: the e-stop is latched (publish false '
-                                    f'on {contract.ESTOP.name} first)')
+        if not self.arm():
             return TransitionCallbackReturn.FAILURE
-        self.armed = True
         self.counts['activations'] += 1
         self.get_logger().info('active: armed')
         return TransitionCallbackReturn.SUCCESS
@@ -136,7 +131,7 @@ class ControllerNode(ManagedNode):
     @serialized
     def on_deactivate(self, state) -> TransitionCallbackReturn:
         """Disarm: a zero command now, then zeros every watchdog_period."""
-        self._disarm()
+        self.disarm()
         self.get_logger().info('inactive: disarmed')
         return TransitionCallbackReturn.SUCCESS
 
@@ -150,35 +145,19 @@ class ControllerNode(ManagedNode):
     @serialized
     def on_shutdown(self, state) -> TransitionCallbackReturn:
         """Disarm for good."""
-        self._disarm()
+        self.disarm()
         return TransitionCallbackReturn.SUCCESS
 
     @serialized
     def on_error(self, state) -> TransitionCallbackReturn:
         """A transition raised: disarm, back to unconfigured."""
-        self._disarm()
+        self.disarm()
         self.loop = None
         return TransitionCallbackReturn.SUCCESS
 
-    def _disarm(self) -> None:
-        was_armed, self.armed = self.armed, False
-        if was_armed:
-            self._send_zero(contract.DISARMED_FRAME_ID)
-
-    @serialized
-    def _on_estop(self, message) -> None:
-        if not message.data:
-            if self.estop:
-                self.estop = False
-                self.get_logger().warning('e-stop cleared: activate to arm again')
-            return
-        if not self.estop:
-            self.counts['estops'] += 1
-            self.get_logger().error('e-stop: disarmed')
-        self.estop = True
-        self._disarm()
-        if self.lifecycle_state == 'active':
-            self.trigger_deactivate()
+    def on_disarmed(self) -> None:
+        """A zero command at once (then one every watchdog_period)."""
+        self._send_zero(contract.DISARMED_FRAME_ID)
 
     # inputs --------------------------------------------------------------------------
     @serialized
@@ -264,8 +243,7 @@ class ControllerNode(ManagedNode):
     def _watchdog(self) -> None:
         if not self.armed:  # the plant holds zero thrust while nothing may move it
             self._send_zero(contract.DISARMED_FRAME_ID)
-            if self.estop and self.lifecycle_state == 'active':
-                self.trigger_deactivate()  # activated as the e-stop came: leave active too
+            self.leave_active_if_stopped()  # activated as the e-stop came: leave active too
             return
         # Command 0 unless a state was answered within state_timeout: no state at all, only
         # stale ones, or fresh states without a reference to track (trajectory lost).
@@ -311,8 +289,7 @@ class ControllerNode(ManagedNode):
             level, message = 'WARN', f'{name}: {rejected} inputs refused'
         else:
             level, message = 'OK', f'{name}: running'
-        values = {**self.counts, 'lifecycle': self.lifecycle_state,
-                  'armed': str(self.armed).lower(), 'estop': str(self.estop).lower(),
+        values = {**self.counts, **self.arming_values(),
                   'gap_resets': self.loop.gap_resets if self.loop is not None else 0}
         if self.trip_checks and self.trip_checks[-1][2] is not None:
             before, tripped_at, answered = self.trip_checks[-1]  # on this node's clock

@@ -33,8 +33,9 @@ from rclpy.lifecycle import LifecycleNodeMixin, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import Bool
 
-from uwr_msgs_json import early_signals
+from uwr_msgs_json import contract, early_signals
 from uwr_msgs_json.contract import QosSpec, TopicSpec
 from uwr_msgs_json.dependencies import missing_module_message
 
@@ -51,6 +52,15 @@ ACK_TIMEOUT_S = 5.0  # a recorder behind a 1 kHz lockstep loop needs more than 1
 RCLError = rclpy_implementation.RCLError
 LEVELS = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
           'ERROR': DiagnosticStatus.ERROR, 'STALE': DiagnosticStatus.STALE}
+
+
+def serialized(method):
+    """Run a SerializedNode callback under the node's callback lock."""
+    @functools.wraps(method)
+    def wrapper(self, *args):
+        with self.callback_lock:
+            return method(self, *args)
+    return wrapper
 
 
 class SerializedNode(Node):
@@ -147,14 +157,66 @@ class ManagedNode(LifecycleNodeMixin, SerializedNode):
     change_state, get_state, get_available_states, get_available_transitions and
     get_transition_graph under ~/, and publishes ~/transition_event, as rclcpp's do.
 
-    Subclasses override on_configure, on_activate, ... (run under the callback lock)."""
+    It is armed only while active and not e-stopped: arm() from on_activate, disarm() from
+    on_deactivate; true on /uwr/estop (watch_estop) disarms it, deactivates it and refuses
+    activation until false comes. Subclasses override on_configure, ... (run under the
+    callback lock) and on_disarmed (what zero means for them)."""
 
     def __init__(self, node_name: str, **kwargs) -> None:
-        """Create the node, then its state machine and lifecycle services."""
+        """Create the node, then its state machine and lifecycle services; disarmed."""
         SerializedNode.__init__(self, node_name, **kwargs)
         LifecycleNodeMixin.__init__(self, enable_communication_interface=True)
         service = self._service_change_state
         service.callback = functools.partial(self._refusing_invalid, service.callback)
+        self.armed = False  # active and not e-stopped: only then does it command
+        self.estop = False  # latched by true on /uwr/estop, cleared by false
+        self.estops = 0  # e-stops taken
+
+    def watch_estop(self) -> None:
+        """Subscribe to /uwr/estop (transient-local: a stop published earlier holds too)."""
+        self.subscribe(Bool, contract.ESTOP, self._on_estop)
+
+    def arm(self) -> bool:
+        """Arm (from on_activate); False, logged, while the e-stop is latched."""
+        if self.estop:
+            self.get_logger().error('activate refused: the e-stop is latched (publish false '
+                                    f'on {contract.ESTOP.name} first)')
+            return False
+        self.armed = True
+        return True
+
+    def disarm(self) -> None:
+        """Disarm; on_disarmed() when it was armed."""
+        was_armed, self.armed = self.armed, False
+        if was_armed:
+            self.on_disarmed()
+
+    def on_disarmed(self) -> None:
+        """What the node does the moment it is disarmed (send zero)."""
+
+    @serialized
+    def _on_estop(self, message) -> None:
+        if not message.data:
+            if self.estop:
+                self.estop = False
+                self.get_logger().warning('e-stop released: activate to arm again')
+            return
+        if not self.estop:
+            self.estops += 1
+            self.get_logger().error('e-stop: disarmed')
+        self.estop = True
+        self.disarm()
+        self.leave_active_if_stopped()
+
+    def leave_active_if_stopped(self) -> None:
+        """Deactivate while the e-stop holds (also when it came while activating)."""
+        if self.estop and self.lifecycle_state == 'active':
+            self.trigger_deactivate()
+
+    def arming_values(self) -> Dict[str, object]:
+        """The diagnostics values of the lifecycle and the e-stop."""
+        return {'lifecycle': self.lifecycle_state, 'armed': str(self.armed).lower(),
+                'estop': str(self.estop).lower(), 'estops': self.estops}
 
     def _refusing_invalid(self, change_state, request, response):
         """rclpy's change_state raises on a transition the current state has not (cleanup
@@ -191,15 +253,6 @@ class CountedPublisher:
     def __getattr__(self, name: str):
         """Everything else is the rclpy publisher's."""
         return getattr(self.inner, name)
-
-
-def serialized(method):
-    """Run a SerializedNode callback under the node's callback lock."""
-    @functools.wraps(method)
-    def wrapper(self, *args):
-        with self.callback_lock:
-            return method(self, *args)
-    return wrapper
 
 
 ROLES = ('publisher', 'consumer', 'observer')

@@ -16,8 +16,6 @@ cleanup closes it. True on /uwr/estop sends zero at once and deactivates it.
 import time
 from typing import Dict, Optional
 
-from std_msgs.msg import Bool
-
 from uwr_msgs_json import contract
 from uwr_msgs_json.ros.support import (
     ManagedNode,
@@ -50,15 +48,13 @@ class StationBridge(ManagedNode):
         value = lambda name: self.get_parameter(name).value  # noqa: E731
         self._key = load_key(value('key_file'))  # a bad key file stops the node at once
         self.link: Optional[StationLink] = None  # open from configure to cleanup
-        self.armed = False  # active and not e-stopped: commands go to the station
-        self.estop = False
         self.started = False
         self._last_state: Optional[dict] = None
         self._station_stamp: Dict[int, int] = {}  # realtime: ROS stamp -> station stamp
         self._stopping = False
 
         self.topics = PlantTopics(self, self.mode == 'lockstep', self._on_command)
-        self.subscribe(Bool, contract.ESTOP, self._on_estop)
+        self.watch_estop()
         if self.mode == 'lockstep':
             self._start_timer = self.every(0.01, self._try_start, steady=True)
             self.every(value('step_timeout'), self._resend, steady=True)
@@ -82,11 +78,8 @@ class StationBridge(ManagedNode):
     @serialized
     def on_activate(self, state) -> TransitionCallbackReturn:
         """Stream commands to the station, unless the e-stop holds."""
-        if self.estop:
-            self.get_logger().error('activate refused: the e-stop is latched (publish false '
-                                    f'on {contract.ESTOP.name} first)')
+        if not self.arm():
             return TransitionCallbackReturn.FAILURE
-        self.armed = True
         if self.started and not self.side.lockstep.finished:
             self.link.send('sync', {})  # lockstep: the station resends the step it waits on
         return TransitionCallbackReturn.SUCCESS
@@ -94,7 +87,7 @@ class StationBridge(ManagedNode):
     @serialized
     def on_deactivate(self, state) -> TransitionCallbackReturn:
         """Send the station zero; keep the link."""
-        self._disarm()
+        self.disarm()
         return TransitionCallbackReturn.SUCCESS
 
     def on_cleanup(self, state) -> TransitionCallbackReturn:
@@ -105,7 +98,7 @@ class StationBridge(ManagedNode):
     def on_shutdown(self, state) -> TransitionCallbackReturn:
         """Zero to the station, then close the link."""
         with self.callback_lock:
-            self._disarm()
+            self.disarm()
         self._close_link()
         return TransitionCallbackReturn.SUCCESS
 
@@ -113,10 +106,10 @@ class StationBridge(ManagedNode):
         """A transition raised: zero to the station, close the link, back to unconfigured."""
         return self.on_shutdown(state)
 
-    def _disarm(self) -> None:
-        was_armed, self.armed = self.armed, False
-        if was_armed and self.mode == 'realtime' and self.link is not None:
-            self._forward(None, 0.0)  # the station holds what it got last: zero
+    def on_disarmed(self) -> None:
+        """Realtime: zero to the station, which holds what it got last."""
+        if self.mode == 'realtime' and self.link is not None:
+            self._forward(None, 0.0)
 
     def _close_link(self) -> None:
         """Detach the link under the lock, join its thread outside it (the thread may be
@@ -125,21 +118,6 @@ class StationBridge(ManagedNode):
             link, self.link = self.link, None
         if link is not None:
             link.stop()
-
-    @serialized
-    def _on_estop(self, message) -> None:
-        if not message.data:
-            if self.estop:
-                self.estop = False
-                self.get_logger().warning('e-stop cleared: activate to stream commands again')
-            return
-        if not self.estop:
-            self.counts['estops'] += 1
-            self.get_logger().error('e-stop: zero to the station, commands no longer sent')
-        self.estop = True
-        self._disarm()
-        if self.lifecycle_state == 'active':
-            self.trigger_deactivate()
 
     # the link (its own thread) -----------------------------------------------------------
     def _on_link(self, up: bool, reason: str) -> None:
@@ -268,8 +246,7 @@ class StationBridge(ManagedNode):
         if rejected and level == 'OK':
             level = 'WARN'
         values = {'link': 'up' if link is not None and link.up else 'down',
-                  **self.side.values(), **link_counts, 'lifecycle': self.lifecycle_state,
-                  'armed': str(self.armed).lower(), 'estop': str(self.estop).lower()}
+                  **self.side.values(), **link_counts, **self.arming_values()}
         if link is not None and link.round_trips:
             ordered = sorted(link.round_trips)
             values['heartbeat_rtt_p50_s'] = ordered[len(ordered) // 2]
