@@ -99,6 +99,27 @@ def lifecycle_manager(context, *names: str):
 _MANAGERS = itertools.count()
 
 
+def serve_emulator(key_path, **config):
+    """A fresh key file at key_path and a StationEmulator (EmulatorConfig(**config), the
+    default plant) serving on a free port in a thread; (emulator, stop): stop() ends it."""
+    import threading
+
+    from uwr_msgs_json.station import create_key_file, load_key
+    from uwr_sim.closed_loop import PlantConfig
+    from uwr_sim.station_emulator import EmulatorConfig, StationEmulator
+    create_key_file(str(key_path))
+    emulator = StationEmulator(load_key(str(key_path)), PlantConfig(), EmulatorConfig(**config),
+                               port=0)
+    done = threading.Event()
+    serving = threading.Thread(target=emulator.serve, args=(done,), daemon=True)
+    serving.start()
+
+    def stop() -> None:
+        done.set()
+        serving.join(timeout=5)
+    return emulator, stop
+
+
 def own_shm_segments(pid: int) -> list:
     """The Fast DDS segments process pid created: it holds their lock files open."""
     found = []

@@ -1,6 +1,7 @@
 """Managed nodes over real DDS: nothing moves before activation, only zeros after deactivate,
 the e-stop or a failed configure; all through the standard lifecycle services."""
 
+import contextlib
 import threading
 import time
 
@@ -10,7 +11,7 @@ from lifecycle_msgs.srv import GetAvailableTransitions
 import pytest
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
-from ros_helpers import SpinningExecutor
+from ros_helpers import SpinningExecutor, serve_emulator
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from test_ros_safety import Injector
@@ -20,10 +21,7 @@ from uwr_msgs_json import contract
 from uwr_msgs_json.ros.lifecycle import LifecycleClient, LifecycleError
 from uwr_msgs_json.ros.messages import encode_command, encode_reference, encode_state
 from uwr_msgs_json.ros.support import qos_profile
-from uwr_msgs_json.station import create_key_file, load_key
-from uwr_sim.closed_loop import PlantConfig
 from uwr_sim.nodes.station_bridge_node import StationBridge
-from uwr_sim.station_emulator import EmulatorConfig, StationEmulator
 
 pytestmark = pytest.mark.ros
 CONTROLLER = 'uwr_controller_node'
@@ -96,25 +94,32 @@ def _only_disarmed_zeros(commands) -> bool:
                                   for frame, omega in commands)
 
 
+@contextlib.contextmanager
+def _spinning(context, *nodes):
+    """nodes spun in a thread while the block runs (its SpinningExecutor), destroyed after."""
+    executor = SingleThreadedExecutor(context=context)
+    for node in nodes:
+        executor.add_node(node)
+    spinner = SpinningExecutor(executor)
+    try:
+        yield spinner
+    finally:
+        spinner.stop()
+        for node in nodes:
+            node.destroy_node()
+
+
 @pytest.fixture
 def rig(ros):
     """An unconfigured controller (its own process's node, in-process) and an Operator."""
     control = ControllerNode(context=ros.context, parameter_overrides=[
         Parameter('watchdog_period', value=PERIOD_S)])
     operator = Operator(ros.context)
-    executor = SingleThreadedExecutor(context=ros.context)
-    for node in (control, operator):
-        executor.add_node(node)
-    spinner = SpinningExecutor(executor)
-    try:
+    with _spinning(ros.context, control, operator) as spinner:
         assert operator.lifecycle.wait_for_services(CONTROLLER, 10)
         assert spinner.wait_for(lambda: operator.state.get_subscription_count() >= 1
                                 and operator.commands_matched(), 10)
         yield control, operator, spinner
-    finally:
-        spinner.stop()
-        for node in (control, operator):
-            node.destroy_node()
 
 
 def _window(spinner, seconds: float) -> float:
@@ -229,11 +234,7 @@ def test_a_bad_parameter_fails_configure_with_the_reason_and_stays_unconfigured(
     control = ControllerNode(context=ros.context, parameter_overrides=[
         Parameter('mass_min', value=500.0)])  # in range, above mass_max: inconsistent
     operator = Operator(ros.context)
-    executor = SingleThreadedExecutor(context=ros.context)
-    for node in (control, operator):
-        executor.add_node(node)
-    spinner = SpinningExecutor(executor)
-    try:
+    with _spinning(ros.context, control, operator) as spinner:
         with pytest.raises(LifecycleError, match='refused configure'):
             operator.lifecycle.change(CONTROLLER, 'configure')
         assert operator.lifecycle.state(CONTROLLER) == 'unconfigured'
@@ -247,22 +248,13 @@ def test_a_bad_parameter_fails_configure_with_the_reason_and_stays_unconfigured(
         control.set_parameters([Parameter('mass_min', value=50.0)])
         operator.lifecycle.change(CONTROLLER, 'configure')
         assert operator.lifecycle.state(CONTROLLER) == 'inactive'
-    finally:
-        spinner.stop()
-        for node in (control, operator):
-            node.destroy_node()
 
 
 def test_the_bridge_streams_commands_to_the_station_only_while_active(ros, tmp_path):
     """configure opens the link (states flow), activate forwards commands, deactivate sends
     the station zero and keeps the link, the e-stop does the same, cleanup closes it."""
     key = tmp_path / 'station.key'
-    create_key_file(str(key))
-    emulator = StationEmulator(load_key(str(key)), PlantConfig(),
-                               EmulatorConfig(mode='realtime', failsafe_timeout=30.0), port=0)
-    stop = threading.Event()
-    serving = threading.Thread(target=emulator.serve, args=(stop,), daemon=True)
-    serving.start()
+    emulator, stop_emulator = serve_emulator(key, mode='realtime', failsafe_timeout=30.0)
     bridge = StationBridge(context=ros.context, parameter_overrides=[
         Parameter('mode', value='realtime'), Parameter('station_port', value=emulator.port),
         Parameter('key_file', value=str(key))])
@@ -275,10 +267,10 @@ def test_the_bridge_streams_commands_to_the_station_only_while_active(ros, tmp_p
     for node in (bridge, operator):
         executor.add_node(node)
     spinner = SpinningExecutor(executor)
-    commanding = threading.Event()
+    commanding, finished = threading.Event(), threading.Event()
 
     def command_thrust():  # a controller that never stops asking for 50 rad/s
-        while not stop.is_set():
+        while not finished.is_set():
             if commanding.is_set():
                 operator.command.publish(encode_command(time.time_ns(), 50.0))
             time.sleep(PERIOD_S)
@@ -315,12 +307,11 @@ def test_the_bridge_streams_commands_to_the_station_only_while_active(ros, tmp_p
         assert bridge.link is None
         assert spinner.wait_for(lambda: emulator.active is None, 5)
     finally:
-        commanding.clear()
+        finished.set()
         spinner.stop()
         for node in (bridge, operator):
             node.destroy_node()
-        stop.set()
-        serving.join(timeout=5)
+        stop_emulator()
     assert emulator.failsafe_trips == 0  # zero came from the bridge, not the robot's timeout
 
 

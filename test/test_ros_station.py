@@ -4,7 +4,6 @@ import json
 import os
 import signal
 import subprocess
-import threading
 import time
 
 from conftest import console_script, wait_for
@@ -18,6 +17,7 @@ from ros_helpers import (
     bring_up,
     lifecycle_manager,
     next_domain_id,
+    serve_emulator,
 )
 
 from uwr_bag.analysis import load_loop
@@ -25,10 +25,8 @@ from uwr_msgs_json import contract
 from uwr_msgs_json.ros.lifecycle import LifecycleClient
 from uwr_msgs_json.ros.messages import encode_command
 from uwr_msgs_json.ros.support import qos_profile
-from uwr_msgs_json.station import create_key_file, load_key
-from uwr_sim.closed_loop import ExperimentConfig, PlantConfig, run_experiment
+from uwr_sim.closed_loop import ExperimentConfig, run_experiment
 from uwr_sim.node_set import MANAGED
-from uwr_sim.station_emulator import EmulatorConfig, StationEmulator
 
 pytestmark = pytest.mark.ros
 
@@ -222,12 +220,7 @@ def test_a_killed_controller_gets_zero_thrust_on_the_robot_side_through_the_brid
     """The bridge heartbeats on after the controller dies; it sends zero itself after its
     command_timeout (the robot's own fail-safe, set to 30 s here, never trips)."""
     key = tmp_path / 'station.key'
-    create_key_file(str(key))
-    emulator = StationEmulator(load_key(str(key)), PlantConfig(),
-                               EmulatorConfig(mode='realtime', failsafe_timeout=30.0), port=0)
-    stop = threading.Event()
-    serving = threading.Thread(target=emulator.serve, args=(stop,), daemon=True)
-    serving.start()
+    emulator, stop_emulator = serve_emulator(key, mode='realtime', failsafe_timeout=30.0)
     ros = RosContext()
     env = _env(ros.domain_id)
     logs = {}
@@ -266,8 +259,7 @@ def test_a_killed_controller_gets_zero_thrust_on_the_robot_side_through_the_brid
         assert emulator.counts['received_heartbeat'] > 0 and emulator.active is not None
     finally:
         _stop(processes, logs)
-        stop.set()
-        serving.join(timeout=5)
+        stop_emulator()
         ros.close()
     bridge_log = (tmp_path / 'uwr_station_bridge.log').read_text()
     assert 'no command for command_timeout: zero thrust sent to the station' in bridge_log
