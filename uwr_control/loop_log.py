@@ -7,7 +7,7 @@ experiment, from what went over the wire.
 from typing import Dict, Optional
 
 from uwr_control.metrics import tracking_metrics
-from uwr_control.trajectory import CosinePath
+from uwr_control.trajectory import Path
 from uwr_msgs_json.codec import CommandSample, StateSample
 
 __all__ = ['LoopLog']
@@ -16,7 +16,7 @@ __all__ = ['LoopLog']
 class LoopLog:
     """States, commands and saturation flags keyed by stamp [ns]; the first of each wins."""
 
-    def __init__(self, path: CosinePath, origin_ns: int = 0,
+    def __init__(self, path: Path, origin_ns: int = 0,
                  end_ns: Optional[int] = None) -> None:
         """Errors are measured against path, whose time 0 is origin_ns of ROS time.
 

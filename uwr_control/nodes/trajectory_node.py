@@ -1,4 +1,4 @@
-"""uwr_trajectory_node: publishes the cosine reference path on /uwr/reference."""
+"""uwr_trajectory_node: publishes the reference path (cosine, or excitation) on /uwr/reference."""
 
 import collections
 
@@ -6,7 +6,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rosgraph_msgs.msg import Clock as ClockMessage
 from trajectory_msgs.msg import JointTrajectory
 
-from uwr_control.trajectory import CosinePath, PreviewSettings
+from uwr_control.trajectory import CosinePath, PreviewSettings, SweepSettings, make_path
 from uwr_msgs_json import cdr, contract
 from uwr_msgs_json.errors import ContractError
 from uwr_msgs_json.ros.support import (
@@ -34,8 +34,10 @@ class TrajectoryNode(SerializedNode):
         """Declare parameters, build the path once, publish on clock steps or a timer."""
         super().__init__('uwr_trajectory_node', **kwargs)
         declare_settings(self, CosinePath, read_only=True)
+        declare_settings(self, SweepSettings)
         declare_settings(self, PreviewSettings)
-        self.path = settings_from_node(self, CosinePath)
+        self.path = make_path(settings_from_node(self, CosinePath),
+                              settings_from_node(self, SweepSettings))
         preview = settings_from_node(self, PreviewSettings)
         self.step_ns = period_nanoseconds(preview.preview_step)
         self.offsets_ns = [j * self.step_ns for j in range(preview.preview_points)]
