@@ -20,6 +20,7 @@
     thrust_backward: 0.00293  # N/(rad/s)^2 (scenario constant)
     noise_std_x: 0.0          # m, measurement noise on the published position
     noise_std_xdot: 0.0       # m/s, measurement noise on the published velocity
+    noise_std_omega: 0.0      # rad/s, measurement noise on the published motor speed (encoder)
     noise_seed: 0             # seed of the measurement noise
     min_state_subscribers: 1  # lockstep: matched /uwr/state subscribers needed to start
     min_clock_subscribers: 0  # lockstep: matched /clock subscribers needed to start
@@ -33,7 +34,10 @@
     amplitude: 0.25           # m, A of x_d = A (1 - cos(2 pi t / T))
     period: 10.0              # s, T
     start_time: 0.0           # s of path time; at rest at 0 before
-    periods: 0                # periods to run, then at rest; 0 runs for ever
+    periods: 0                # periods to run, then at rest; 0 runs for ever (excitation: sweeps)
+    path: cosine              # cosine (the paper) | excitation (identification runs)
+    fastest_period: 4.0       # s, excitation: period of the last, fastest cycle
+    sweep_cycles: 3           # excitation: cycles per sweep, periods period..fastest_period
     rate_hz: 100.0            # Hz, publishing rate without sim time (one per /clock step with)
     preview_points: 10        # points per message, the first at its stamp
     preview_step: 0.01        # s between points

@@ -59,6 +59,8 @@ class PlantConfig:
     noise_std_x: float = setting(0.0, 'std of the position measurement noise [m]', 0.0, 1.0)
     noise_std_xdot: float = setting(0.0, 'std of the velocity measurement noise [m/s]',
                                     0.0, 1.0)
+    noise_std_omega: float = setting(0.0, 'std of the motor speed measurement noise (the '
+                                     'encoder, on /uwr/thruster/state) [rad/s]', 0.0, 100.0)
     noise_seed: int = setting(0, 'seed of the measurement noise', 0, 2 ** 31 - 1)
 
     def __post_init__(self) -> None:
@@ -93,7 +95,8 @@ def make_plant(config: PlantConfig, start_time: float = 0.0) -> UWRPlant:
 
 def make_sensor(config: PlantConfig) -> SensorNoise:
     """Build the measurement model a PlantConfig describes."""
-    return SensorNoise(config.noise_std_x, config.noise_std_xdot, config.noise_seed)
+    return SensorNoise(config.noise_std_x, config.noise_std_xdot, config.noise_seed,
+                       config.noise_std_omega)
 
 
 @dataclass(frozen=True)

@@ -78,7 +78,8 @@ class SimNode(SerializedNode):
         state = self.plant.state
         x, xdot = self.sensor.measure(state.x, state.xdot)
         self.side.state_sent(stamp_ns, time.monotonic())
-        self.topics.publish_sample(stamp_ns, x, xdot, state.omega, self.plant.thrust_force())
+        self.topics.publish_sample(stamp_ns, x, xdot, self.sensor.measure_omega(state.omega),
+                                   self.plant.thrust_force())
 
     @serialized
     def _on_command(self, data: bytes) -> None:
