@@ -17,6 +17,7 @@ CONSOLE_SCRIPTS = [
     'uwr_player = uwr_msgs_json.early_signals:player',
     'uwr_analyze = uwr_msgs_json.early_signals:analyze',
     'uwr_regress = uwr_msgs_json.early_signals:regress',
+    'uwr_identify = uwr_msgs_json.early_signals:identify',
     'uwr_bag = uwr_msgs_json.early_signals:bag',
     'uwr_station_emulator = uwr_msgs_json.early_signals:station_emulator',
     'uwr_station_bridge = uwr_msgs_json.early_signals:station_bridge',
@@ -27,7 +28,7 @@ CONSOLE_SCRIPTS = [
 
 setup(
     name=PACKAGE,
-    version='0.4.0',
+    version='0.5.0',
     packages=find_packages(include=['uwr_control', 'uwr_control.*', 'uwr_sim', 'uwr_sim.*',
                                     'uwr_msgs_json', 'uwr_msgs_json.*', 'uwr_bag', 'uwr_bag.*']),
     data_files=[

@@ -21,7 +21,7 @@ from uwr_msgs_json.dependencies import missing_module_message
 __all__ = ['STOP', 'install', 'run_entry', 'sim_node', 'trajectory_node', 'controller_node',
            'recorder', 'station_bridge', 'fault_relay', 'station_emulator', 'player',
            'closed_loop', 'run_tool', 'experiment', 'reproduce_paper', 'analyze', 'regress',
-           'bag', 'lifecycle', 'estop']
+           'identify', 'bag', 'lifecycle', 'estop']
 
 #: Set by SIGINT or SIGTERM.
 STOP = threading.Event()
@@ -86,6 +86,7 @@ experiment = functools.partial(run_tool, 'uwr_sim.experiment')
 reproduce_paper = functools.partial(run_tool, 'uwr_sim.study')
 analyze = functools.partial(run_tool, 'uwr_bag.analyze')
 regress = functools.partial(run_tool, 'uwr_bag.regress')
+identify = functools.partial(run_tool, 'uwr_bag.identify')
 bag = functools.partial(run_tool, 'uwr_bag.cli')
 lifecycle = functools.partial(run_tool, 'uwr_msgs_json.ros.lifecycle')
 estop = functools.partial(run_tool, 'uwr_msgs_json.ros.estop')
