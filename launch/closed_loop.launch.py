@@ -2,7 +2,8 @@
 
 The node set and what each node gets over the params file come from uwr_sim.node_set, the
 launcher's own source, so the two cannot drift. Arguments (`k:=v`): controller, mode, plant,
-params_file, record, bag, duration, namespace, key_file, arm (see LAUNCH_ARGUMENTS). With
+params_file, extra_params_file, path, record, bag, duration, namespace, key_file, arm (see
+LAUNCH_ARGUMENTS). With
 plant:=bridge the station is the real one (station_host and station_port of the params
 file); uwr_station_emulator stands in for it only in uwr_closed_loop --plant bridge.
 
@@ -53,13 +54,15 @@ def _nodes(context):
                       record=value('record').lower() == 'true',
                       duration=float(value('duration')), control_period=control_period,
                       origin_s=time.time() + REALTIME_STARTUP_S if realtime else None,
-                      bag=value('bag'), key_file=value('key_file'))
+                      bag=value('bag'), key_file=value('key_file'),
+                      path=value('path') or None)
     namespace = check_namespace(value('namespace'))
     transitions = dict(lifecycle_plan(value('plant'), value('arm').lower() == 'true'))
+    files = [params_file, *([value('extra_params_file')] if value('extra_params_file') else [])]
     entities = []
     for node in plan:
         common = dict(package='uwr', executable=node.executable, namespace=namespace,
-                      parameters=[params_file, dict(node.parameters)],
+                      parameters=[*files, dict(node.parameters)],
                       remappings=list(namespace_remaps(namespace)), output='screen')
         if node.executable not in MANAGED:
             entities.append(Node(**common))

@@ -187,7 +187,8 @@ def test_the_arguments_are_the_ones_documented(launch_file):
 @pytest.mark.parametrize('given', [
     {}, {'mode': 'realtime'}, {'plant': 'bridge', 'key_file': '/etc/uwr/station.key'},
     {'mode': 'realtime', 'plant': 'bridge', 'record': 'false', 'controller': 'smc'},
-    {'namespace': 'robot1', 'duration': '20.0', 'bag': '/tmp/bag'}])
+    {'namespace': 'robot1', 'duration': '20.0', 'bag': '/tmp/bag'},
+    {'path': 'excitation', 'extra_params_file': '/tmp/identified.yaml'}])
 def test_every_node_is_an_installed_executable_with_parameters_it_declares(
         launch_file, ros, tmp_path, given):
     installed = {line.split('=')[0].strip() for line in declared_console_scripts()}
@@ -201,8 +202,12 @@ def test_every_node_is_an_installed_executable_with_parameters_it_declares(
         executable = node.arguments['executable']
         assert node.arguments['package'] == 'uwr' and executable in installed
         assert node.arguments['namespace'] == given.get('namespace', '')
-        params_file, overrides = node.arguments['parameters']
-        assert params_file == os.path.join(REPO, 'config', 'uwr.yaml')
+        *files, overrides = node.arguments['parameters']
+        assert files == [os.path.join(REPO, 'config', 'uwr.yaml'),
+                         *([given['extra_params_file']] if 'extra_params_file' in given
+                           else [])]
+        if executable == 'uwr_trajectory_node' and 'path' in given:
+            assert overrides['path'] == given['path']
         built = NODE_TYPES[executable](context=ros.context,
                                        parameter_overrides=_required(NODE_TYPES[executable],
                                                                      tmp_path))
@@ -219,7 +224,7 @@ def test_the_launch_file_starts_what_uwr_closed_loop_starts(launch_file, tmp_pat
     assert done.returncode == 0, done.stderr
     started = json.loads((out / 'run.json').read_text())['parameters']
     nodes = _launch(launch_file, duration='0.3', record='false')
-    assert {node.arguments['executable']: node.arguments['parameters'][1]
+    assert {node.arguments['executable']: node.arguments['parameters'][-1]
             for node in nodes} == started
 
 

@@ -54,6 +54,27 @@ def test_bad_params_file_is_one_line_and_exit_2(tmp_path):
     assert not out.exists()
 
 
+def test_params_given_twice_override_in_order_and_reach_every_node_in_order(tmp_path):
+    """Later --params files win, as repeated --params-file does in ROS: the launcher's own
+    reading (the plant's step, the path) and each node's command line, in the same order."""
+    from uwr_sim.launch.launcher import build_parser, node_arguments, plan_run
+    first, second = tmp_path / 'first.yaml', tmp_path / 'second.yaml'
+    first.write_text('/**/uwr_sim_node:\n  ros__parameters:\n    control_period: 0.02\n'
+                     '/**/uwr_trajectory_node:\n  ros__parameters:\n    period: 8.0\n')
+    second.write_text('uwr_sim_node:\n  ros__parameters:\n    control_period: 0.005\n')
+    args = build_parser().parse_args(['--params', str(first), '--params', str(second),
+                                      '--path', 'excitation', '--out', str(tmp_path / 'out'),
+                                      '--no-record'])
+    plan = plan_run(args)
+    assert plan.params_files == (str(first), str(second))
+    assert plan.period_ns == 5_000_000
+    assert plan.path.base.period == 8.0 and plan.path.cycle_periods[0] == 8.0
+    assert plan.overrides['uwr_trajectory_node']['path'] == 'excitation'
+    line = node_arguments(plan.params_files, plan.overrides['uwr_controller_node'])
+    assert line[:5] == ['--ros-args', '--params-file', str(first), '--params-file',
+                        str(second)]
+
+
 def test_launch_script_is_the_readme_main_command():
     readme = open(os.path.join(REPO, 'README.md')).read()
     first_block = readme.split('```bash\n', 1)[1].split('```', 1)[0]

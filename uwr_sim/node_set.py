@@ -7,6 +7,7 @@ from typing import Dict, Optional, Tuple
 import yaml
 
 from uwr_control.controllers import CONTROLLERS
+from uwr_control.trajectory import PATHS
 from uwr_msgs_json import contract
 from uwr_msgs_json.contract import MODES
 
@@ -40,6 +41,10 @@ LAUNCH_ARGUMENTS = (
     LaunchArgument('plant', 'sim', 'sim: uwr_sim_node; bridge: uwr_station_bridge to the '
                    "station at the params file's station_host and station_port", PLANTS),
     LaunchArgument('params_file', '', "ROS parameters file; '': the package's config/uwr.yaml"),
+    LaunchArgument('extra_params_file', '', 'a second parameters file, loaded after '
+                   'params_file (its keys win): the one uwr_identify writes'),
+    LaunchArgument('path', '', "reference path: cosine | excitation (identification runs); "
+                   "'': the params file's", ('', *PATHS)),
     LaunchArgument('record', 'true', 'record every contract topic with uwr_recorder',
                    ('true', 'false')),
     LaunchArgument('bag', '', "bag directory to create; '': uwr_bag_<UTC date-time>"),
@@ -123,8 +128,8 @@ def check_namespace(namespace: str) -> str:
 
 def loop_nodes(*, controller: str, mode: str, plant: str, record: bool, duration: float,
                control_period: float, origin_s: Optional[float] = None, bag: str = '',
-               key_file: str = '', realtime_priority: Optional[int] = None
-               ) -> Tuple[NodeLaunch, ...]:
+               key_file: str = '', realtime_priority: Optional[int] = None,
+               path: Optional[str] = None) -> Tuple[NodeLaunch, ...]:
     """The loop's nodes in start order (recorder, plant, trajectory, controller).
 
     lockstep: the plant owns time and starts once the controller, the trajectory (and the
@@ -134,6 +139,8 @@ def loop_nodes(*, controller: str, mode: str, plant: str, record: bool, duration
     if controller not in CONTROLLERS or mode not in MODES or plant not in PLANTS:
         raise ValueError(f'controller, mode and plant must be in {CONTROLLERS}, {MODES} and '
                          f'{PLANTS}; got {controller!r}, {mode!r}, {plant!r}')
+    if path is not None and path not in PATHS:
+        raise ValueError(f'path must be one of {", ".join(PATHS)}, got {path!r}')
     if mode == 'lockstep':
         # state: controller and trajectory; /clock: the controller's TimeSource and the
         # trajectory's own subscription and TimeSource; the recorder takes both
@@ -151,6 +158,8 @@ def loop_nodes(*, controller: str, mode: str, plant: str, record: bool, duration
         control = {'use_sim_time': False, 'controller': controller}
     if realtime_priority is not None:
         plant_params['realtime_priority'] = control['realtime_priority'] = realtime_priority
+    if path is not None:
+        trajectory['path'] = path
     if plant == 'sim':
         plant_node = NodeLaunch(SIM, {**plant_params, **(
             {'time_origin': origin_s} if mode == 'realtime' else {})})

@@ -17,7 +17,7 @@ import subprocess
 import sys
 import threading
 import time
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, List, Optional, Sequence, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
@@ -29,7 +29,7 @@ from std_msgs.msg import String
 
 from uwr_control.controllers import CONTROLLERS
 from uwr_control.loop_log import LoopLog
-from uwr_control.trajectory import CosinePath
+from uwr_control.trajectory import PATHS, CosinePath, Path, SweepSettings, make_path
 from uwr_msgs_json import cdr, contract, early_signals
 from uwr_msgs_json.codec import CommandSample, StateSample
 from uwr_msgs_json.contract import MODES
@@ -229,13 +229,21 @@ def _ros_arguments(namespace: str) -> List[str]:
               for item in ('-r', f'{source}:={target}'))]
 
 
-def _start_node(node: str, params_file: str, overrides: Dict[str, object], logs: str,
-                env: dict, namespace: str = '') -> subprocess.Popen:
-    arguments = [*_ros_arguments(namespace), '--ros-args', '--params-file', params_file]
+def node_arguments(params_files: Sequence[str], overrides: Dict[str, object],
+                   namespace: str = '') -> List[str]:
+    """A node's command line after its executable: the namespace, every params file in
+    order (later ones win), then the overrides."""
+    arguments = [*_ros_arguments(namespace), '--ros-args',
+                 *(item for path in params_files for item in ('--params-file', path))]
     for key, value in overrides.items():
         text = ('true' if value else 'false') if isinstance(value, bool) else str(value)
         arguments += ['-p', f'{key}:={text}']
-    return _start_process(node, arguments, logs, env)
+    return arguments
+
+
+def _start_node(node: str, params_files: Sequence[str], overrides: Dict[str, object],
+                logs: str, env: dict, namespace: str = '') -> subprocess.Popen:
+    return _start_process(node, node_arguments(params_files, overrides, namespace), logs, env)
 
 
 def _start_process(name: str, arguments: List[str], logs: str, env: dict) -> subprocess.Popen:
@@ -336,8 +344,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--duration', type=float, default=20.0,
                         help='simulated time [s] (wall time in realtime mode)')
     parser.add_argument('--out', default='results/closed_loop', help='output folder')
-    parser.add_argument('--params', default=None,
-                        help='ROS parameters file (default: config/uwr.yaml)')
+    parser.add_argument('--params', action='append', default=None, metavar='FILE',
+                        help='ROS parameters file (default: config/uwr.yaml); give it again '
+                        'to add files: later ones override earlier keys, as repeated '
+                        '--params-file does in ROS')
+    parser.add_argument('--path', choices=PATHS, default=None,
+                        help="override the trajectory's path: cosine (the paper) or "
+                        'excitation (identification runs: uwr_identify)')
     parser.add_argument('--domain-id', type=int,
                         default=int(os.environ.get('ROS_DOMAIN_ID', '0')),
                         help='ROS_DOMAIN_ID of the run')
@@ -373,9 +386,9 @@ class RunPlan:
 
     args: argparse.Namespace
     namespace: str
-    params_file: str
+    params_files: Tuple[str, ...]
     sim_params: dict
-    path: CosinePath
+    path: Path
     period_ns: int
     steps: int
     origin_ns: int
@@ -397,7 +410,8 @@ class RunPlan:
                            record=self.record, duration=args.duration if self.lockstep else 0.0,
                            control_period=self.period_ns * 1e-9,
                            origin_s=None if self.lockstep else origin_ns * 1e-9, bag=self.bag,
-                           key_file=self.key, realtime_priority=args.realtime_priority)
+                           key_file=self.key, realtime_priority=args.realtime_priority,
+                           path=args.path)
         self.overrides = {node.executable: dict(node.parameters) for node in nodes}
         self.nodes = tuple(node.executable for node in nodes if node.executable != RECORDER)
         if args.plant == 'bridge':
@@ -432,18 +446,24 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
         raise ValueError(f'--realtime-priority must be within [0, 99], got '
                          f'{args.realtime_priority}')
     namespace = check_namespace(args.namespace)
-    params_file = os.path.abspath(args.params or default_params_file())
-    if not os.path.isfile(params_file):
-        raise ValueError(f'--params {params_file}: no such file')
-    document = load_params(params_file)
-    sim_params = node_params(document, SIM)
-    path_params = node_params(document, TRAJECTORY)
+    params_files = tuple(os.path.abspath(path) for path in args.params or
+                         [default_params_file()])
+    sim_params, path_params = {}, {}
+    for params_file in params_files:  # later files override earlier keys
+        if not os.path.isfile(params_file):
+            raise ValueError(f'--params {params_file}: no such file')
+        document = load_params(params_file)
+        sim_params.update(node_params(document, SIM))
+        path_params.update(node_params(document, TRAJECTORY))
     if args.control_period is not None:
         sim_params['control_period'] = args.control_period
+    if args.path is not None:
+        path_params['path'] = args.path
     period_ns = period_nanoseconds(float(sim_params.get('control_period', 0.01)))
-    path = CosinePath(**{key: path_params[key] for key in ('amplitude', 'period',
-                                                           'start_time', 'periods')
-                         if key in path_params})
+    path = make_path(*(settings_type(**{spec.name: path_params[spec.name]
+                                        for spec in dataclasses.fields(settings_type)
+                                        if spec.name in path_params})
+                       for settings_type in (CosinePath, SweepSettings)))
     steps = round(args.duration * 1e9) // period_ns
     os.makedirs(os.path.join(args.out, 'logs'), exist_ok=True)
     bag = os.path.abspath(os.path.join(args.out, time.strftime('bag-%Y%m%d-%H%M%S',
@@ -453,7 +473,7 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
     env = discovery_environment(dict(os.environ, ROS_DOMAIN_ID=str(args.domain_id),
                                      PYTHONFAULTHANDLER='1'))
     key = _station_key(args.key_file, args.out) if args.plant == 'bridge' else ''
-    plan = RunPlan(args, namespace, params_file, sim_params, path, period_ns, steps, 0, 0,
+    plan = RunPlan(args, namespace, params_files, sim_params, path, period_ns, steps, 0, 0,
                    bag, env, key)
     if args.plant == 'bridge':
         plan.port_file = os.path.abspath(os.path.join(args.out, 'station.port'))
@@ -524,7 +544,7 @@ def _start(plan: RunPlan, processes: Dict[str, subprocess.Popen], nodes: tuple) 
                                                  plan.env)
             plan.overrides[BRIDGE]['station_port'] = _emulator_port(processes[EMULATOR],
                                                                     plan.port_file)
-        processes[node] = _start_node(node, plan.params_file, plan.overrides[node], plan.logs,
+        processes[node] = _start_node(node, plan.params_files, plan.overrides[node], plan.logs,
                                       plan.env, plan.namespace)
 
 
@@ -623,7 +643,7 @@ def _report(plan: RunPlan, monitor: 'Monitor', log: LoopLog, codes: Dict[str, in
     result = {'metrics': metrics, 'mode': args.mode, 'controller': args.controller,
               'control_period_s': plan.period_ns * 1e-9,
               'exit_codes': codes, 'executables': executables, 'parameters': plan.overrides,
-              'diagnostics': monitor.diagnostics, 'params_file': plan.params_file,
+              'diagnostics': monitor.diagnostics, 'params_files': list(plan.params_files),
               'duplicates': log.duplicates, 'plant': args.plant}
     stats = os.path.join(args.out, 'station_stats.json')
     if args.plant == 'bridge' and os.path.isfile(stats):
