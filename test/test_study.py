@@ -7,6 +7,7 @@ import pytest
 
 from uwr_msgs_json.contract import TRACE_COLUMNS
 from uwr_msgs_json.parameters import MOTOR_SPEED_LIMIT
+from uwr_sim.identification_study import NOISE_LEVELS
 from uwr_sim.study import S_LIM_SWEEP, run_case, run_study
 
 pytestmark = pytest.mark.xdist_group('study')  # one worker: the module's fixture once
@@ -48,10 +49,11 @@ def test_shrinking_s_lim_keeps_the_error_and_raises_the_control_variation(bound)
 @pytest.mark.slow
 def test_study_writes_plots_tables_and_json(tmp_path):
     results = run_study(str(tmp_path), duration=2.0, plots=True, monte_carlo_runs=60,
-                        nmpc_runs=1, sweep_runs=3)  # the layout; the README's figures: above
+                        nmpc_runs=1, sweep_runs=3, identification_runs=2)
+    # the layout; the README's figures: above
     names = sorted(os.listdir(tmp_path))
     for stem in ('fig3_pi_nominal', 'fig4_pi_paper', 'fig5_smc_paper', 'fig6_npc_paper',
-                 'fig7_rnpc_paper', 'slim_sweep', 'sweep'):
+                 'fig7_rnpc_paper', 'slim_sweep', 'sweep', 'identification_noise'):
         with open(tmp_path / f'{stem}.png', 'rb') as stream:
             assert stream.read(8) == b'\x89PNG\r\n\x1a\n'
     assert 'results.md' in names
@@ -65,6 +67,9 @@ def test_study_writes_plots_tables_and_json(tmp_path):
     assert [row['controller'] for row in stored['monte_carlo']['summary']] == [
         'rnpc', 'rnpc_ct', 'smc', 'npc', 'pi']
     assert len(stored['sweep']) == 20 and (tmp_path / 'sweep.csv').exists()
+    assert 'uwr_identify against sensor noise, 2 drawn constant plants' in table
+    assert [row['std_xdot'] for row in stored['identification']] == [
+        level[1] for level in NOISE_LEVELS]
     assert len(TRACE_COLUMNS) == 15
 
 

@@ -1,6 +1,7 @@
 """uwr_reproduce_paper: the paper's simulation study (Figs. 3-7) and the s_lim sweep."""
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -9,11 +10,15 @@ from typing import List, Optional, Sequence
 from uwr_control.controllers import ControllerSettings
 from uwr_msgs_json.cli import run_cli
 from uwr_sim.closed_loop import ExperimentConfig, ExperimentResult, PlantConfig, run_experiment
+from uwr_sim.identification_study import NoiseRow, noise_monte_carlo, noise_table, plot_noise
 
 __all__ = ['FIGURES', 'S_LIM_SWEEP', 'CASES', 'run_case', 'run_study', 'markdown_table',
-           'sweep_table', 'monte_carlo_tables', 'render_markdown', 'MC_CONTROLLERS', 'main']
+           'sweep_table', 'monte_carlo_tables', 'identification_table', 'render_markdown',
+           'MC_CONTROLLERS', 'IDENTIFICATION_RUNS', 'main']
 
 PROGRAM = 'uwr_reproduce_paper'
+#: Drawn plants per noise level of uwr_identify's Monte Carlo.
+IDENTIFICATION_RUNS = 40
 
 #: (file stem, title, [(controller, scenario), ...]) for each of the paper's figures.
 FIGURES = (
@@ -61,12 +66,13 @@ def markdown_table(rows: List[dict]) -> str:
 
 def run_study(out: str, duration: float = 20.0, plots: bool = True,
               monte_carlo_runs: int = 1000, nmpc_runs: int = 20,
-              sweep_runs: int = 200) -> dict:
+              sweep_runs: int = 200, identification_runs: int = IDENTIFICATION_RUNS) -> dict:
     """Run every case, write plots, results.md and results.json under out; return results.
 
     Beyond the paper: NMPC and the C_T-covering RNPC on eq. (29); a Monte Carlo of
     monte_carlo_runs drawn time-varying plants (NMPC on the first nmpc_runs of them, its
-    solves being slow); an h x s_lim robustness map over sweep_runs plants.
+    solves being slow); an h x s_lim robustness map over sweep_runs plants; uwr_identify's
+    error against the sensor noise over identification_runs drawn plants per level.
     """
     os.makedirs(out, exist_ok=True)
     cases = {}
@@ -102,8 +108,12 @@ def run_study(out: str, duration: float = 20.0, plots: bool = True,
     robustness = _robustness(out, monte_carlo_runs, nmpc_runs, sweep_runs, plots,
                              round(duration / 0.01))
     files += robustness.pop('files')
+    identification = noise_monte_carlo(runs=identification_runs) if identification_runs else []
+    if plots and identification:
+        files.append(plot_noise(identification, os.path.join(out, 'identification_noise.png')))
     results = {'duration_s': duration, 'control_period_s': 0.01, 'h_s': 1.0,
                'cases': rows, 's_lim_sweep': sweep, **robustness,
+               'identification': [dataclasses.asdict(row) for row in identification],
                'files': [os.path.basename(f) for f in files]}
     with open(os.path.join(out, 'results.json'), 'w') as stream:
         json.dump(results, stream, indent=2, sort_keys=True)
@@ -189,7 +199,17 @@ def render_markdown(results: dict) -> str:
     lines = [markdown_table(results['cases']), '', sweep_table(results['s_lim_sweep'])]
     if results.get('monte_carlo'):
         lines += ['', monte_carlo_tables(results['monte_carlo'])]
+    if results.get('identification'):
+        lines += ['', identification_table([NoiseRow(**row)
+                                            for row in results['identification']])]
     return '\n'.join(lines)
+
+
+def identification_table(rows: Sequence[NoiseRow]) -> str:
+    """uwr_identify's Monte Carlo with its heading line."""
+    return (f'uwr_identify against sensor noise, {rows[0].runs} drawn constant plants per '
+            'level (M 40-120 kg, C_D 7-35, C_T +-30 %, T_v 0.02-0.1 s; RNPC on one sweep of '
+            'the excitation path, 20 s; |relative error| median / p95):\n\n' + noise_table(rows))
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
@@ -205,11 +225,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                         help='plants NMPC runs on (about 7 s each)')
     parser.add_argument('--sweep-runs', type=int, default=200,
                         help='plants per point of the h x s_lim map')
+    parser.add_argument('--identification-runs', type=int, default=IDENTIFICATION_RUNS,
+                        help="plants per noise level of uwr_identify's Monte Carlo; 0: none")
     args = parser.parse_args(argv)
 
     def body() -> int:
         results = run_study(args.out, args.duration, not args.no_plots, args.monte_carlo,
-                            args.nmpc_runs, args.sweep_runs)
+                            args.nmpc_runs, args.sweep_runs, args.identification_runs)
         print(render_markdown(results))
         print(f'\nwrote {os.path.join(args.out, "results.md")} and '
               f'{len(results["files"])} plots to {args.out}/')
