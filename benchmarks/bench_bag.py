@@ -7,6 +7,9 @@ search for a bare rclpy subscriber process that only counts (one callback per me
 Analysis: state messages decoded per second by the analysis's decoder (the nodes' own,
 validating), and into numpy columns by uwr_bag.decode, next to rosbags' generic
 deserializer on the same messages.
+Identification: uwr_identify on a 20 s, 100 Hz bag (states, thruster states, commands of a
+simulated excitation run with sensor noise): reading it and fitting, in-process, next to
+reading it alone for uwr_analyze (load_loop); and the console script end to end.
 Usage: python benchmarks/bench_bag.py [--quick] [--json] [--domain-id N]
 """
 
@@ -180,6 +183,39 @@ def decode_rates(count: int) -> dict:
             'ratio_analysis': analysis / theirs, 'ratio_columnar': columnar / theirs}
 
 
+def identification(folder: str) -> dict:
+    """Seconds to identify a 20 s, 100 Hz bag: in-process (read + fit, best of 3), reading
+    it alone (the baseline), and `uwr_identify --json` as a user runs it."""
+    from dataclasses import replace
+
+    from uwr_bag.analysis import load_loop
+    from uwr_bag.identify import load_samples
+    from uwr_control.identification import identify
+    from uwr_control.trajectory import CosinePath, SweepSettings, make_path
+    from uwr_sim.closed_loop import PlantConfig
+    from uwr_sim.identification_study import simulated_samples, write_samples_bag
+    plant = replace(PlantConfig(scenario='constant'), noise_std_x=5e-4, noise_std_xdot=2e-3,
+                    noise_std_omega=0.5)
+    samples = simulated_samples(plant, make_path(CosinePath(), SweepSettings('excitation')))
+    bag = write_samples_bag(os.path.join(folder, 'identify_bag'), samples)
+
+    def best_of(function, repeats=3) -> float:
+        times = []
+        for _ in range(repeats):
+            started = time.perf_counter()
+            function()
+            times.append(time.perf_counter() - started)
+        return min(times)
+    read_and_fit = best_of(lambda: identify([load_samples(bag)]))
+    read = best_of(lambda: load_loop(bag))
+    started = time.perf_counter()
+    subprocess.run([os.path.join(os.path.dirname(sys.executable), 'uwr_identify'), bag,
+                    '--json'], check=True, capture_output=True, timeout=120)
+    return {'samples': len(samples.t), 'identify_s': read_and_fit, 'read_s': read,
+            'ratio_to_read': read_and_fit / read,
+            'console_script_s': time.perf_counter() - started}
+
+
 def measure(quick: bool, domain_id: int) -> dict:
     """Every figure of this benchmark."""
     rates = [2_000, 5_000] if quick else [5_000, 10_000, 20_000, 30_000, 40_000, 60_000]
@@ -187,6 +223,7 @@ def measure(quick: bool, domain_id: int) -> dict:
     with tempfile.TemporaryDirectory() as folder:
         baseline = sustained('counter', domain_id, rates, duration, folder)
         recorder = sustained('recorder', domain_id + 1, rates, duration, folder)
+        identified = identification(folder)
     ratio = (recorder['sustained_msgs_per_s'] / baseline['sustained_msgs_per_s']
              if baseline['sustained_msgs_per_s'] else None)
     return {'machine': f'{platform.machine()}, {os.cpu_count()} cores, Python '
@@ -194,7 +231,8 @@ def measure(quick: bool, domain_id: int) -> dict:
             'message_bytes': len(_state_bytes()),
             'baseline_counter': baseline, 'recorder': recorder,
             'recorder_over_baseline': ratio,
-            'decode': decode_rates(20_000 if quick else 200_000)}
+            'decode': decode_rates(20_000 if quick else 200_000),
+            'identification': identified}
 
 
 def main() -> None:
@@ -227,6 +265,10 @@ def main() -> None:
           f'numpy columns {decode["columnar_msgs_per_s"]:.0f} msg/s (every field); rosbags '
           f'{decode["rosbags_msgs_per_s"]:.0f} msg/s; ratios {decode["ratio_analysis"]:.1f}x, '
           f'{decode["ratio_columnar"]:.1f}x')
+    found = figures['identification']
+    print(f'identification of a {found["samples"]}-sample bag: {found["identify_s"]:.3f} s '
+          f'(reading it alone {found["read_s"]:.3f} s, {found["ratio_to_read"]:.1f}x); '
+          f'uwr_identify end to end {found["console_script_s"]:.2f} s')
     print(f'machine: {figures["machine"]}')
     return None
 

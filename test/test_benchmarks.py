@@ -42,6 +42,8 @@ def test_run_all_quick_measures_every_figure_and_renders_the_table(tmp_path):
     slowest = bag['recorder']['tried'][0]
     assert slowest['lost'] == 0 and slowest['received'] == slowest['sent'] > 1000
     assert bag['decode']['ratio_analysis'] > 1.0 and bag['decode']['ratio_columnar'] > 3.0
+    found = bag['identification']
+    assert found['samples'] == 2000 and found['identify_s'] > found['read_s'] > 0.0
     station = figures['station']
     assert station['lockstep']['metrics_equal']
     assert station['realtime_100hz']['station_latency_p50_s'] > 0.0
@@ -50,6 +52,7 @@ def test_run_all_quick_measures_every_figure_and_renders_the_table(tmp_path):
     table = done.stdout
     assert table.count('\n| ') >= 15 and '| RNPC compute per control step |' in table
     assert '| e-stop: /uwr/estop true → first zero command (20 stops' in table
+    assert '| uwr_identify, 20 s 100 Hz bag: read + fit |' in table
     readme = tmp_path / 'performance.md'
     shutil.copy(os.path.join(REPO, 'docs', 'performance.md'), readme)
     sys.path.insert(0, os.path.join(REPO, 'benchmarks'))
