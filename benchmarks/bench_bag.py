@@ -152,6 +152,16 @@ def sustained(kind: str, domain_id: int, rates, duration: float, folder: str) ->
             'cpu_s_per_1000_msgs': best['cpu_s_per_1000'] if best else None, 'tried': tried}
 
 
+def best_time(function, repeats: int = 3) -> float:
+    """The shortest of `repeats` timings of function() [s]."""
+    times = []
+    for _ in range(repeats):
+        started = time.perf_counter()
+        function()
+        times.append(time.perf_counter() - started)
+    return min(times)
+
+
 def decode_rates(count: int) -> dict:
     """Messages/s, same messages: the analysis's decoder (the nodes' own, uwr_msgs_json.cdr,
     validating every field), uwr_bag.decode's numpy columns (every field), rosbags."""
@@ -167,17 +177,10 @@ def decode_rates(count: int) -> dict:
         messages.append(store.serialize_cdr(generic, 'nav_msgs/msg/Odometry').tobytes())
     decode_columns('nav_msgs/msg/Odometry', messages[:10])  # warm the layout cache
 
-    def best_of(function, repeats=3) -> float:
-        times = []
-        for _ in range(repeats):
-            started = time.perf_counter()
-            function()
-            times.append(time.perf_counter() - started)
-        return count / min(times)
-    analysis = best_of(lambda: [cdr.decode_state(m) for m in messages])
-    columnar = best_of(lambda: decode_columns('nav_msgs/msg/Odometry', messages))
-    theirs = best_of(lambda: [store.deserialize_cdr(m, 'nav_msgs/msg/Odometry').pose.pose
-                              .position.x for m in messages], repeats=1)
+    analysis = count / best_time(lambda: [cdr.decode_state(m) for m in messages])
+    columnar = count / best_time(lambda: decode_columns('nav_msgs/msg/Odometry', messages))
+    theirs = count / best_time(lambda: [store.deserialize_cdr(m, 'nav_msgs/msg/Odometry')
+                                        .pose.pose.position.x for m in messages], repeats=1)
     return {'messages': count, 'analysis_msgs_per_s': analysis,
             'columnar_msgs_per_s': columnar, 'rosbags_msgs_per_s': theirs,
             'ratio_analysis': analysis / theirs, 'ratio_columnar': columnar / theirs}
@@ -198,16 +201,8 @@ def identification(folder: str) -> dict:
                     noise_std_omega=0.5)
     samples = simulated_samples(plant, make_path(CosinePath(), SweepSettings('excitation')))
     bag = write_samples_bag(os.path.join(folder, 'identify_bag'), samples)
-
-    def best_of(function, repeats=3) -> float:
-        times = []
-        for _ in range(repeats):
-            started = time.perf_counter()
-            function()
-            times.append(time.perf_counter() - started)
-        return min(times)
-    read_and_fit = best_of(lambda: identify([load_samples(bag)]))
-    read = best_of(lambda: load_loop(bag))
+    read_and_fit = best_time(lambda: identify([load_samples(bag)]))
+    read = best_time(lambda: load_loop(bag))
     started = time.perf_counter()
     subprocess.run([os.path.join(os.path.dirname(sys.executable), 'uwr_identify'), bag,
                     '--json'], check=True, capture_output=True, timeout=120)
