@@ -21,10 +21,16 @@ def run(plant: str, mode: str, duration: float, domain_id: int, folder: str) -> 
     """One uwr_closed_loop run; its run.json."""
     out = os.path.join(folder, f'{plant}-{mode}')
     launcher = os.path.join(os.path.dirname(sys.executable), 'uwr_closed_loop')
-    subprocess.run([launcher, '--plant', plant, '--arm', '--mode', mode, '--duration',
-                    str(duration),
-                    '--out', out, '--quiet', '--no-record', '--domain-id', str(domain_id)],
-                   check=True, capture_output=True, text=True, timeout=600)
+    done = subprocess.run([launcher, '--plant', plant, '--arm', '--mode', mode, '--duration',
+                           str(duration), '--out', out, '--quiet', '--no-record',
+                           '--domain-id', str(domain_id)],
+                          capture_output=True, text=True, timeout=600)
+    if done.returncode != 0:  # say why: the launcher's error and the end of each node's log
+        logs = os.path.join(out, 'logs')
+        tails = [f'--- {name}:\n' + open(os.path.join(logs, name)).read()[-1500:]
+                 for name in sorted(os.listdir(logs))] if os.path.isdir(logs) else []
+        raise RuntimeError(f'uwr_closed_loop --plant {plant} --mode {mode} exited '
+                           f'{done.returncode}: {done.stderr.strip()}\n' + '\n'.join(tails))
     with open(os.path.join(out, 'run.json')) as stream:
         return json.load(stream)
 

@@ -51,7 +51,7 @@ def _run(script: str, quick: bool, *extra: str) -> dict:
         raise RuntimeError(f'{script} did not end within {BUDGET_S[quick]:.0f} s; where it '
                            f'was:\n{errors.strip()[-6000:]}') from None
     if process.returncode != 0:
-        raise RuntimeError(f'{script} failed: {errors.strip()[-2000:]}')
+        raise RuntimeError(f'{script} failed: {errors.strip()[-12000:]}')
     print(f'run_all: {script} took {time.monotonic() - started:.1f} s', file=sys.stderr)
     return json.loads(output)
 
