@@ -74,6 +74,7 @@ def test_installed_console_scripts_run(tmp_path):
     assert failed.returncode == 2 and 'Traceback' not in failed.stderr
     study = subprocess.run([console_script('uwr_reproduce_paper'), '--out', str(tmp_path),
                             '--no-plots', '--duration', '2', '--monte-carlo', '20',
-                            '--nmpc-runs', '1', '--sweep-runs', '5'],
+                            '--nmpc-runs', '1', '--sweep-runs', '5', '--identification-runs',
+                            '2'],
                            capture_output=True, text=True, timeout=120, check=True)
     assert '| RNPC paper bound, eq. 29 (Fig. 7) |' in study.stdout
