@@ -238,12 +238,13 @@ def make_bad(tmp_path, kind):
 
 
 @pytest.mark.parametrize('kind', BAD_INPUTS)
-@pytest.mark.parametrize('program', ['uwr_analyze', 'uwr_player'])
+@pytest.mark.parametrize('program', ['uwr_analyze', 'uwr_player', 'uwr_identify'])
 def test_bad_input_is_one_line_exit_2_and_nothing_written(tmp_path, program, kind):
     bad = make_bad(tmp_path, kind)
     before = digest(tmp_path)
-    extra = ['--csv', str(tmp_path / 'out.csv'), '--plot', str(tmp_path / 'out.png')] \
-        if program == 'uwr_analyze' else []
+    extra = {'uwr_analyze': ['--csv', str(tmp_path / 'out.csv'), '--plot',
+                             str(tmp_path / 'out.png')],
+             'uwr_identify': ['--out', str(tmp_path / 'identified.yaml')]}.get(program, [])
     done = subprocess.run([console_script(program), str(bad), *extra], capture_output=True,
                           text=True, timeout=60)
     assert done.returncode == 2, done.stderr

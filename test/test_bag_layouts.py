@@ -162,7 +162,7 @@ def test_bad_qos_in_old_layouts_is_one_clear_refusal(tmp_path, bad):
         BagReader(str(tmp_path / 'bag'))
 
 
-@pytest.mark.parametrize('program', ['uwr_analyze', 'uwr_regress'])
+@pytest.mark.parametrize('program', ['uwr_analyze', 'uwr_regress', 'uwr_identify'])
 def test_a_bag_without_the_loop_topics_is_one_line_and_exit_2(tmp_path, program):
     from std_msgs.msg import String
 

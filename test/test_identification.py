@@ -165,7 +165,10 @@ BAD = {
     'forward_only': (_forward_only, None, 'never backward'),
     'non_finite': (lambda s: s, lambda topic, step, v: (float('nan'), v[1])
                    if topic == contract.STATE.name and step == 40 else v,
-                   'not finite'),
+                   'not finite or out of range'),
+    'malformed_cdr': (lambda s: s, lambda topic, step, v: b'\x00\x01\x00\x00garbage'
+                      if topic == contract.THRUSTER_STATE.name and step == 40 else v,
+                      'refused by the contract (malformed'),
 }
 
 

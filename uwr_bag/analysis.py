@@ -185,7 +185,11 @@ def _thruster_columns(by_topic: Dict[str, list], refused: Dict[str, int],
 def _legacy_thrust(messages: list) -> Optional[Tuple[np.ndarray, np.ndarray]]:
     """F_T of bags recorded before 0.2, which kept it in the joint's effort (no decoder of
     the nodes reads it: they never see such messages)."""
-    columns = decode_columns(contract.THRUSTER_STATE.type_name, messages, ['header', 'effort'])
+    try:
+        columns = decode_columns(contract.THRUSTER_STATE.type_name, messages,
+                                 ['header', 'effort'])
+    except BagError:  # a malformed message: the decoders refuse (and count) it as well
+        return None
     if columns['effort'].ndim != 2 or columns['effort'].shape[1] == 0:
         return None
     stamps = (columns['header.stamp.sec'].astype(np.int64) * 1_000_000_000

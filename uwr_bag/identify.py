@@ -33,8 +33,8 @@ from uwr_msgs_json.cli import add_settings_options, run_cli, settings_from_args
 __all__ = ['build_parser', 'load_samples', 'model_mass', 'report', 'params_text', 'main']
 
 PROGRAM = 'uwr_identify'
-#: The topics identification needs; a bag with a message of one of them refused (non-finite
-#: or out of range) is refused whole: a corrupted sensor must not become a model.
+#: The topics identification needs; a bag with a message of one of them refused (malformed,
+#: non-finite or out of range) is refused whole: a corrupted sensor must not become a model.
 NEEDED = (contract.STATE, contract.THRUSTER_STATE, contract.COMMAND)
 ABSOLUTE = ('mass_kg', 'drag_coefficient', 'thrust_forward', 'thrust_backward')
 
@@ -50,9 +50,9 @@ def load_samples(path: str) -> LoopSamples:
                                       'commands')
         refused = record.refused.get(spec.name, 0)
         if refused:
-            raise IdentificationError(f'{path}: {refused} {spec.name} messages are not finite '
-                                      'or out of range (refused by the contract): not a bag '
-                                      'to identify from')
+            raise IdentificationError(f'{path}: {refused} {spec.name} messages refused by '
+                                      'the contract (malformed, not finite or out of range): '
+                                      'not a bag to identify from')
     columns = record.columns
     if np.all(np.isnan(columns['omega'])):
         raise IdentificationError(f'{path}: no {contract.THRUSTER_STATE.name} sample has the '

@@ -61,7 +61,8 @@ def simulated_samples(plant: PlantConfig, path: Path = CosinePath(), duration: f
 def write_samples_bag(path: str, samples: LoopSamples, edit=None) -> str:
     """Write samples as a recorder would: the states, thruster states and commands, a
     message each per sample (what uwr_identify reads). edit(topic, step, values) returns the
-    values to encode, or None to leave the message out (the tests' corrupted bags)."""
+    values to encode, bytes to write as they are, or None to leave the message out (the
+    tests' corrupted bags)."""
     encoders = ((contract.STATE, lambda k: (samples.x[k], samples.xdot[k]), cdr.encode_state),
                 (contract.THRUSTER_STATE, lambda k: (samples.omega[k],),
                  cdr.encode_thruster_state),
@@ -76,7 +77,8 @@ def write_samples_bag(path: str, samples: LoopSamples, edit=None) -> str:
             chosen = values(step) if edit is None else edit(spec.name, step, values(step))
             if chosen is not None:
                 log_ns += 1000
-                writer.write(spec.name, log_ns, encode(stamp, *chosen))
+                writer.write(spec.name, log_ns, chosen if isinstance(chosen, bytes)
+                             else encode(stamp, *chosen))
     writer.close()
     return str(path)
 
