@@ -213,7 +213,7 @@ def identification(folder: str) -> dict:
 
 def measure(quick: bool, domain_id: int) -> dict:
     """Every figure of this benchmark."""
-    rates = [2_000, 5_000] if quick else [5_000, 10_000, 20_000, 30_000, 40_000, 60_000]
+    rates = [2_000] if quick else [5_000, 10_000, 20_000, 30_000, 40_000, 60_000]
     duration = 1.0 if quick else 3.0
     with tempfile.TemporaryDirectory() as folder:
         baseline = sustained('counter', domain_id, rates, duration, folder)

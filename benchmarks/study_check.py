@@ -2,8 +2,8 @@
 computes now (the suite checks the cheap cases itself, test_study.py; this is the rest).
 
 --quick (what the suite runs): the Monte Carlo over 1000 drawn plants and its regions, and
-uwr_identify's Monte Carlo at its three lowest noise levels (about 20 s). Full: also the
-NMPC case, NMPC's 20-plant subset and every noise level (about 3 min).
+uwr_identify's Monte Carlo without noise and at 0.5 mm, 2 mm/s, 0.5 rad/s (about 15 s).
+Full: also the NMPC case, NMPC's 20-plant subset and every noise level (about 3 min).
 Usage: python benchmarks/study_check.py [--quick]; exit 0 when all agree, 1 naming the lines
 that do not.
 """
@@ -42,7 +42,7 @@ def expected_lines(quick: bool) -> list:
     lines += [line for line in monte_carlo_tables(mc).splitlines() if line.strip()]
     from uwr_sim.identification_study import NOISE_LEVELS, noise_monte_carlo
     from uwr_sim.study import IDENTIFICATION_RUNS, identification_table
-    levels = NOISE_LEVELS[:3] if quick else NOISE_LEVELS  # each level's rows stand alone
+    levels = NOISE_LEVELS[:3:2] if quick else NOISE_LEVELS  # each level's rows stand alone
     rows = noise_monte_carlo(levels, runs=IDENTIFICATION_RUNS)
     return lines + [line for line in identification_table(rows).splitlines() if line.strip()]
 

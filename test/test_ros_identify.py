@@ -1,5 +1,7 @@
-"""uwr_identify on bags of the ROS closed loop: known plants back, eq. (29)'s bounds, and the
-identified params file loaded by the real controller node and by closed_loop."""
+"""uwr_identify on bags of the ROS closed loop: known plants back (lockstep and realtime), and
+the identified params file loaded by the real controller node and by closed_loop (eq. 29's
+bounds: test_identification.py, on the same samples the loop records: lockstep equals the
+offline run to the last bit)."""
 
 import json
 import subprocess
@@ -7,10 +9,10 @@ import subprocess
 from conftest import REPO, console_script
 import pytest
 from ros_helpers import run_closed_loop
-from test_identification import HEAVY, LIGHT, _true_ranges, assert_bounds_contain, truth
+from test_identification import HEAVY, LIGHT, truth
 import yaml
 
-from uwr_bag.identify import load_samples
+from uwr_bag.identify import main as identify_main
 
 # one pytest-xdist worker runs the module: its loops are run once
 pytestmark = [pytest.mark.ros, pytest.mark.xdist_group('ros_identify')]
@@ -32,6 +34,12 @@ def identify(bag, *arguments):
     done = subprocess.run([console_script('uwr_identify'), bag, '--json', *arguments],
                           capture_output=True, text=True, timeout=120)
     return done, (json.loads(done.stdout) if done.returncode == 0 else None)
+
+
+def identify_here(capsys, bag, *arguments) -> dict:
+    """uwr_identify --json run in this process (the console script is run above)."""
+    assert identify_main([bag, '--json', *arguments]) == 0, capsys.readouterr().err
+    return json.loads(capsys.readouterr().out)
 
 
 def recorded_loop(folder, plant: dict, *arguments):
@@ -70,7 +78,7 @@ def _within(estimate, value, tolerance, name):
 
 
 @pytest.mark.parametrize('run', ['heavy_cosine', 'light_excitation'])
-def test_a_known_plant_comes_back_from_its_bag(request, run):
+def test_a_known_plant_comes_back_from_its_bag(request, capsys, run):
     """C_D and both C_T within 5 % given M, T_v within 15 %, the ratios within 5 % without
     M; every 95 % interval holds the truth."""
     plant = HEAVY if run == 'heavy_cosine' else LIGHT
@@ -80,39 +88,27 @@ def test_a_known_plant_comes_back_from_its_bag(request, run):
     assert ratios['mass_kg'] is None and ratios['mass_kg_ci95'] is None
     for name, value in truth(plant).items():
         _within(ratios, value, 0.15 if name == 'thruster_tau' else 0.05, name)
-    done, absolute = identify(bag, '--mass-kg', str(plant.mass_kg))
-    assert done.returncode == 0, done.stderr
+    absolute = identify_here(capsys, bag, '--mass-kg', str(plant.mass_kg))
     for name, value in (('drag_coefficient', plant.drag_coefficient),
                         ('thrust_forward', plant.thrust_forward),
                         ('thrust_backward', plant.thrust_backward)):
         _within(absolute, value, 0.05, name)
-    done, from_thrust = identify(bag, '--thrust-forward', str(plant.thrust_forward))
+    from_thrust = identify_here(capsys, bag, '--thrust-forward', str(plant.thrust_forward))
     _within(from_thrust, plant.mass_kg, 0.05, 'mass_kg')
 
 
 @pytest.mark.realtime
-def test_a_realtime_run_identifies_as_well(tmp_path):
+def test_a_realtime_run_identifies_as_well(tmp_path, capsys):
     """The real robot runs in realtime: steps of jittering length, commands applied a little
     after their state. The heavy plant over the first cycle of the excitation path (10 s)."""
     _, bag = recorded_loop(tmp_path, constant(HEAVY), '--mode', 'realtime', '--path',
                            'excitation', '--duration', '10')
-    done, document = identify(bag, '--mass-kg', str(HEAVY.mass_kg))
-    assert done.returncode == 0, done.stderr
+    document = identify_here(capsys, bag, '--mass-kg', str(HEAVY.mass_kg))
     for name, value in (('drag_coefficient', HEAVY.drag_coefficient),
                         ('thrust_forward', HEAVY.thrust_forward),
                         ('thrust_backward', HEAVY.thrust_backward)):
         assert document[name] == pytest.approx(value, rel=0.05), name
     assert document['thruster_tau'] == pytest.approx(HEAVY.thruster_tau, rel=0.15)
-
-
-def test_eq29_bounds_from_an_excitation_run_contain_the_true_ranges(tmp_path):
-    """The paper's time-varying plant, noise-free (so the recorded xdot gives the true ranges
-    of M, C_D and C_T over the run): the derived bounds contain them."""
-    _, bag = recorded_loop(tmp_path, {'scenario': 'paper'}, '--path', 'excitation',
-                           '--duration', EXCITATION_S)
-    done, document = identify(bag, '--mass-kg', '85')
-    assert done.returncode == 0, done.stderr
-    assert_bounds_contain(document['bounds'], _true_ranges(load_samples(bag)))
 
 
 def test_rnpc_with_the_identified_params_file_tracks_better(heavy_cosine, tmp_path, ros):
