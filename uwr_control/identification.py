@@ -19,11 +19,12 @@ them into M, C_D and both C_T. The estimator:
    side for the time it spent there). v_0, x_0 of each segment are fitted too (so a noisy
    sample never anchors a segment); position and velocity rows are weighted by the inverse of
    their own residual variance (a first pass fits each alone).
-3. 95 % intervals: bootstrap over segments (percentiles of the refits on resampled segments).
+3. 95 % intervals: bootstrap over segments, its standard error corrected for few segments
+   (see _interval).
 4. Time-varying plants (eq. 29): g_f and g_b fitted again over short windows (0.5 s,
    overlapping by half), each where the window drove that direction; d is held (it hardly
-   acts within a window: its range is the whole fit's interval). The range seen, with the
-   95 % intervals, widened by a margin, gives RNPC's bounds (see Identification.bounds).
+   acts within a window: its range is the whole fit's interval). The range seen, widened by
+   a margin, gives RNPC's bounds (see Identification.bounds).
 """
 
 from dataclasses import dataclass, field
@@ -117,6 +118,7 @@ class Identification:
     duration: float  # s of samples used
     margin: float
     sources: List[str] = field(default_factory=list)
+    pinned: Dict[str, int] = field(default_factory=dict)  # ratio -> windows that pinned it
     draws: Optional[np.ndarray] = None  # bootstrap refits of theta, one row each
 
     def absolute(self, mass_kg: Optional[float] = None,
@@ -139,8 +141,9 @@ class Identification:
                 for name in centres}
 
     def bounds(self, mass_kg: float) -> Dict[str, float]:
-        """RNPC's bounds for a model of mass mass_kg [kg], from the range of each ratio (the
-        windows' and the 95 % intervals), widened by the margin:
+        """RNPC's bounds for a model of mass mass_kg [kg], from the range of each ratio (a
+        gain's as the windows saw it, or its 95 % interval where none pinned it; the drag's
+        interval), widened by the margin:
 
         - beta: the largest g_hat/g or g/g_hat over both directions (the condition of eq. 16
           itself, whatever the mass is; written explicitly, as sqrt(M_max/M_min) would
@@ -150,8 +153,16 @@ class Identification:
         - drag_max: the largest C_D/M seen at mass_max.
         """
         widen = 1.0 + self.margin
-        low = {name: min(self.ranges[name][0], self.ratios[name].ci95[0]) for name in RATIOS}
-        high = {name: max(self.ranges[name][1], self.ratios[name].ci95[1]) for name in RATIOS}
+        low, high = {}, {}
+        for name in RATIOS:
+            interval = self.ratios[name].ci95
+            if self.pinned.get(name) and name != 'drag_per_mass':
+                # the gains seen window by window (the interval of a gain few segments drove
+                # can be far wider than what the windows saw)
+                low[name], high[name] = self.ranges[name]
+            else:  # the drag: the whole fit's interval (windows hold it)
+                low[name] = min(self.ranges[name][0], interval[0])
+                high[name] = max(self.ranges[name][1], interval[1])
         for name in RATIOS[:2]:
             if low[name] <= 0.0:
                 raise IdentificationError(f'{name} is not bounded away from 0 (its range '
@@ -361,7 +372,8 @@ def _normal_equations(segment_rows, segment: _Segment, weight_v: float, weight_x
     design = np.vstack(rows)
     target = np.concatenate(targets)
     local = design[:, 3:]
-    # project out the segment's own v_0, x_0
+    local = local[:, np.any(local != 0.0, axis=0)]  # velocity rows alone: no x_0 column
+    # project out the segment's own v_0 (and x_0)
     q, _ = np.linalg.qr(local)
     design_theta = design[:, :3] - q @ (q.T @ design[:, :3])
     target_theta = target - q @ (q.T @ target)
@@ -498,13 +510,14 @@ def identify(traces: Sequence[LoopSamples],
     ratios = {name: Estimate(float(theta[i]), _interval(theta[i], draws[:, i], len(segments)))
               for i, name in enumerate(RATIOS)}
     tau = float(_tau(a, period))
-    ranges, windows = _window_ranges(traces, a, period, theta, weight_v, weight_x, settings)
+    ranges, windows, pinned = _window_ranges(traces, a, period, theta, weight_v, weight_x,
+                                             settings)
     return Identification(
         ratios=ratios, thruster_tau=Estimate(tau, _interval(tau, tau_draws, len(segments))),
         ranges=ranges, residual_rms_x=residual_x, residual_rms_xdot=residual_v,
         residual_rms_omega=omega_rms, period=period, samples=count, segments=len(segments),
         windows=windows, duration=steps * period, margin=settings.margin,
-        sources=[trace.source for trace in traces], draws=draws)
+        sources=[trace.source for trace in traces], draws=draws, pinned=pinned)
 
 
 def _window_estimate(block, rows: int, theta: np.ndarray, unexcited: Sequence[int]):
@@ -538,16 +551,17 @@ def _window_ranges(traces: Sequence[LoopSamples], a: float, period: float, theta
     never across a gap); a ratio a window does not pin down (see _window_estimate) is held
     at the whole fit's value there and left out of its range."""
     ranges = {name: [float(theta[i]), float(theta[i])] for i, name in enumerate(RATIOS)}
+    pinned = {name: 0 for name in RATIOS}
     length = round(settings.window / period)
     if settings.window <= 0 or length < 4:
-        return {name: tuple(pair) for name, pair in ranges.items()}, 0
+        return {name: tuple(pair) for name, pair in ranges.items()}, 0, pinned
     shifted = [LoopSamples(*(np.asarray(getattr(trace, name))[length // 2:]
                              for name in ('t', 'x', 'xdot', 'omega', 'omega_ref')))
                for trace in traces]
     windows = [w for w in _segments(traces, period, length) + _segments(shifted, period, length)
                if len(w.t) - 1 >= length // 2]
     if not windows:
-        return {name: tuple(pair) for name, pair in ranges.items()}, 0
+        return {name: tuple(pair) for name, pair in ranges.items()}, 0, pinned
     blocks, used_input = [], []
     for window in windows:
         inputs = _input_integrals(window, a, period)
@@ -565,12 +579,13 @@ def _window_ranges(traces: Sequence[LoopSamples], a: float, period: float, theta
     used = 0
     for (block, rows), driven in zip(blocks, used_input):
         unexcited = [i for i in range(2) if driven[i] < 0.5 * typical[i]] + [2]
-        estimate, pinned = _window_estimate(block, rows, theta, unexcited)
+        estimate, held_free = _window_estimate(block, rows, theta, unexcited)
         if estimate is None:
             continue
         used += 1
-        for i in pinned:
+        for i in held_free:
             name = RATIOS[i]
+            pinned[name] += 1
             ranges[name][0] = min(ranges[name][0], float(estimate[i]))
             ranges[name][1] = max(ranges[name][1], float(estimate[i]))
-    return {name: tuple(pair) for name, pair in ranges.items()}, used
+    return {name: tuple(pair) for name, pair in ranges.items()}, used, pinned
