@@ -724,6 +724,9 @@ def test_a_signal_mid_write_leaves_every_file_of_the_bag_whole(tmp_path, signum)
         finally:
             publisher.kill()
             publisher.wait()
+            if recorder.poll() is None:  # failed before the signal: no orphan on the domain
+                recorder.kill()
+                recorder.communicate()
         assert recorder.returncode == 0 and 'Traceback' not in output, output[-2000:]
         reader = BagReader(str(bag))
         assert reader.scan().problems == [] and reader.complete

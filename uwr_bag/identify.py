@@ -175,7 +175,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=PROGRAM, formatter_class=argparse.ArgumentDefaultsHelpFormatter,
         description='Identify the plant from recorded loops: g_f = C_T,f/M, g_b = C_T,b/M, '
-        'd = C_D/M and T_v with 95 %% intervals; M, C_D, C_T with --mass-kg or '
+        'd = C_D/M and T_v with 95 % intervals; M, C_D, C_T with --mass-kg or '
         "--thrust-forward; --out writes the controller's params file.")
     parser.add_argument('bags', nargs='+', metavar='BAG', help='bag directories (or .mcap '
                         'files) of the same robot')
