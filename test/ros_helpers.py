@@ -4,6 +4,7 @@ import contextlib
 import itertools
 import json
 import os
+import signal
 import subprocess
 import time
 
@@ -22,13 +23,32 @@ from uwr_msgs_json.ros.support import BackgroundSpinner, qos_profile
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
+def run_reporting_stacks(command, timeout: float, env: dict) -> subprocess.CompletedProcess:
+    """subprocess.run(command) that, past timeout, has the process print its Python stacks
+    (SIGABRT with PYTHONFAULTHANDLER) and fails with them: a hang says where it was."""
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True, env={**env, 'PYTHONFAULTHANDLER': '1'})
+    try:
+        output, errors = process.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        process.send_signal(signal.SIGABRT)
+        try:
+            output, errors = process.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            output, errors = process.communicate()
+        raise AssertionError(f'{command[0]} did not end within {timeout:.0f} s; where it '
+                             f'was:\n{errors[-8000:]}') from None
+    return subprocess.CompletedProcess(command, process.returncode, output, errors)
+
+
 def run_closed_loop(tmp_path, *arguments, timeout=240):
     """Run uwr_closed_loop on a domain of its own; return (process, metrics or None, out)."""
     out = tmp_path / 'run'
-    done = subprocess.run([console_script('uwr_closed_loop'), '--out', str(out), '--quiet',
-                           '--domain-id', str(next_domain_id()), *arguments],
-                          capture_output=True, text=True, timeout=timeout,
-                          env={**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
+    done = run_reporting_stacks(
+        [console_script('uwr_closed_loop'), '--out', str(out), '--quiet', '--domain-id',
+         str(next_domain_id()), *arguments], timeout,
+        {**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
     metrics = json.loads(done.stdout) if done.returncode == 0 else None
     return done, metrics, out
 

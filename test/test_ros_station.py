@@ -17,6 +17,7 @@ from ros_helpers import (
     bring_up,
     lifecycle_manager,
     next_domain_id,
+    run_reporting_stacks,
     serve_emulator,
 )
 
@@ -38,11 +39,9 @@ def _env(domain_id: int) -> dict:
 
 def closed_loop(out, *arguments):
     """uwr_closed_loop --plant bridge --arm on a domain of its own; returns run.json."""
-    done = subprocess.run([console_script('uwr_closed_loop'), '--plant', 'bridge', '--arm',
-                           '--out',
-                           str(out), '--quiet', '--domain-id', str(next_domain_id()),
-                           *arguments], capture_output=True, text=True, timeout=300,
-                          env=_env(0))
+    done = run_reporting_stacks([console_script('uwr_closed_loop'), '--plant', 'bridge',
+                                 '--arm', '--out', str(out), '--quiet', '--domain-id',
+                                 str(next_domain_id()), *arguments], 300, _env(0))
     assert done.returncode == 0, done.stderr
     return json.loads((out / 'run.json').read_text())
 
