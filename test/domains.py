@@ -12,6 +12,8 @@ import random
 import tempfile
 from typing import Dict
 
+from uwr_msgs_json.ros.shm import remove_empty_segments
+
 __all__ = ['DOMAIN_IDS', 'reserve', 'release_all']
 
 # Fast DDS puts domain d on UDP ports 7400 + 250 d + ...: ids up to 101 stay below Linux's
@@ -39,7 +41,9 @@ def _lock(domain_id: int):
 
 
 def reserve(count: int = 1) -> int:
-    """The first of count consecutive domain ids now held by this process alone."""
+    """The first of count consecutive domain ids now held by this process alone (and no
+    empty shared-memory segment a killed process left to hang its participants)."""
+    remove_empty_segments()
     for first in _order:
         block = range(first, first + count)
         if any(domain_id not in DOMAIN_IDS or domain_id in _held for domain_id in block):

@@ -1,0 +1,41 @@
+"""Fast DDS shared-memory segments a killed process left empty, which hang the next one.
+
+A process killed between creating a segment file in /dev/shm and sizing it leaves the file
+empty; the next participant that opens it (the same port: often the same domain) spins in
+boost.interprocess waiting for it to be initialised, for ever (seen in a test run: a
+launcher and an in-process node each hung in `SharedMemGlobal::open_port_internal` on an
+empty `fastrtps_port62163`). Fast DDS creates and sizes a segment within microseconds, so
+one empty for seconds is such a leftover: removing it is what `fastdds shm clean` would do
+for it. No rclpy here (the tests' domain reservation calls it too).
+"""
+
+import os
+import time
+from typing import List
+
+__all__ = ['SHM_FOLDER', 'remove_empty_segments']
+
+SHM_FOLDER = '/dev/shm'
+
+
+def remove_empty_segments(min_age_s: float = 10.0, folder: str = SHM_FOLDER) -> List[str]:
+    """Remove the Fast DDS segment files in folder that are empty and older than min_age_s
+    (their lock files `*_el` and semaphores `sem.*` are left alone); return their names."""
+    try:
+        names = os.listdir(folder)
+    except OSError:
+        return []
+    removed = []
+    now = time.time()
+    for name in names:
+        if not name.startswith('fastrtps_') or name.endswith('_el'):
+            continue
+        path = os.path.join(folder, name)
+        try:
+            status = os.stat(path)
+            if status.st_size == 0 and now - status.st_mtime > min_age_s:
+                os.unlink(path)
+                removed.append(name)
+        except OSError:  # gone already, or not ours to remove
+            continue
+    return removed
