@@ -96,7 +96,9 @@ def test_lockstep_through_the_bridge_equals_the_sim_step_by_step(tmp_path):
     for column in ('x', 'xdot', 'omega', 'omega_ref'):
         np.testing.assert_array_equal(record.columns[column], offline.trace[column],
                                       err_msg=column)
-    assert run['station']['step'] == 1000 and run['station']['failsafe_trips'] <= 1
+    # lockstep: the robot holds still between steps, so its fail-safe never acts (it did,
+    # on a step that waited 0.25 s with two suites on two cores)
+    assert run['station']['step'] == 1000 and run['station']['failsafe_trips'] == 0
     assert set(run['exit_codes'].values()) == {0}
 
 

@@ -13,7 +13,9 @@ parse is a refusal that may close that connection, never the emulator.
 
 The fail-safe lives here, on the robot side: when no command arrived for failsafe_timeout,
 the held thruster command becomes 0 (and stays 0 until a new command). Heartbeats keep the
-link alive but never the thrust: a dead controller behind a live bridge still trips it.
+link alive but never the thrust: a dead controller behind a live bridge still trips it. It
+watches realtime runs: in lockstep the plant advances only on a step's own command and holds
+still in between, so a step that waits (a loaded machine) endangers nothing.
 """
 
 import argparse
@@ -336,7 +338,7 @@ class StationEmulator:
                 reason = 'no_hello' if client.endpoint.session is None else 'unconfirmed'
                 self._count(f'rejected_{reason}')
                 self._close(client, reason)
-        if self.hold.expired(now):
+        if self.config.mode == 'realtime' and self.hold.expired(now):
             self.hold.trip()
             self._held_changed(now)
             self.failsafe_checks.append((self._last_check, now))
