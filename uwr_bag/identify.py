@@ -30,7 +30,7 @@ from uwr_control.identification import (
 from uwr_msgs_json import contract
 from uwr_msgs_json.cli import add_settings_options, run_cli, settings_from_args
 
-__all__ = ['build_parser', 'load_samples', 'model_mass', 'report', 'params_text', 'main']
+__all__ = ['build_parser', 'load_samples', 'report', 'params_text', 'main']
 
 PROGRAM = 'uwr_identify'
 #: The topics identification needs; a bag with a message of one of them refused (malformed,
@@ -61,16 +61,6 @@ def load_samples(path: str) -> LoopSamples:
                        columns['omega_ref'], source=path)
 
 
-def model_mass(result: Identification, mass_kg: Optional[float] = None,
-               thrust_forward: Optional[float] = None) -> float:
-    """M_hat [kg]: the weighed mass, or the one a known C_T,f gives, or the reference mass."""
-    if mass_kg is not None:
-        return mass_kg
-    if thrust_forward is not None:
-        return thrust_forward / result.ratios['g_forward'].value
-    return REFERENCE_MASS_KG
-
-
 def report(result: Identification, mass_kg: Optional[float] = None,
            thrust_forward: Optional[float] = None) -> Dict[str, object]:
     """The --json document: every estimate with its <name>_ci95, the fit and the bounds."""
@@ -83,7 +73,7 @@ def report(result: Identification, mass_kg: Optional[float] = None,
     for name, estimate in [*result.ratios.items(), ('thruster_tau', result.thruster_tau)]:
         document[name] = estimate.value
         document[name + '_ci95'] = list(estimate.ci95)
-    mass = model_mass(result, mass_kg, thrust_forward)
+    mass = result.model_mass(mass_kg, thrust_forward)
     document.update({
         'mass_source': ('given' if mass_kg is not None else 'thrust_forward'
                         if thrust_forward is not None else None),

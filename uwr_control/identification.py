@@ -96,10 +96,6 @@ class Estimate:
     value: float
     ci95: Tuple[float, float]
 
-    def scaled(self, factor: float) -> 'Estimate':
-        """The estimate times a positive factor."""
-        return Estimate(self.value * factor, (self.ci95[0] * factor, self.ci95[1] * factor))
-
 
 @dataclass
 class Identification:
@@ -121,6 +117,15 @@ class Identification:
     pinned: Dict[str, int] = field(default_factory=dict)  # ratio -> windows that pinned it
     draws: Optional[np.ndarray] = None  # bootstrap refits of theta, one row each
 
+    def model_mass(self, mass_kg: Optional[float] = None,
+                   thrust_forward: Optional[float] = None) -> float:
+        """M_hat [kg]: the weighed mass, or the one a known C_T,f gives, or the reference."""
+        if mass_kg is not None:
+            return mass_kg
+        if thrust_forward is not None:
+            return thrust_forward / self.ratios['g_forward'].value
+        return REFERENCE_MASS_KG
+
     def absolute(self, mass_kg: Optional[float] = None,
                  thrust_forward: Optional[float] = None) -> Dict[str, Estimate]:
         """M, C_D, C_T,f, C_T,b from a known mass or a known C_T,f; {} with neither.
@@ -132,7 +137,7 @@ class Identification:
         values = {'mass_kg': mass, 'drag_coefficient': d * mass, 'thrust_forward': g_f * mass,
                   'thrust_backward': g_b * mass}
         theta = np.array([self.ratios[name].value for name in RATIOS])
-        centre_mass = mass_kg if mass_kg is not None else thrust_forward / theta[0]
+        centre_mass = self.model_mass(mass_kg, thrust_forward)
         centres = {'mass_kg': centre_mass, 'drag_coefficient': theta[2] * centre_mass,
                    'thrust_forward': theta[0] * centre_mass,
                    'thrust_backward': theta[1] * centre_mass}
@@ -354,22 +359,30 @@ def _rows(segment: _Segment, inputs, velocity: np.ndarray):
     return cumulative_phi, cumulative_psi, tau
 
 
+def _local_design(tau: np.ndarray, weight_v: float, weight_x: float) -> np.ndarray:
+    """The columns of a segment's own v_0 and x_0: velocity rows (v_0 only), then position
+    rows (v_0 tau + x_0), each channel weighted and left out at weight 0."""
+    ones, zeros = np.ones(len(tau)), np.zeros(len(tau))
+    blocks = [block * weight for block, weight in ((np.stack([ones, zeros], axis=1), weight_v),
+                                                  (np.stack([tau, ones], axis=1), weight_x))
+              if weight]
+    return np.vstack(blocks)
+
+
 def _normal_equations(segment_rows, segment: _Segment, weight_v: float, weight_x: float):
     """The segment's normal equations for theta, with its v_0 and x_0 eliminated: (A, b, c)
     such that the weighted residual sum of squares is c - 2 b.theta + theta.A.theta at the
     best v_0, x_0 for each theta."""
     phi, psi, tau = segment_rows
-    n = len(tau)
-    ones, zeros = np.ones(n), np.zeros(n)
     rows = []
     targets = []
     if weight_v:
-        rows.append(np.hstack([phi, np.stack([ones, zeros], axis=1)]) * weight_v)
+        rows.append(phi * weight_v)
         targets.append(segment.v * weight_v)
     if weight_x:
-        rows.append(np.hstack([psi, np.stack([tau, ones], axis=1)]) * weight_x)
+        rows.append(psi * weight_x)
         targets.append(segment.x * weight_x)
-    design = np.vstack(rows)
+    design = np.hstack([np.vstack(rows), _local_design(tau, weight_v, weight_x)])
     target = np.concatenate(targets)
     local = design[:, 3:]
     local = local[:, np.any(local != 0.0, axis=0)]  # velocity rows alone: no x_0 column
@@ -386,13 +399,9 @@ def _fitted_velocity(segment_rows, segment: _Segment, theta: np.ndarray, weight_
     """The velocity the fit gives the segment: v_0 + theta . Phi_j, with the segment's best
     v_0, x_0 for theta (noise averaged over the whole segment)."""
     phi, psi, tau = segment_rows
-    n = len(tau)
-    ones, zeros = np.ones(n), np.zeros(n)
-    local = np.vstack([np.stack([ones, zeros], axis=1) * weight_v,
-                       np.stack([tau, ones], axis=1) * weight_x])
     rest = np.concatenate([(segment.v - phi @ theta) * weight_v,
                            (segment.x - psi @ theta) * weight_x])
-    v0 = np.linalg.lstsq(local, rest, rcond=None)[0][0]
+    v0 = np.linalg.lstsq(_local_design(tau, weight_v, weight_x), rest, rcond=None)[0][0]
     return v0 + phi @ theta
 
 
