@@ -8,6 +8,12 @@
   next to a running controller delivered nothing for 3.3 s, in most runs). Announcing every
   0.5 s bounds that wait. The lease (how long a silent participant is kept) stays 20 s.
   rmw_fastrtps still applies ROS_AUTOMATIC_DISCOVERY_RANGE over this profile.
+
+  A reliable writer learns that its readers have everything only from their replies to its
+  heartbeats: every 3 s by default. A node that stops waits for those acknowledgements (its
+  last report must arrive), so each stop took 2.8-2.9 s, measured in every node of a 1 s
+  lockstep run (a 4.7 s run of which 3.0 s was stopping). A heartbeat every 0.1 s makes it
+  0.2 s; lost samples are repaired sooner too. The ROS QoS of each topic still applies.
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <participant profile_name="uwr_participant" is_default_profile="true">
@@ -20,4 +26,9 @@
       </builtin>
     </rtps>
   </participant>
+  <data_writer profile_name="uwr_writer" is_default_profile="true">
+    <times>
+      <heartbeatPeriod><sec>0</sec><nanosec>100000000</nanosec></heartbeatPeriod>
+    </times>
+  </data_writer>
 </profiles>
