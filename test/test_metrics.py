@@ -45,3 +45,24 @@ def test_only_the_newest_pending_stamps_and_trips_are_kept():
         tracker.sent(stamp, now=0.0)
         tracker.answered(stamp, now=float(stamp))
     assert list(tracker.samples) == [11.0, 12.0, 13.0]
+
+
+def test_the_loop_log_counts_answers_in_its_window_and_knows_the_latest_answer():
+    """What the launcher waits on: answered_count in [origin, end), latest_answered_ns over
+    all (a realtime run ends once a state at or past its end is answered)."""
+    from uwr_control.loop_log import LoopLog
+    from uwr_control.trajectory import CosinePath
+    from uwr_msgs_json.codec import CommandSample, StateSample
+    log = LoopLog(CosinePath(), origin_ns=100, end_ns=300)
+    assert log.latest_answered_ns is None
+    for stamp in (50, 100, 200, 300, 250):  # 50 and 300 outside the window
+        log.add_state(StateSample(stamp, 0.0, 0.0))
+    log.add_command(CommandSample(300, 1.0))
+    assert (log.answered_count, log.latest_answered_ns) == (0, 300)
+    for stamp in (50, 100, 250):
+        log.add_command(CommandSample(stamp, 1.0))
+    log.add_command(CommandSample(999, 1.0))  # no state yet: no answer
+    assert (log.answered_count, log.latest_answered_ns) == (2, 300)
+    assert log.answered(100, 300) == [100, 250]
+    log.add_state(StateSample(100, 5.0, 0.0))  # a duplicate is counted, never replaces
+    assert log.duplicates == 1 and log.states[100].x == 0.0

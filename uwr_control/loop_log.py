@@ -20,7 +20,8 @@ class LoopLog:
                  end_ns: Optional[int] = None) -> None:
         """Errors are measured against path, whose time 0 is origin_ns of ROS time.
 
-        answered_count counts the answered stamps in [origin_ns, end_ns) as they come.
+        answered_count counts the answered stamps in [origin_ns, end_ns) as they come;
+        latest_answered_ns is the latest answered stamp of all (None before the first).
         """
         self.path = path
         self.origin_ns = origin_ns
@@ -30,6 +31,7 @@ class LoopLog:
         self.saturated: Dict[int, bool] = {}
         self.duplicates = 0
         self.answered_count = 0
+        self.latest_answered_ns: Optional[int] = None
 
     def add_state(self, sample: StateSample) -> None:
         """Record a state sample."""
@@ -50,6 +52,8 @@ class LoopLog:
             self._count(sample.stamp_ns)
 
     def _count(self, stamp_ns: int) -> None:
+        if self.latest_answered_ns is None or stamp_ns > self.latest_answered_ns:
+            self.latest_answered_ns = stamp_ns
         if stamp_ns >= self.origin_ns and (self.end_ns is None or stamp_ns < self.end_ns):
             self.answered_count += 1
 

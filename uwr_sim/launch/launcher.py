@@ -180,6 +180,14 @@ class Monitor(SerializedNode):
         self.drain()
         return '(done)' in self.diagnostics.get(self.plant_diagnostic, {}).get('message', '')
 
+    def answered_past_end(self, grace_ns: int = 1_000_000_000) -> bool:
+        """Realtime: True once a state stamped at or past the run's end is answered (the
+        commands come in order, so every earlier answer is in), or grace_ns after the end."""
+        self.drain()
+        latest = self.log.latest_answered_ns
+        return ((latest is not None and latest >= self.log.end_ns)
+                or time.time_ns() > self.log.end_ns + grace_ns)
+
     def count_answered(self) -> int:
         """Drain, then count the samples answered so far (kept up as they come: O(1))."""
         self.drain()
@@ -612,7 +620,7 @@ def _supervise(plan: RunPlan, monitor: 'Monitor',
             if plan.lockstep:  # the sim reports its pace once done
                 _wait_for(lambda: monitor.sim_done(), 2.0)
             return
-        if not plan.lockstep and time.time_ns() > plan.end_ns + 1_000_000_000:
+        if not plan.lockstep and time.time_ns() > plan.end_ns and monitor.answered_past_end():
             return
         dead = [name for name, process in processes.items() if process.poll() is not None]
         if dead:
