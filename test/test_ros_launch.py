@@ -36,14 +36,17 @@ def test_lockstep_across_processes_equals_uwr_experiment(lockstep_metrics):
 
 @pytest.mark.realtime
 @pytest.mark.slow
-def test_realtime_rms_is_within_20_percent_of_lockstep(tmp_path, lockstep_metrics):
-    done, metrics, out = closed_loop(tmp_path, '--mode', 'realtime')
+def test_realtime_rms_is_within_20_percent_of_lockstep(tmp_path):
+    """One period of the path (10 s) in realtime against the same run in lockstep, which
+    equals the offline run to the last bit (the test above)."""
+    done, metrics, out = closed_loop(tmp_path, '--mode', 'realtime', '--duration', '10')
     assert done.returncode == 0, done.stderr
-    # ~100 Hz for 20 s of wall time; fewer only where the sim's own clock saw it woken late
+    lockstep = run_experiment(ExperimentConfig(duration=10.0)).metrics
+    # ~100 Hz for 10 s of wall time; fewer only where the sim's own clock saw it woken late
     # (the host stalled it: its late_ticks), never by a fault of the loop
     sim = json.loads((out / 'run.json').read_text())['diagnostics']['uwr_sim_node: plant']
-    assert metrics['steps'] > 1900 or int(sim['late_ticks']) > 0, (metrics['steps'], sim)
-    assert metrics['rms_error_m'] == pytest.approx(lockstep_metrics['rms_error_m'], rel=0.2)
+    assert metrics['steps'] > 950 or int(sim['late_ticks']) > 0, (metrics['steps'], sim)
+    assert metrics['rms_error_m'] == pytest.approx(lockstep['rms_error_m'], rel=0.2)
 
 
 def test_bad_params_file_is_one_line_and_exit_2(tmp_path):
