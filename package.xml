@@ -28,8 +28,9 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>casadi-pip</exec_depend>
-  <!-- mcap, rosbags (and zstandard, lz4 for compressed bags) have no rosdep key: pip install
-       them (requirements.txt pins them); without one a program says so in one line -->
+  <!-- mcap, rosbags (and zstandard, lz4 for compressed bags) and foxglove-sdk (uwr_foxglove)
+       have no rosdep key: pip install them (requirements.txt pins them); without one a
+       program says so in one line -->
 
   <test_depend>python3-pytest</test_depend>
 

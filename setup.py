@@ -24,6 +24,7 @@ CONSOLE_SCRIPTS = [
     'uwr_fault_relay = uwr_msgs_json.early_signals:fault_relay',
     'uwr_lifecycle = uwr_msgs_json.early_signals:lifecycle',
     'uwr_estop = uwr_msgs_json.early_signals:estop',
+    'uwr_foxglove = uwr_msgs_json.early_signals:foxglove',
 ]
 
 setup(
@@ -35,6 +36,7 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml', 'LICENSE', 'CHANGELOG.rst']),
         ('share/' + PACKAGE + '/config', glob('config/*.yaml') + glob('config/*.xml')),
+        ('share/' + PACKAGE + '/config/foxglove', glob('config/foxglove/*.json')),
         ('share/' + PACKAGE + '/launch', glob('launch/*.launch.py')),
     ],
     install_requires=['setuptools', 'numpy'],

@@ -106,6 +106,54 @@
     queue_depth: 1000         # messages of subscription history per topic
     discovery_period: 0.5     # s between graph polls (new publishers, new topics)
 
+/**/uwr_foxglove:
+  ros__parameters:
+    address: 127.0.0.1        # IP address to listen on; 0.0.0.0 every interface (no authentication: only when asked)
+    port: 8765                # TCP port; 0: any free one (logged)
+    topics:                   # contract topics served (every one)
+      - /uwr/state
+      - /uwr/thruster/state
+      - /uwr/thruster/thrust
+      - /uwr/reference
+      - /uwr/thruster/command
+      - /uwr/controller/status
+      - /diagnostics
+      - /clock
+      - /uwr/estop
+    controller_node: uwr_controller_node  # whose parameters the parameter panel shows and sets
+    parameters:               # the controller's parameters shown (its control law's, every one)
+      - controller
+      - h
+      - lam
+      - s_lim
+      - bound
+      - q11
+      - q12
+      - q22
+      - mass_max
+      - mass_min
+      - drag_max
+      - beta
+      - drift_gain
+      - smc_lambda
+      - eta
+      - phi
+      - position_gain
+      - velocity_gain
+      - integral_gain
+      - thrust_forward_min
+      - thrust_forward_max
+      - thrust_backward_min
+      - thrust_backward_max
+      - nmpc_horizon
+      - nmpc_steps
+      - nmpc_weight_x
+      - nmpc_weight_v
+      - nmpc_weight_a
+      - nmpc_max_iterations
+    message_backlog: 1024     # messages queued per client before its oldest are dropped
+    service_timeout: 2.0      # s to wait for the controller's parameter services
+
 /**/uwr_station_bridge:
   ros__parameters:
     mode: lockstep            # lockstep | realtime, as the station runs

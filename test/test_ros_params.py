@@ -16,6 +16,7 @@ from rclpy.parameter import Parameter
 from ros_helpers import SpinningExecutor, next_domain_id
 import yaml
 
+from uwr_bag.nodes.foxglove_node import FoxgloveNode
 from uwr_bag.nodes.recorder_node import RecorderNode
 from uwr_control.nodes.controller_node import ControllerNode
 from uwr_control.nodes.trajectory_node import TrajectoryNode
@@ -31,13 +32,15 @@ ROS_OWN = {'use_sim_time', 'start_type_description_service'}
 
 
 @pytest.mark.parametrize('node_type', [SimNode, TrajectoryNode, ControllerNode, RecorderNode,
-                                       StationBridge, FaultRelay])
+                                       StationBridge, FaultRelay, FoxgloveNode])
 def test_config_file_mirrors_every_declared_default(ros, node_type, tmp_path):
-    # the recorder opens its bag at once, the bridge needs its key: give them theirs
+    # the recorder opens its bag at once, the bridge needs its key, the Foxglove server
+    # listens at once: give them theirs
     key = tmp_path / 'key'
     create_key_file(str(key))
     required = {RecorderNode: ('output', str(tmp_path / 'bag'), ''),
-                StationBridge: ('key_file', str(key), '')}.get(node_type)
+                StationBridge: ('key_file', str(key), ''),
+                FoxgloveNode: ('port', 0, 8765)}.get(node_type)
     overrides = [Parameter(required[0], value=required[1])] if required else []
     node = node_type(context=ros.context, parameter_overrides=overrides)
     node_name = node.get_name()
@@ -133,11 +136,13 @@ def test_invalid_params_file_stops_the_node_with_one_line(tmp_path, line, reason
 
 
 def _required(node_type, tmp_path):
-    """What a node needs to be built at all (the recorder's bag, the bridge's key)."""
+    """What a node needs to be built at all (the recorder's bag, the bridge's key; the
+    Foxglove server any free port)."""
     key = tmp_path / 'key'
     create_key_file(str(key))
     return {RecorderNode: [Parameter('output', value=str(tmp_path / 'bag'))],
-            StationBridge: [Parameter('key_file', value=str(key))]}.get(node_type, [])
+            StationBridge: [Parameter('key_file', value=str(key))],
+            FoxgloveNode: [Parameter('port', value=0)]}.get(node_type, [])
 
 
 def _bad_values(descriptor, value):

@@ -149,4 +149,5 @@ DIAGNOSTIC_NAMES = {
     'uwr_controller_node': 'uwr_controller_node: control',
     'uwr_trajectory_node': 'uwr_trajectory_node: reference',
     'uwr_recorder': 'uwr_recorder: bag',
+    'uwr_foxglove': 'uwr_foxglove: server',
 }

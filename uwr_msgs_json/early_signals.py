@@ -21,7 +21,7 @@ from uwr_msgs_json.dependencies import missing_module_message
 __all__ = ['STOP', 'install', 'run_entry', 'sim_node', 'trajectory_node', 'controller_node',
            'recorder', 'station_bridge', 'fault_relay', 'station_emulator', 'player',
            'closed_loop', 'run_tool', 'experiment', 'reproduce_paper', 'analyze', 'regress',
-           'identify', 'bag', 'lifecycle', 'estop']
+           'identify', 'bag', 'lifecycle', 'estop', 'foxglove']
 
 #: Set by SIGINT or SIGTERM.
 STOP = threading.Event()
@@ -77,6 +77,7 @@ sim_node = functools.partial(run_entry, 'uwr_sim.nodes.sim_node')
 trajectory_node = functools.partial(run_entry, 'uwr_control.nodes.trajectory_node')
 controller_node = functools.partial(run_entry, 'uwr_control.nodes.controller_node')
 recorder = functools.partial(run_entry, 'uwr_bag.nodes.recorder_node')
+foxglove = functools.partial(run_entry, 'uwr_bag.nodes.foxglove_node')
 station_bridge = functools.partial(run_entry, 'uwr_sim.nodes.station_bridge_node')
 fault_relay = functools.partial(run_entry, 'uwr_sim.nodes.fault_relay_node')
 station_emulator = functools.partial(run_entry, 'uwr_sim.station_emulator')

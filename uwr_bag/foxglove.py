@@ -1,0 +1,88 @@
+"""What uwr_foxglove serves and how: its parameters, its channels and the names under which
+Foxglove's parameter panel shows the controller's parameters. No rclpy, no foxglove here."""
+
+from dataclasses import dataclass
+import ipaddress
+from typing import List, NamedTuple, Tuple
+
+from uwr_bag.msgdefs import message_definition
+from uwr_control.controllers import ControllerSettings
+from uwr_msgs_json import contract
+from uwr_msgs_json.parameters import ParameterError, check_ranges, setting
+
+__all__ = ['FoxgloveSettings', 'ChannelSpec', 'channel_specs', 'panel_name', 'node_parameter',
+           'CONTROLLER_PARAMETERS', 'SUBPROTOCOL']
+
+#: The WebSocket subprotocol foxglove-sdk speaks (a client must ask for it).
+SUBPROTOCOL = 'foxglove.sdk.v1'
+#: The controller's parameters shown in the parameter panel: its control law's, every one.
+CONTROLLER_PARAMETERS: Tuple[str, ...] = ControllerSettings.names()
+
+
+@dataclass(frozen=True)
+class FoxgloveSettings:
+    """uwr_foxglove's parameters."""
+
+    address: str = setting('127.0.0.1', 'address to listen on: an IP address of this machine '
+                           '(0.0.0.0: every interface; only when asked, the server has no '
+                           'authentication)', read_only=True)
+    port: int = setting(8765, 'TCP port to listen on (0: any free one, logged and in the '
+                        'diagnostics)', 0, 65535, read_only=True)
+    topics: Tuple[str, ...] = setting(tuple(contract.ALL_TOPICS), 'contract topics served '
+                                      '(default: every one)', read_only=True)
+    controller_node: str = setting('uwr_controller_node', 'node whose parameters the '
+                                   "parameter panel shows and sets (in this node's "
+                                   'namespace)', read_only=True)
+    parameters: Tuple[str, ...] = setting(CONTROLLER_PARAMETERS, "the controller node's "
+                                          'parameters shown', read_only=True)
+    message_backlog: int = setting(1024, 'messages queued per client before its oldest are '
+                                   'dropped (a client that stops reading loses those, '
+                                   'nothing else slows)', 1, 1_000_000, read_only=True)
+    service_timeout: float = setting(2.0, "how long to wait for the controller node's "
+                                     'parameter services [s]', 0.01, 60.0, read_only=True)
+
+    def __post_init__(self) -> None:
+        """Refuse an address that is not an IP, an unknown topic, an empty node name."""
+        check_ranges(self)
+        try:
+            ipaddress.ip_address(self.address)
+        except ValueError:
+            raise ParameterError(f'address must be an IP address, got {self.address!r}') \
+                from None
+        unknown = sorted(set(self.topics) - set(contract.ALL_TOPICS))
+        if unknown:
+            raise ParameterError(f'topics: not contract topics: {unknown} (known: '
+                                 f'{sorted(contract.ALL_TOPICS)})')
+        if not self.controller_node.strip('/'):
+            raise ParameterError('controller_node must name a node')
+
+
+class ChannelSpec(NamedTuple):
+    """One Foxglove channel: a contract topic with its complete ros2msg schema."""
+
+    topic: str  # contract name (the node serves it as resolved in its namespace)
+    schema_name: str  # package/msg/Type
+    schema: bytes  # ros2msg text with every dependency, as the recorder writes it
+
+
+def channel_specs(topics: Tuple[str, ...]) -> List[ChannelSpec]:
+    """The channels of the given contract topics, in their order."""
+    specs = []
+    for topic in topics:
+        name, text = message_definition(contract.ALL_TOPICS[topic].type_name)
+        specs.append(ChannelSpec(topic, name, text))
+    return specs
+
+
+def panel_name(node: str, parameter: str) -> str:
+    """The name Foxglove shows for a node's parameter: node.parameter."""
+    return f'{node}.{parameter}'
+
+
+def node_parameter(name: str, node: str) -> str:
+    """The parameter of node that panel name names; ParameterError for another node's."""
+    prefix = node + '.'
+    if not name.startswith(prefix) or len(name) == len(prefix):
+        raise ParameterError(f'{name!r}: not a parameter of {node} (names are '
+                             f'{node}.<parameter>)')
+    return name[len(prefix):]
