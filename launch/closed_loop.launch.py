@@ -2,8 +2,8 @@
 
 The node set and what each node gets over the params file come from uwr_sim.node_set, the
 launcher's own source, so the two cannot drift. Arguments (`k:=v`): controller, mode, plant,
-params_file, extra_params_file, path, record, bag, duration, namespace, key_file, arm (see
-LAUNCH_ARGUMENTS). With
+params_file, extra_params_file, path, record, bag, duration, namespace, key_file, foxglove_port,
+arm (see LAUNCH_ARGUMENTS). With
 plant:=bridge the station is the real one (station_host and station_port of the params
 file); uwr_station_emulator stands in for it only in uwr_closed_loop --plant bridge.
 
@@ -55,7 +55,9 @@ def _nodes(context):
                       duration=float(value('duration')), control_period=control_period,
                       origin_s=time.time() + REALTIME_STARTUP_S if realtime else None,
                       bag=value('bag'), key_file=value('key_file'),
-                      path=value('path') or None)
+                      path=value('path') or None,
+                      foxglove_port=int(value('foxglove_port')) if value('foxglove_port')
+                      else None)
     namespace = check_namespace(value('namespace'))
     transitions = dict(lifecycle_plan(value('plant'), value('arm').lower() == 'true'))
     files = [params_file, *([value('extra_params_file')] if value('extra_params_file') else [])]

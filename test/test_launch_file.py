@@ -17,6 +17,7 @@ from ros_helpers import run_closed_loop
 from test_package import declared_console_scripts
 from test_ros_params import _required
 
+from uwr_bag.nodes.foxglove_node import FoxgloveNode
 from uwr_bag.nodes.recorder_node import RecorderNode
 from uwr_control.nodes.controller_node import ControllerNode
 from uwr_control.nodes.trajectory_node import TrajectoryNode
@@ -28,7 +29,7 @@ pytestmark = pytest.mark.ros
 LAUNCH_FILE = os.path.join(REPO, 'launch', 'closed_loop.launch.py')
 NODE_TYPES = {'uwr_sim_node': SimNode, 'uwr_station_bridge': StationBridge,
               'uwr_trajectory_node': TrajectoryNode, 'uwr_controller_node': ControllerNode,
-              'uwr_recorder': RecorderNode}
+              'uwr_recorder': RecorderNode, 'uwr_foxglove': FoxgloveNode}
 
 
 class _Action:
@@ -188,13 +189,16 @@ def test_the_arguments_are_the_ones_documented(launch_file):
     {}, {'mode': 'realtime'}, {'plant': 'bridge', 'key_file': '/etc/uwr/station.key'},
     {'mode': 'realtime', 'plant': 'bridge', 'record': 'false', 'controller': 'smc'},
     {'namespace': 'robot1', 'duration': '20.0', 'bag': '/tmp/bag'},
-    {'path': 'excitation', 'extra_params_file': '/tmp/identified.yaml'}])
+    {'path': 'excitation', 'extra_params_file': '/tmp/identified.yaml'},
+    {'foxglove_port': '8765', 'record': 'false'}, {'foxglove_port': '0'}])
 def test_every_node_is_an_installed_executable_with_parameters_it_declares(
         launch_file, ros, tmp_path, given):
     installed = {line.split('=')[0].strip() for line in declared_console_scripts()}
     nodes = _launch(launch_file, **given)
     expected = ['uwr_station_bridge' if given.get('plant') == 'bridge' else 'uwr_sim_node',
                 'uwr_trajectory_node', 'uwr_controller_node']
+    if 'foxglove_port' in given:
+        expected.insert(0, 'uwr_foxglove')
     if given.get('record', 'true') == 'true':
         expected.insert(0, 'uwr_recorder')
     assert [node.arguments['executable'] for node in nodes] == expected
@@ -208,6 +212,12 @@ def test_every_node_is_an_installed_executable_with_parameters_it_declares(
                            else [])]
         if executable == 'uwr_trajectory_node' and 'path' in given:
             assert overrides['path'] == given['path']
+        if executable == 'uwr_foxglove':
+            assert overrides == {'port': int(given['foxglove_port'])}
+        if executable == 'uwr_sim_node' and given.get('mode', 'lockstep') == 'lockstep':
+            watchers = (given.get('record', 'true') == 'true') + ('foxglove_port' in given)
+            assert (overrides['min_state_subscribers'],
+                    overrides['min_clock_subscribers']) == (2 + watchers, 3 + watchers)
         built = NODE_TYPES[executable](context=ros.context,
                                        parameter_overrides=_required(NODE_TYPES[executable],
                                                                      tmp_path))

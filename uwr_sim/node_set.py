@@ -11,13 +11,14 @@ from uwr_control.trajectory import PATHS
 from uwr_msgs_json import contract
 from uwr_msgs_json.contract import MODES
 
-__all__ = ['SIM', 'TRAJECTORY', 'CONTROLLER', 'RECORDER', 'BRIDGE', 'PLANTS',
+__all__ = ['SIM', 'TRAJECTORY', 'CONTROLLER', 'RECORDER', 'BRIDGE', 'FOXGLOVE', 'PLANTS',
            'REALTIME_STARTUP_S', 'LaunchArgument', 'LAUNCH_ARGUMENTS', 'NodeLaunch', 'MANAGED',
            'lifecycle_plan', 'arm_commands', 'load_params', 'node_params', 'namespace_remaps',
            'check_namespace', 'loop_nodes']
 
 SIM, TRAJECTORY, CONTROLLER = 'uwr_sim_node', 'uwr_trajectory_node', 'uwr_controller_node'
 RECORDER, BRIDGE = 'uwr_recorder', 'uwr_station_bridge'
+FOXGLOVE = 'uwr_foxglove'
 PLANTS = ('sim', 'bridge')
 #: The managed (lifecycle) nodes: unconfigured at start, nothing moves until they are active.
 MANAGED = (BRIDGE, CONTROLLER)
@@ -51,6 +52,8 @@ LAUNCH_ARGUMENTS = (
     LaunchArgument('duration', '0.0', 'lockstep: simulated time to run [s]; 0 runs for ever'),
     LaunchArgument('namespace', '', 'namespace of every node (two robots: robot1, robot2)'),
     LaunchArgument('key_file', '', "plant bridge: the station's pre-shared key file"),
+    LaunchArgument('foxglove_port', '', "serve the loop to Foxglove with uwr_foxglove on "
+                   "this port (127.0.0.1 only); '': not at all"),
     LaunchArgument('arm', 'false', 'plant bridge: activate the controller and the bridge once '
                    'configured (plant sim: always)', ('true', 'false')),
 )
@@ -129,8 +132,10 @@ def check_namespace(namespace: str) -> str:
 def loop_nodes(*, controller: str, mode: str, plant: str, record: bool, duration: float,
                control_period: float, origin_s: Optional[float] = None, bag: str = '',
                key_file: str = '', realtime_priority: Optional[int] = None,
-               path: Optional[str] = None) -> Tuple[NodeLaunch, ...]:
-    """The loop's nodes in start order (recorder, plant, trajectory, controller).
+               path: Optional[str] = None,
+               foxglove_port: Optional[int] = None) -> Tuple[NodeLaunch, ...]:
+    """The loop's nodes in start order (recorder, Foxglove server, plant, trajectory,
+    controller); the Foxglove server only with a foxglove_port.
 
     lockstep: the plant owns time and starts once the controller, the trajectory (and the
     recorder) are matched; preview points fall on the sample times. realtime: plant and
@@ -139,15 +144,19 @@ def loop_nodes(*, controller: str, mode: str, plant: str, record: bool, duration
     if controller not in CONTROLLERS or mode not in MODES or plant not in PLANTS:
         raise ValueError(f'controller, mode and plant must be in {CONTROLLERS}, {MODES} and '
                          f'{PLANTS}; got {controller!r}, {mode!r}, {plant!r}')
+    if foxglove_port is not None and not 0 <= foxglove_port <= 65535:
+        raise ValueError(f'foxglove_port must be within [0, 65535], got {foxglove_port}')
     if path is not None and path not in PATHS:
         raise ValueError(f'path must be one of {", ".join(PATHS)}, got {path!r}')
+    watchers = record + (foxglove_port is not None)
     if mode == 'lockstep':
         # state: controller and trajectory; /clock: the controller's TimeSource and the
-        # trajectory's own subscription and TimeSource; the recorder takes both
+        # trajectory's own subscription and TimeSource; the recorder and the Foxglove server
+        # take both (the run starts once they see it from its first step)
         plant_params = {'mode': 'lockstep', 'duration': duration,
                         'control_period': control_period,
-                        'min_state_subscribers': 2 + record,
-                        'min_clock_subscribers': 3 + record}
+                        'min_state_subscribers': 2 + watchers,
+                        'min_clock_subscribers': 3 + watchers}
         trajectory = {'use_sim_time': True, 'time_origin': 0.0, 'preview_step': control_period}
         control = {'use_sim_time': True, 'controller': controller}
     else:
@@ -168,5 +177,7 @@ def loop_nodes(*, controller: str, mode: str, plant: str, record: bool, duration
             {'key_file': key_file} if key_file else {})})
     recorder = (NodeLaunch(RECORDER, {'discovery_period': 0.1, **(
         {'output': bag} if bag else {})}),) if record else ()
-    return (*recorder, plant_node, NodeLaunch(TRAJECTORY, trajectory),
+    viewer = ((NodeLaunch(FOXGLOVE, {'port': foxglove_port}),) if foxglove_port is not None
+              else ())
+    return (*recorder, *viewer, plant_node, NodeLaunch(TRAJECTORY, trajectory),
             NodeLaunch(CONTROLLER, control))

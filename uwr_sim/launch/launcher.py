@@ -382,6 +382,9 @@ def build_parser() -> argparse.ArgumentParser:
                         'too): two loops on one domain, or two robots')
     parser.add_argument('--no-record', action='store_true',
                         help='do not record the bag (DIR/bag-<UTC time>/) nor plot it')
+    parser.add_argument('--foxglove-port', type=int, default=None, metavar='P',
+                        help='also run uwr_foxglove on port P (127.0.0.1; 0: any free one, '
+                        'in its log): watch and tune the loop in Foxglove')
     parser.add_argument('--realtime-priority', type=int, default=None, metavar='N',
                         help='override realtime_priority of the plant and controller nodes: '
                         'SCHED_FIFO priority 1-99 of their processes, 0 normal scheduling')
@@ -420,7 +423,7 @@ class RunPlan:
                            control_period=self.period_ns * 1e-9,
                            origin_s=None if self.lockstep else origin_ns * 1e-9, bag=self.bag,
                            key_file=self.key, realtime_priority=args.realtime_priority,
-                           path=args.path)
+                           path=args.path, foxglove_port=args.foxglove_port)
         self.overrides = {node.executable: dict(node.parameters) for node in nodes}
         self.nodes = tuple(node.executable for node in nodes if node.executable != RECORDER)
         if args.plant == 'bridge':
@@ -454,6 +457,8 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
     if args.realtime_priority is not None and not 0 <= args.realtime_priority <= 99:
         raise ValueError(f'--realtime-priority must be within [0, 99], got '
                          f'{args.realtime_priority}')
+    if args.foxglove_port is not None and not 0 <= args.foxglove_port <= 65535:
+        raise ValueError(f'--foxglove-port must be within [0, 65535], got {args.foxglove_port}')
     namespace = check_namespace(args.namespace)
     params_files = tuple(os.path.abspath(path) for path in args.params or
                          [default_params_file()])
