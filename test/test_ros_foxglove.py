@@ -1,0 +1,488 @@
+"""uwr_foxglove over real DDS and a real WebSocket: a client written here (foxglove_client,
+on websocket-client) speaks the Foxglove protocol to the real node and the real loop."""
+
+import json
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+from conftest import console_script, wait_for
+from foxglove_client import SUBPROTOCOL, FoxgloveClient
+import pytest
+from ros_helpers import next_domain_id, run_closed_loop
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+import websocket
+
+from uwr_bag.foxglove import CONTROLLER_PARAMETERS
+from uwr_bag.msgdefs import message_definition
+from uwr_bag.reader import BagReader
+from uwr_msgs_json import contract
+from uwr_msgs_json.status import decode_status
+from uwr_sim.closed_loop import ExperimentConfig, run_experiment
+
+pytestmark = pytest.mark.ros
+
+SERVING = re.compile(r'serving \d+ topics on ws://[\d.]+:(\d+)')
+LOOP_TOPICS = [name for name in contract.TOPICS if name != contract.DIAGNOSTICS.name]
+
+
+def _env(domain_id: int) -> dict:
+    return {**os.environ, 'ROS_DOMAIN_ID': str(domain_id),
+            'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
+
+
+def _port_in(log_path, process=None, timeout: float = 30.0) -> int:
+    """The port a uwr_foxglove logs once serving (its log file, as it is written)."""
+    found = {}
+
+    def serving() -> bool:
+        if process is not None and process.poll() is not None:
+            raise AssertionError(f'uwr_foxglove exited {process.returncode}: '
+                                 f'{open(log_path).read()}')
+        try:
+            match = SERVING.search(open(log_path).read())
+        except FileNotFoundError:
+            return False
+        if match:
+            found['port'] = int(match.group(1))
+        return bool(match)
+    assert wait_for(serving, timeout), f'uwr_foxglove did not log its port in {timeout} s'
+    return found['port']
+
+
+class Server:
+    """uwr_foxglove as a process on a domain, with its log in a file."""
+
+    def __init__(self, tmp_path, domain_id: int, *parameters: str) -> None:
+        """Start it with port 0 and parameters (name:=value) and wait for its port."""
+        self.log = tmp_path / 'uwr_foxglove.log'
+        arguments = ['--ros-args', '-p', 'port:=0']
+        for parameter in parameters:
+            arguments += ['-p', parameter]
+        with open(self.log, 'w') as stream:
+            self.process = subprocess.Popen([console_script('uwr_foxglove'), *arguments],
+                                            stdout=stream, stderr=subprocess.STDOUT,
+                                            env=_env(domain_id))
+        self.port = _port_in(self.log, self.process)
+
+    def stop(self) -> int:
+        """SIGINT; its exit code."""
+        self.process.send_signal(signal.SIGINT)
+        return self.process.wait(timeout=20)
+
+
+def _holds(client: FoxgloveClient, topic: str, count: int):
+    """A predicate: client holds at least count messages of topic."""
+    return lambda: client.count(topic) >= count
+
+
+def _more_statuses(client: FoxgloveClient, count: int):
+    """A predicate: client has received more than count status messages."""
+    return lambda: len(client.statuses) > count
+
+
+def _connected(port: int, topics, **options) -> FoxgloveClient:
+    client = FoxgloveClient(port, **options)
+    assert client.wait(lambda: set(topics) <= set(client.topics())), client.topics()
+    return client
+
+
+def _stamp(store, topic: str, payload: bytes):
+    """A message's stamp: its header's (or the clock's), the status's stamp_ns, or its value."""
+    name = contract.ALL_TOPICS[topic].type_name
+    message = store.deserialize_cdr(payload, name)
+    if hasattr(message, 'header'):
+        return message.header.stamp.sec * 10**9 + message.header.stamp.nanosec
+    if name == 'rosgraph_msgs/msg/Clock':
+        return message.clock.sec * 10**9 + message.clock.nanosec
+    if name == 'std_msgs/msg/String':
+        return decode_status(message.data)['stamp_ns']
+    return message.data
+
+
+def _publish_estop_cleared(domain: int) -> None:
+    """Publish /uwr/estop false (latched: transient-local) from a process of its own."""
+    script = ('import rclpy, time\nfrom std_msgs.msg import Bool\n'
+              'from uwr_msgs_json import contract\n'
+              'from uwr_msgs_json.ros.support import qos_profile\n'
+              'rclpy.init()\nnode = rclpy.create_node("estop_clear")\n'
+              'publisher = node.create_publisher(Bool, contract.ESTOP.endpoint_name, '
+              'qos_profile(contract.ESTOP))\n'
+              'deadline = time.monotonic() + 20\n'
+              'while publisher.get_subscription_count() == 0 and time.monotonic() < deadline:\n'
+              '    time.sleep(0.01)\n'
+              'publisher.publish(Bool(data=False))\n'
+              'assert publisher.wait_for_all_acked(rclpy.duration.Duration(seconds=10))\n')
+    done = subprocess.run([sys.executable, '-c', script], env=_env(domain), timeout=60,
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+
+
+def _reports(client: FoxgloveClient, store) -> list:
+    """uwr_foxglove's own diagnostics values, as they came over the WebSocket."""
+    found = []
+    for _, payload in client.messages[contract.DIAGNOSTICS.name]:
+        message = store.deserialize_cdr(payload, contract.DIAGNOSTICS.type_name)
+        for status in message.status:
+            if status.name == contract.DIAGNOSTIC_NAMES['uwr_foxglove']:
+                found.append({value.key: value.value for value in status.values})
+    return found
+
+
+def _sent(report: dict, topic: str) -> dict:
+    """client id -> messages the server says it gave that client on topic."""
+    pattern = re.compile(rf'client (\d+) sent {re.escape(topic)}$')
+    return {int(match.group(1)): int(value) for key, value in report.items()
+            if (match := pattern.match(key))}
+
+
+FILL_STATUS = 'test: filler'
+
+
+def _kernel_send_buffer_max() -> int:
+    """The most a TCP socket's send buffer grows to on this machine [bytes]."""
+    with open('/proc/sys/net/ipv4/tcp_wmem') as stream:
+        return int(stream.read().split()[2])
+
+
+def _fill(domain: int, readers, chunk: int = 1_048_576) -> None:
+    """Send more /diagnostics (chunk bytes each, status FILL_STATUS) through the server than
+    the kernel buffers on its side of a connection, and wait until the readers have them: a
+    client that does not read then holds the server's queue for it with the rest."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    import rclpy
+    from rclpy.context import Context
+    from uwr_msgs_json.ros.support import qos_profile
+    context = Context()
+    rclpy.init(context=context, domain_id=domain)
+    try:
+        node = rclpy.create_node('filler', context=context)
+        publisher = node.create_publisher(DiagnosticArray, contract.DIAGNOSTICS.name,
+                                          qos_profile(contract.DIAGNOSTICS))
+        assert wait_for(lambda: publisher.get_subscription_count() > 0, 30.0)
+        before = [reader.count(contract.DIAGNOSTICS.name) for reader in readers]
+        count = _kernel_send_buffer_max() // chunk + 2
+        for _ in range(count):
+            publisher.publish(DiagnosticArray(status=[DiagnosticStatus(
+                name=FILL_STATUS, values=[KeyValue(key='fill', value='x' * chunk)])]))
+        assert publisher.wait_for_all_acked(rclpy.duration.Duration(seconds=30))
+        for reader, had in zip(readers, before):
+            assert reader.wait(_holds(reader, contract.DIAGNOSTICS.name, had + count), 30.0)
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+def _schemas(client: FoxgloveClient):
+    """A typestore of nothing but the schemas the server advertised to client."""
+    store = get_typestore(Stores.EMPTY)
+    for channel in client.channels.values():
+        store.register(get_types_from_msg(channel['schema'], channel['schemaName']))
+    return store
+
+
+def test_two_clients_get_every_topic_as_the_recorder_recorded_it(tmp_path):
+    """Two clients, subscribed before the loop starts, get every message of every loop topic:
+    byte for byte what the bag holds for the same stamp, decoded with nothing but the schema
+    the server advertised; /diagnostics and /uwr/estop come too. (A lockstep loop sends in
+    bursts of ~5000 messages/s: the server keeps up to 100 000 per client here, so that what
+    is measured is what was served, not how fast this process reads.)"""
+    domain = next_domain_id()
+    server = Server(tmp_path, domain, 'message_backlog:=100000')
+    clients = []
+    try:
+        everything = list(contract.ALL_TOPICS)
+        clients = [_connected(server.port, everything) for _ in range(2)]
+        first = clients[0]
+        assert first.ws.subprotocol == SUBPROTOCOL
+        assert first.server_info['supportedEncodings'] == ['cdr']
+        for channel in first.channels.values():
+            type_name = contract.ALL_TOPICS[channel['topic']].type_name
+            assert (channel['encoding'], channel['schemaEncoding']) == ('cdr', 'ros2msg')
+            assert (channel['schemaName'], channel['schema'].encode()) == \
+                message_definition(type_name)
+        for client in clients:
+            client.subscribe(everything)
+        _publish_estop_cleared(domain)
+        done, metrics, out = run_closed_loop(tmp_path, '--duration', '2', '--domain-id',
+                                             str(domain))
+        assert done.returncode == 0, done.stderr
+        assert metrics == run_experiment(ExperimentConfig(duration=2.0)).metrics
+        recorded = {}
+        for message in BagReader(str(next(out.glob('bag-*')))).messages():
+            recorded.setdefault(message.topic, []).append(message.data)
+        store = _schemas(first)
+        for client in clients:
+            for topic in LOOP_TOPICS:
+                assert client.wait(_holds(client, topic, len(recorded[topic]))), \
+                    (topic, client.count(topic), len(recorded[topic]))
+                received = [payload for _, payload in client.messages[topic]]
+                by_stamp = {}
+                for payload in recorded[topic]:
+                    by_stamp.setdefault(_stamp(store, topic, payload), []).append(payload)
+                for payload in received:
+                    assert payload in by_stamp[_stamp(store, topic, payload)], topic
+                assert sorted(received) == sorted(recorded[topic]), topic
+            assert client.wait(_holds(client, contract.ESTOP.name, 1))
+            assert client.count(contract.ESTOP.name) == 1
+            assert _stamp(store, contract.ESTOP.name,
+                          client.messages[contract.ESTOP.name][0][1]) is False
+            assert any(payload in recorded[contract.DIAGNOSTICS.name]
+                       for _, payload in client.messages[contract.DIAGNOSTICS.name])
+        assert server.stop() == 0
+    finally:
+        for client in clients:
+            client.close()
+        if server.process.poll() is None:
+            server.process.kill()
+
+
+def test_a_client_that_stops_reading_slows_neither_the_loop_nor_the_other_client(tmp_path):
+    """A client stops reading, its socket buffers already full, through a realtime 100 Hz
+    loop: the loop answers every step it ticked, the other client gets every message, and
+    what the stalled one lost is the server's count of what it was given less what it
+    received (the server keeps its default 1024 messages per client)."""
+    domain = next_domain_id()
+    server = Server(tmp_path, domain)
+    clients = []
+    try:
+        reader = _connected(server.port, LOOP_TOPICS)
+        stalled = _connected(server.port, LOOP_TOPICS, receive_buffer=4096)
+        clients = [reader, stalled]
+        for client in clients:
+            client.subscribe([*LOOP_TOPICS, contract.DIAGNOSTICS.name])
+        stalled.reading.clear()
+        _fill(domain, [reader])
+        done, metrics, out = run_closed_loop(tmp_path, '--mode', 'realtime', '--duration', '3',
+                                             '--domain-id', str(domain))
+        assert done.returncode == 0, done.stderr
+        run = json.loads((out / 'run.json').read_text())
+        sim = run['diagnostics'][contract.DIAGNOSTIC_NAMES['uwr_sim_node']]
+        assert metrics['steps'] > 285 or int(sim['late_ticks']) > 0, (metrics, sim)
+        recorded = {}
+        for message in BagReader(str(next(out.glob('bag-*')))).messages():
+            recorded[message.topic] = recorded.get(message.topic, 0) + 1
+        store = _schemas(reader)
+        # a report made after the run: its counts no longer change
+        since = len(_reports(reader, store))
+        assert reader.wait(lambda: len(_reports(reader, store)) > since + 1, 10.0)
+        report = _reports(reader, store)[-1]
+        resumed_ns = time.time_ns()
+        stalled.reading.set()
+        # the server's queue for it is in order: once a report made after it resumed is in,
+        # everything it still had for it is too
+        assert stalled.wait(lambda: any(log_time > resumed_ns for log_time, _ in
+                                        stalled.messages[contract.DIAGNOSTICS.name]), 20.0)
+        lost = 0
+        for topic in LOOP_TOPICS:
+            if topic == contract.CLOCK.name:  # realtime: no /clock
+                continue
+            sent = _sent(report, topic)
+            assert len(sent) == 2 and set(sent.values()) == {recorded[topic]}, (topic, sent)
+            assert reader.count(topic) == recorded[topic], topic
+            lost += recorded[topic] - stalled.count(topic)
+        assert lost > 0, 'the stalled client lost nothing: the test did not stall it'
+    finally:
+        for client in clients:
+            client.close()
+        if server.process.poll() is None:
+            server.stop()
+
+
+def _launch(tmp_path, *arguments):
+    """uwr_closed_loop in the background, on a domain of its own: (process, out folder)."""
+    out = tmp_path / 'run'
+    process = subprocess.Popen(
+        [console_script('uwr_closed_loop'), '--out', str(out), '--quiet', '--domain-id',
+         str(next_domain_id()), *arguments], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        text=True, env={**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
+    return process, out
+
+
+def _controllers(client: FoxgloveClient, store) -> list:
+    """(log time, controller) of each /uwr/controller/status received, in order."""
+    return [(log_time, decode_status(store.deserialize_cdr(
+        payload, contract.CONTROLLER_STATUS.type_name).data)['controller'])
+        for log_time, payload in list(client.messages[contract.CONTROLLER_STATUS.name])]
+
+
+def _last_controller(client: FoxgloveClient, store):
+    """A predicate: the controller the latest status received names."""
+    def latest() -> str:
+        received = client.messages[contract.CONTROLLER_STATUS.name]
+        return decode_status(store.deserialize_cdr(
+            received[-1][1], contract.CONTROLLER_STATUS.type_name).data)['controller']
+    return latest
+
+
+def test_the_parameter_panel_sets_the_running_controller_through_its_own_validation(tmp_path):
+    """uwr_closed_loop --foxglove-port: a client reads the controller's parameters, sets one
+    (the next steps use it, none after them the old one), and bad values are refused with the
+    controller's reason while nothing changes; unsubscribing stops a topic, and a client that
+    reconnects is served again."""
+    process, out = _launch(tmp_path, '--mode', 'realtime', '--duration', '8', '--no-record',
+                           '--foxglove-port', '0')
+    clients = []
+    try:
+        port = _port_in(out / 'logs' / 'uwr_foxglove.log', process, 60.0)
+        client = _connected(port, [contract.CONTROLLER_STATUS.name])
+        clients.append(client)
+        status_id = client.subscribe([contract.CONTROLLER_STATUS.name,
+                                      contract.DIAGNOSTICS.name])[contract.CONTROLLER_STATUS.name]
+        assert client.wait(_holds(client, contract.CONTROLLER_STATUS.name, 10), 30.0)
+        store = _schemas(client)
+        latest = _last_controller(client, store)
+        shown = {parameter['name']: parameter['value'] for parameter in client.get_parameters()}
+        assert set(shown) == {f'uwr_controller_node.{name}' for name in CONTROLLER_PARAMETERS}
+        assert shown['uwr_controller_node.controller'] == 'rnpc'
+        asked_ns = time.time_ns()
+        answer = client.set_parameters({'uwr_controller_node.controller': 'pi'})
+        assert answer == [{'name': 'uwr_controller_node.controller', 'value': 'pi'}]
+        assert client.wait(lambda: latest() == 'pi', 10.0)
+        laws = [law for _, law in _controllers(client, store)]
+        switch = laws.index('pi')
+        assert set(laws[:switch]) == {'rnpc'} and set(laws[switch:]) == {'pi'}, laws
+        assert _controllers(client, store)[switch][0] > asked_ns
+        for name, value, reason in (('h', -1.0, 'out of range'), ('h', 'abc', 'expected float'),
+                                    ('controller', 'lqr', 'controller must be one of')):
+            before = [parameter['value'] for parameter in
+                      client.get_parameters([f'uwr_controller_node.{name}'])]
+            errors = len(client.statuses)
+            answer = client.set_parameters({f'uwr_controller_node.{name}': value})
+            assert [parameter['value'] for parameter in answer] == before, answer
+            assert client.wait(_more_statuses(client, errors))
+            assert client.statuses[-1]['level'] == 2 and reason in \
+                client.statuses[-1]['message'], client.statuses[-1]
+        for name in ('uwr_sim_node.control_period', 'uwr_controller_node.no_such'):
+            errors = len(client.statuses)
+            assert client.set_parameters({name: 1.0}) == []
+            assert client.wait(_more_statuses(client, errors))
+            assert 'refused' in client.statuses[-1]['message']
+        assert latest() == 'pi'
+        # unsubscribed: nothing more for it once two later reports are in
+        client.unsubscribe([status_id])
+        had = client.count(contract.CONTROLLER_STATUS.name)
+        reports = client.count(contract.DIAGNOSTICS.name)
+        assert client.wait(_holds(client, contract.DIAGNOSTICS.name, reports + 3), 10.0)
+        assert client.count(contract.CONTROLLER_STATUS.name) == had
+        stray = client.stray
+        reports = client.count(contract.DIAGNOSTICS.name)
+        assert client.wait(_holds(client, contract.DIAGNOSTICS.name, reports + 2), 10.0)
+        assert client.stray == stray
+        client.close()
+        again = _connected(port, [contract.CONTROLLER_STATUS.name])
+        clients.append(again)
+        again.subscribe([contract.CONTROLLER_STATUS.name])
+        assert again.wait(_holds(again, contract.CONTROLLER_STATUS.name, 5), 10.0)
+        assert _last_controller(again, store)() == 'pi'
+        output, errors = process.communicate(timeout=120)
+        assert process.returncode == 0, errors
+    finally:
+        for client in clients:
+            client.close()
+        if process.poll() is None:
+            process.kill()
+            process.communicate()
+
+
+HOSTILE_TEXT = [
+    'not json', '[]', '"op"', '{}', '{"op": 7}', '{"op": "no_such_op"}',
+    '{"op": "subscribe"}', '{"op": "subscribe", "subscriptions": "all"}',
+    '{"op": "subscribe", "subscriptions": [{"id": -1, "channelId": 99999}]}',
+    '{"op": "subscribe", "subscriptions": [{"id": 1, "channelId": 1}, {"id": 1, '
+    '"channelId": 2}]}',
+    '{"op": "unsubscribe", "subscriptionIds": [424242, "x"]}',
+    '{"op": "getParameters", "parameterNames": "h"}',
+    '{"op": "getParameters", "parameterNames": [1, null], "id": "a"}',
+    '{"op": "getParameters", "parameterNames": ["h", "uwr_controller_node.", ""], "id": "b"}',
+    '{"op": "setParameters", "parameters": [{"name": "uwr_controller_node.h", "value": '
+    '{"nested": [1, 2]}}], "id": "c"}',
+    '{"op": "setParameters", "parameters": [{"name": "uwr_controller_node.h", "value": '
+    '[1.0, 2.0]}], "id": "d"}',
+    '{"op": "setParameters", "parameters": [{"name": "uwr_controller_node.controller", '
+    '"value": "' + 'x' * 1_000_000 + '"}], "id": "e"}',
+    '{"op": "setParameters", "parameters": [{"name": "uwr_controller_node.h", "value": 1e999}]}',
+    '{"op": "setParameters", "parameters": [{"name": "uwr_controller_node.h"}], "id": "f"}',
+    '{"op": "setParameters", "parameters": [{"value": 1.0}], "id": "g"}',
+    '{"op": "subscribeParameterUpdates", "parameterNames": ["uwr_controller_node.h"]}',
+    '{"op": "subscribeConnectionGraph"}',
+]
+HOSTILE_BINARY = [b'', b'\x01', b'\x01' + b'\xff' * 12, b'\x02garbage', b'\xfe' * 70_000]
+
+
+def test_hostile_clients_are_refused_and_the_server_serves_on(tmp_path):
+    """Whatever a client sends (bad JSON, bad ops, bad subscriptions, parameters of every
+    wrong shape, junk binary frames, raw bytes instead of a handshake, a connection that says
+    nothing), the node stays up, logs no traceback, and serves the next client: its topics
+    and the controller's parameters."""
+    process, out = _launch(tmp_path, '--mode', 'realtime', '--duration', '6', '--no-record',
+                           '--foxglove-port', '0')
+    clients = []
+    try:
+        log = out / 'logs' / 'uwr_foxglove.log'
+        port = _port_in(log, process, 60.0)
+        silent = socket.create_connection(('127.0.0.1', port))  # never sends a byte
+        raw = socket.create_connection(('127.0.0.1', port))
+        raw.sendall(b'GET / HTTP/1.1\r\n\r\n' + bytes(range(256)) * 64)
+        raw.close()
+        for frame in HOSTILE_TEXT + HOSTILE_BINARY:
+            try:  # a connection the server drops for one frame does not stop the rest
+                hostile = FoxgloveClient(port)
+                clients.append(hostile)
+                if isinstance(frame, bytes):
+                    hostile.ws.send_binary(frame)
+                else:
+                    hostile.ws.send(frame)
+            except (OSError, websocket.WebSocketException):
+                pass
+        good = _connected(port, [contract.CONTROLLER_STATUS.name])
+        clients.append(good)
+        good.subscribe([contract.CONTROLLER_STATUS.name])
+        assert good.wait(_holds(good, contract.CONTROLLER_STATUS.name, 5), 30.0)
+        assert good.set_parameters({'uwr_controller_node.s_lim': 1e-5}) == [
+            {'name': 'uwr_controller_node.s_lim', 'value': 1e-5, 'type': 'float64'}]
+        silent.close()
+        assert process.poll() is None
+        process.communicate(timeout=120)
+        assert process.returncode == 0
+        text = log.read_text()
+        assert 'Traceback' not in text, text
+        run = json.loads((out / 'run.json').read_text())
+        assert run['exit_codes']['uwr_foxglove'] == 0
+    finally:
+        for client in clients:
+            client.close()
+        if process.poll() is None:
+            process.kill()
+            process.communicate()
+
+
+def test_a_port_taken_or_a_bad_address_is_one_line_and_exit_2(tmp_path):
+    """The node, and the launcher before it starts anything."""
+    taken = socket.socket()
+    taken.bind(('127.0.0.1', 0))
+    taken.listen()
+    try:
+        for parameter, reason in ((f'port:={taken.getsockname()[1]}', 'Address already in use'),
+                                  ('address:=localhost', 'address must be an IP address'),
+                                  ('address:=10.255.255.1', 'cannot listen on 10.255.255.1'),
+                                  ('topics:=[/tf]', 'not contract topics')):
+            done = subprocess.run([console_script('uwr_foxglove'), '--ros-args', '-p',
+                                   parameter], capture_output=True, text=True, timeout=60,
+                                  env=_env(next_domain_id()))
+            assert done.returncode == 2 and 'Traceback' not in done.stderr, done.stderr
+            lines = done.stderr.strip().splitlines()
+            assert len(lines) == 1 and reason in lines[0], lines
+    finally:
+        taken.close()
+    out = tmp_path / 'out'
+    done = subprocess.run([console_script('uwr_closed_loop'), '--foxglove-port', '70000',
+                           '--out', str(out)], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines() == [
+        'closed_loop: error: --foxglove-port must be within [0, 65535], got 70000']
+    assert not out.exists()
