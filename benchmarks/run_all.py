@@ -1,8 +1,9 @@
 """Every benchmark of the project, and the one table of figures docs/performance.md keeps.
 
-Runs bench_offline, bench_ros, bench_bag and bench_station (each prints its figures next to
-a baseline measured in the same run) and the RNPC-vs-NMPC tracking comparison under eq. (29),
-then renders one markdown table: figure, value, in-run baseline, ratio, target, met.
+Runs bench_offline, bench_ros, bench_bag, bench_station and bench_foxglove (each prints its
+figures next to a baseline measured in the same run) and the RNPC-vs-NMPC tracking comparison
+under eq. (29), then renders one markdown table: figure, value, in-run baseline, ratio,
+target, met.
 Usage: benchmarks/run_all [--quick] [--json FILE] [--write-docs] [--domain-id N]
 """
 
@@ -17,6 +18,7 @@ import sys
 import time
 from typing import List
 
+from bench_foxglove import rows as foxglove_rows
 from bench_ros import both_realtime_sets, estop_row
 from bench_ros import markdown_row as _row
 
@@ -76,6 +78,7 @@ def measure(quick: bool, domain_id: int) -> dict:
             'ros': _run('bench_ros.py', quick, '--domain-id', str(domain_id)),
             'bag': _run('bench_bag.py', quick, '--domain-id', str(domain_id + 4)),
             'station': _run('bench_station.py', quick, '--domain-id', str(domain_id + 6)),
+            'foxglove': _run('bench_foxglove.py', quick, '--domain-id', str(domain_id + 10)),
             'tracking': tracking(quick),
             'date': datetime.date.today().isoformat(), 'quick': quick,
             'machine': f'{platform.machine()}, {os.cpu_count()} cores, '
@@ -156,6 +159,7 @@ def table(f: dict) -> str:
         _row('station: lockstep steps/s through the bridge',
              f'{slock["bridge_steps_per_s"]:.0f}', f'sim node {slock["sim_steps_per_s"]:.0f}',
              slock['ratio'], '{:.2f}×', '', None),
+        *foxglove_rows(f['foxglove']),
     ]
     mode = ' (quick versions)' if f['quick'] else ''
     return '\n'.join([f'Measured {f["date"]} on {f["machine"]}{mode} by '
@@ -182,7 +186,7 @@ def main() -> int:
     parser.add_argument('--json', metavar='FILE', help='also write every figure here')
     parser.add_argument('--write-docs', action='store_true',
                         help='replace the table in docs/performance.md')
-    parser.add_argument('--domain-id', type=int, default=60, help='first of 10 domain ids')
+    parser.add_argument('--domain-id', type=int, default=60, help='first of 12 domain ids')
     args = parser.parse_args()
     figures = measure(args.quick, args.domain_id)
     text = table(figures)

@@ -19,7 +19,7 @@ pytestmark = pytest.mark.ros
 @pytest.mark.slow
 def test_run_all_quick_measures_every_figure_and_renders_the_table(tmp_path):
     import domains
-    first = domains.reserve(10)  # run_all takes ten consecutive domain ids
+    first = domains.reserve(12)  # run_all takes twelve consecutive domain ids
     figures_file = tmp_path / 'figures.json'
     done = subprocess.run([sys.executable, os.path.join(REPO, 'benchmarks', 'run_all.py'),
                            '--quick', '--json', str(figures_file), '--domain-id', str(first)],
@@ -47,12 +47,16 @@ def test_run_all_quick_measures_every_figure_and_renders_the_table(tmp_path):
     station = figures['station']
     assert station['lockstep']['metrics_equal']
     assert station['realtime_100hz']['station_latency_p50_s'] > 0.0
+    watched = figures['foxglove']['100hz']
+    assert watched['watched']['topics'] >= 6 and watched['watched']['received'] > 100
+    assert watched['p99_ratio'] > 0.0
     tracking = figures['tracking']
     assert tracking['nmpc'] > 0.0 and tracking['rnpc'] > 0.0
     table = done.stdout
     assert table.count('\n| ') >= 15 and '| RNPC compute per control step |' in table
     assert '| e-stop: /uwr/estop true → first zero command (20 stops' in table
     assert '| uwr_identify, 20 s 100 Hz bag: read + fit |' in table
+    assert '| Foxglove: realtime 100 Hz state→command p99 with uwr_foxglove' in table
     readme = tmp_path / 'performance.md'
     shutil.copy(os.path.join(REPO, 'docs', 'performance.md'), readme)
     sys.path.insert(0, os.path.join(REPO, 'benchmarks'))

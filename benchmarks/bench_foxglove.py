@@ -1,0 +1,148 @@
+"""Benchmark: what watching the loop in Foxglove costs it.
+
+The realtime loop at 100 Hz and at 1 kHz through uwr_closed_loop, each twice in the same
+run: alone, then with uwr_foxglove beside it (--foxglove-port) and one WebSocket client
+subscribed to every topic (the tests' client, test/foxglove_client.py) reading all the run.
+Figure: the sim's state->command p99 with the client over the p99 without it (target
+<= 1.2x); the loop nodes run under SCHED_FIFO where the OS permits (the Foxglove server
+never does), as on the robot. Also what the client received.
+Usage: python benchmarks/bench_foxglove.py [--quick] [--json] [--domain-id N]
+"""
+
+import argparse
+import json
+import os
+import platform
+import re
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.join(os.path.dirname(HERE), 'test'))
+from bench_ros import markdown_row  # noqa: E402
+from foxglove_client import FoxgloveClient  # noqa: E402 (the tests' protocol client)
+
+SERVING = re.compile(r'serving \d+ topics on ws://[\d.]+:(\d+)')
+
+
+def _watch(log_path: str, stop: threading.Event, found: dict) -> None:
+    """Once uwr_foxglove logs its port: connect, subscribe to every topic, read till stop."""
+    while not stop.is_set():
+        try:
+            match = SERVING.search(open(log_path).read())
+        except FileNotFoundError:
+            match = None
+        if match:
+            break
+        time.sleep(0.01)
+    else:
+        return
+    client = FoxgloveClient(int(match.group(1)))
+    try:
+        client.wait(lambda: len(client.channels) >= 9, 30.0)
+        client.subscribe(sorted(client.topics()))
+        stop.wait()
+        found['received'] = sum(len(kept) for kept in client.messages.values())
+        found['topics'] = sum(1 for kept in client.messages.values() if kept)
+    finally:
+        client.close()
+
+
+def loop(domain_id: int, period: float, duration: float, priority: int, folder: str,
+         watched: bool) -> dict:
+    """One realtime run; the sim's latency figures (and the client's counts when watched)."""
+    out = os.path.join(folder, f'{period}-{watched}')
+    command = [os.path.join(os.path.dirname(sys.executable), 'uwr_closed_loop'), '--quiet',
+               '--mode', 'realtime', '--duration', str(duration), '--control-period',
+               str(period), '--out', out, '--domain-id', str(domain_id), '--no-record',
+               '--realtime-priority', str(priority)]
+    stop, found = threading.Event(), {}
+    watcher = None
+    if watched:
+        command += ['--foxglove-port', '0']
+        watcher = threading.Thread(target=_watch, args=(
+            os.path.join(out, 'logs', 'uwr_foxglove.log'), stop, found), daemon=True)
+        watcher.start()
+    done = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    stop.set()
+    if watcher is not None:
+        watcher.join(30.0)
+    if done.returncode != 0:
+        raise RuntimeError(f'uwr_closed_loop exited {done.returncode}: {done.stderr[-1500:]}')
+    with open(os.path.join(out, 'run.json')) as stream:
+        run = json.load(stream)
+    from uwr_msgs_json.contract import DIAGNOSTIC_NAMES
+    sim = run['diagnostics'][DIAGNOSTIC_NAMES['uwr_sim_node']]
+    figures = {key: float(sim.get(key, 0)) for key in ('latency_p50_s', 'latency_p99_s',
+                                                       'missed_commands', 'states')}
+    if watched:
+        if 'received' not in found:
+            raise RuntimeError('the client never connected to uwr_foxglove')
+        figures |= found
+    return figures
+
+
+def _priority() -> int:
+    """50 where this machine permits SCHED_FIFO, else 0 (normal scheduling)."""
+    probe = 'import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))'
+    return 50 if subprocess.run([sys.executable, '-c', probe]).returncode == 0 else 0
+
+
+def measure(quick: bool, domain_id: int) -> dict:
+    """Both rates, alone then watched; the p99 ratios."""
+    priority = _priority()
+    figures = {'machine': f'{platform.machine()}, {os.cpu_count()} cores, Python '
+                          f'{platform.python_version()}', 'priority': priority, 'quick': quick}
+    rates = {'100hz': (0.01, 3.0 if quick else 30.0)}
+    if not quick:
+        rates['1khz'] = (0.001, 20.0)
+    with tempfile.TemporaryDirectory() as folder:
+        for name, (period, duration) in rates.items():
+            alone = loop(domain_id, period, duration, priority, folder, False)
+            watched = loop(domain_id + 1, period, duration, priority, folder, True)
+            figures[name] = {'seconds': duration, 'alone': alone, 'watched': watched,
+                             'p99_ratio': watched['latency_p99_s'] / alone['latency_p99_s']}
+    return figures
+
+
+def rows(figures: dict) -> list:
+    """Markdown rows: figure | value | in-run baseline | ratio | target | met."""
+    found = []
+    for name, label in (('100hz', '100 Hz'), ('1khz', '1 kHz')):
+        if name in figures:
+            rate = figures[name]
+            found.append(markdown_row(
+                f'Foxglove: realtime {label} state→command p99 with uwr_foxglove and a client '
+                f'on every topic ({rate["watched"]["received"]:.0f} messages to it)',
+                f'{rate["watched"]["latency_p99_s"] * 1e3:.2f} ms',
+                f'without it {rate["alone"]["latency_p99_s"] * 1e3:.2f} ms', rate['p99_ratio'],
+                '{:.2f}×', '≤ 1.2×', rate['p99_ratio'] <= 1.2))
+    return found
+
+
+def main() -> None:
+    """Print the figures as a markdown table (or JSON)."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--quick', action='store_true', help='100 Hz only, 3 s runs (CI)')
+    parser.add_argument('--json', action='store_true', help='print JSON')
+    parser.add_argument('--domain-id', type=int, default=70, help='first of 2 domain ids')
+    args = parser.parse_args()
+    from uwr_msgs_json.ros.support import discovery_environment
+    os.environ.update(discovery_environment(os.environ))
+    figures = measure(args.quick, args.domain_id)
+    if args.json:
+        print(json.dumps(figures, indent=2, sort_keys=True))
+    else:
+        print(f'machine: {figures["machine"]}, loop nodes at SCHED_FIFO '
+              f'{figures["priority"]}' if figures['priority'] else
+              f'machine: {figures["machine"]}, normal scheduling')
+        print('| figure | value | in-run baseline | ratio | target | met |')
+        print('|---|---:|---:|---:|---:|:---:|')
+        print('\n'.join(rows(figures)))
+
+
+if __name__ == '__main__':
+    main()
