@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>uwr</name>
-  <version>0.5.0</version>
+  <version>0.6.0</version>
   <description>
     Underwater wall-climbing robot (UWR): thruster-vehicle simulator, robust nonlinear
     predictive controller (RNPC) with NPC, sliding-mode and PI baselines, cosine reference

@@ -29,7 +29,7 @@ CONSOLE_SCRIPTS = [
 
 setup(
     name=PACKAGE,
-    version='0.5.0',
+    version='0.6.0',
     packages=find_packages(include=['uwr_control', 'uwr_control.*', 'uwr_sim', 'uwr_sim.*',
                                     'uwr_msgs_json', 'uwr_msgs_json.*', 'uwr_bag', 'uwr_bag.*']),
     data_files=[
