@@ -156,6 +156,7 @@ def _fill(domain: int, readers, chunk: int = 1_048_576) -> None:
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     import rclpy
     from rclpy.context import Context
+
     from uwr_msgs_json.ros.support import qos_profile
     context = Context()
     rclpy.init(context=context, domain_id=domain)
