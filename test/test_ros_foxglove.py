@@ -9,6 +9,7 @@ import socket
 import subprocess
 import sys
 import time
+from typing import NamedTuple
 
 from conftest import console_script, wait_for
 from foxglove_client import SUBPROTOCOL, FoxgloveClient
@@ -24,7 +25,8 @@ from uwr_msgs_json import contract
 from uwr_msgs_json.status import decode_status
 from uwr_sim.closed_loop import ExperimentConfig, run_experiment
 
-pytestmark = pytest.mark.ros
+# one worker runs the module: the live loop below is started once
+pytestmark = [pytest.mark.ros, pytest.mark.xdist_group('ros_foxglove')]
 
 SERVING = re.compile(r'serving \d+ topics on ws://[\d.]+:(\d+)')
 LOOP_TOPICS = [name for name in contract.TOPICS if name != contract.DIAGNOSTICS.name]
@@ -294,14 +296,36 @@ def test_a_client_that_stops_reading_slows_neither_the_loop_nor_the_other_client
             server.stop()
 
 
-def _launch(tmp_path, *arguments):
-    """uwr_closed_loop in the background, on a domain of its own: (process, out folder)."""
-    out = tmp_path / 'run'
+class LiveLoop(NamedTuple):
+    """A realtime loop run by uwr_closed_loop --foxglove-port 0, and its server's port."""
+
+    process: subprocess.Popen
+    out: object
+    port: int
+
+
+@pytest.fixture(scope='module')
+def live_loop(tmp_path_factory):
+    """A realtime loop with uwr_foxglove beside it for as long as the tests need it; then
+    SIGINT: the launcher stops every node and ends with 0, the server's log clean."""
+    out = tmp_path_factory.mktemp('live') / 'run'
     process = subprocess.Popen(
         [console_script('uwr_closed_loop'), '--out', str(out), '--quiet', '--domain-id',
-         str(next_domain_id()), *arguments], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-        text=True, env={**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
-    return process, out
+         str(next_domain_id()), '--mode', 'realtime', '--duration', '600', '--no-record',
+         '--foxglove-port', '0'], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env={**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
+    log = out / 'logs' / 'uwr_foxglove.log'
+    try:
+        yield LiveLoop(process, out, _port_in(log, process, 60.0))
+        assert process.poll() is None, process.communicate()
+        process.send_signal(signal.SIGINT)
+        _, errors = process.communicate(timeout=60)
+        assert process.returncode == 0 and 'interrupted; nodes stopped' in errors, errors
+        assert 'Traceback' not in log.read_text()
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.communicate()
 
 
 def _controllers(client: FoxgloveClient, store) -> list:
@@ -320,16 +344,15 @@ def _last_controller(client: FoxgloveClient, store):
     return latest
 
 
-def test_the_parameter_panel_sets_the_running_controller_through_its_own_validation(tmp_path):
+def test_the_parameter_panel_sets_the_running_controller_through_its_own_validation(
+        live_loop):
     """uwr_closed_loop --foxglove-port: a client reads the controller's parameters, sets one
     (the next steps use it, none after them the old one), and bad values are refused with the
     controller's reason while nothing changes; unsubscribing stops a topic, and a client that
     reconnects is served again."""
-    process, out = _launch(tmp_path, '--mode', 'realtime', '--duration', '8', '--no-record',
-                           '--foxglove-port', '0')
+    port = live_loop.port
     clients = []
     try:
-        port = _port_in(out / 'logs' / 'uwr_foxglove.log', process, 60.0)
         client = _connected(port, [contract.CONTROLLER_STATUS.name])
         clients.append(client)
         status_id = client.subscribe([contract.CONTROLLER_STATUS.name,
@@ -380,14 +403,9 @@ def test_the_parameter_panel_sets_the_running_controller_through_its_own_validat
         again.subscribe([contract.CONTROLLER_STATUS.name])
         assert again.wait(_holds(again, contract.CONTROLLER_STATUS.name, 5), 10.0)
         assert _last_controller(again, store)() == 'pi'
-        output, errors = process.communicate(timeout=120)
-        assert process.returncode == 0, errors
     finally:
         for client in clients:
             client.close()
-        if process.poll() is None:
-            process.kill()
-            process.communicate()
 
 
 HOSTILE_TEXT = [
@@ -415,17 +433,14 @@ HOSTILE_TEXT = [
 HOSTILE_BINARY = [b'', b'\x01', b'\x01' + b'\xff' * 12, b'\x02garbage', b'\xfe' * 70_000]
 
 
-def test_hostile_clients_are_refused_and_the_server_serves_on(tmp_path):
+def test_hostile_clients_are_refused_and_the_server_serves_on(live_loop):
     """Whatever a client sends (bad JSON, bad ops, bad subscriptions, parameters of every
     wrong shape, junk binary frames, raw bytes instead of a handshake, a connection that says
     nothing), the node stays up, logs no traceback, and serves the next client: its topics
     and the controller's parameters."""
-    process, out = _launch(tmp_path, '--mode', 'realtime', '--duration', '6', '--no-record',
-                           '--foxglove-port', '0')
+    port, log = live_loop.port, live_loop.out / 'logs' / 'uwr_foxglove.log'
     clients = []
     try:
-        log = out / 'logs' / 'uwr_foxglove.log'
-        port = _port_in(log, process, 60.0)
         silent = socket.create_connection(('127.0.0.1', port))  # never sends a byte
         raw = socket.create_connection(('127.0.0.1', port))
         raw.sendall(b'GET / HTTP/1.1\r\n\r\n' + bytes(range(256)) * 64)
@@ -447,19 +462,11 @@ def test_hostile_clients_are_refused_and_the_server_serves_on(tmp_path):
         assert good.set_parameters({'uwr_controller_node.s_lim': 1e-5}) == [
             {'name': 'uwr_controller_node.s_lim', 'value': 1e-5, 'type': 'float64'}]
         silent.close()
-        assert process.poll() is None
-        process.communicate(timeout=120)
-        assert process.returncode == 0
-        text = log.read_text()
-        assert 'Traceback' not in text, text
-        run = json.loads((out / 'run.json').read_text())
-        assert run['exit_codes']['uwr_foxglove'] == 0
+        assert live_loop.process.poll() is None
+        assert 'Traceback' not in log.read_text()
     finally:
         for client in clients:
             client.close()
-        if process.poll() is None:
-            process.kill()
-            process.communicate()
 
 
 def test_a_port_taken_or_a_bad_address_is_one_line_and_exit_2(tmp_path):

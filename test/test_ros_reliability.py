@@ -5,6 +5,7 @@ import json
 import math
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
@@ -411,7 +412,9 @@ def test_a_full_disk_is_reported_and_what_was_written_stays_readable(ros, tmp_pa
         spinner.stop()
         node.destroy_node()
     assert recorder.returncode == 0 and 'Traceback' not in output
-    assert 'writing' in output and 'failed' in output
+    # the limit is met by a write or by the timer's chunk flush, whichever comes first
+    assert re.search(rf'(writing|flushing) {re.escape(str(bag))} failed: OSError: .*File too '
+                     'large', output), output
     reader = BagReader(str(bag))
     kept = sum(1 for _ in reader.messages([contract.STATE.name]))
     assert 0 < kept < 3000 and reader.problems  # a readable prefix, and it says what is wrong
