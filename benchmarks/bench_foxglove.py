@@ -22,7 +22,7 @@ import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(os.path.dirname(HERE), 'test'))
-from bench_ros import markdown_row  # noqa: E402
+from bench_ros import closed_loop, markdown_row  # noqa: E402
 from foxglove_client import FoxgloveClient  # noqa: E402 (the tests' protocol client)
 
 SERVING = re.compile(r'serving \d+ topics on ws://[\d.]+:(\d+)')
@@ -55,29 +55,18 @@ def loop(domain_id: int, period: float, duration: float, priority: int, folder: 
          watched: bool) -> dict:
     """One realtime run; the sim's latency figures (and the client's counts when watched)."""
     out = os.path.join(folder, f'{period}-{watched}')
-    command = [os.path.join(os.path.dirname(sys.executable), 'uwr_closed_loop'), '--quiet',
-               '--mode', 'realtime', '--duration', str(duration), '--control-period',
-               str(period), '--out', out, '--domain-id', str(domain_id), '--no-record',
-               '--realtime-priority', str(priority)]
     stop, found = threading.Event(), {}
-    watcher = None
+    watcher = threading.Thread(target=_watch, args=(
+        os.path.join(out, 'logs', 'uwr_foxglove.log'), stop, found), daemon=True)
     if watched:
-        command += ['--foxglove-port', '0']
-        watcher = threading.Thread(target=_watch, args=(
-            os.path.join(out, 'logs', 'uwr_foxglove.log'), stop, found), daemon=True)
         watcher.start()
-    done = subprocess.run(command, capture_output=True, text=True, timeout=600)
-    stop.set()
-    if watcher is not None:
-        watcher.join(30.0)
-    if done.returncode != 0:
-        raise RuntimeError(f'uwr_closed_loop exited {done.returncode}: {done.stderr[-1500:]}')
-    with open(os.path.join(out, 'run.json')) as stream:
-        run = json.load(stream)
-    from uwr_msgs_json.contract import DIAGNOSTIC_NAMES
-    sim = run['diagnostics'][DIAGNOSTIC_NAMES['uwr_sim_node']]
-    figures = {key: float(sim.get(key, 0)) for key in ('latency_p50_s', 'latency_p99_s',
-                                                       'missed_commands', 'states')}
+    try:
+        figures = closed_loop(domain_id, 'realtime', duration, period, priority,
+                              ('--foxglove-port', '0') if watched else (), out)
+    finally:
+        stop.set()
+        if watched:
+            watcher.join(30.0)
     if watched:
         if 'received' not in found:
             raise RuntimeError('the client never connected to uwr_foxglove')

@@ -155,13 +155,14 @@ def ping_pong(domain_id: int, round_trips: int, period_s: float = 0.0) -> dict:
 
 
 def closed_loop(domain_id: int, mode: str, duration: float, period: float,
-                priority: int = 0) -> dict:
-    """Run uwr_closed_loop and return its sim's diagnostics and metrics."""
-    out = tempfile.mkdtemp(prefix='uwr_bench_')
+                priority: int = 0, extra: tuple = (), out: Optional[str] = None) -> dict:
+    """Run uwr_closed_loop (with extra arguments, into out) and return its sim's
+    diagnostics and metrics."""
+    out = out or tempfile.mkdtemp(prefix='uwr_bench_')
     command = [os.path.join(os.path.dirname(sys.executable), 'uwr_closed_loop'), '--quiet',
                '--mode', mode, '--duration', str(duration), '--control-period', str(period),
                '--out', out, '--domain-id', str(domain_id), '--no-record',
-               '--realtime-priority', str(priority)]
+               '--realtime-priority', str(priority), *extra]
     done = subprocess.run(command, capture_output=True, text=True, timeout=600)
     if done.returncode != 0:
         raise RuntimeError(f'uwr_closed_loop {mode} exited {done.returncode}: '
