@@ -130,7 +130,8 @@ def test_every_import_has_a_rosdep_key_or_says_what_to_install():
 
 
 @pytest.mark.parametrize('program,module', [('uwr_bag', 'mcap'), ('uwr_analyze', 'rosbags'),
-                                            ('uwr_sim_node', 'rclpy')])
+                                            ('uwr_sim_node', 'rclpy'),
+                                            ('uwr_foxglove', 'foxglove')])
 def test_a_missing_module_is_one_line_naming_what_to_install(tmp_path, program, module):
     """The console script run with module hidden (as on an install without it)."""
     hider = tmp_path / 'sitecustomize.py'
@@ -140,7 +141,8 @@ def test_a_missing_module_is_one_line_naming_what_to_install(tmp_path, program, 
     assert done.returncode == 2 and 'Traceback' not in done.stderr, done.stderr
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and f'needs the Python module {module!r}' in lines[0], lines
-    assert ('pip install' in lines[0]) and (module != 'mcap' or 'no rosdep key' in lines[0])
+    assert ('pip install' in lines[0]) and (module not in ('mcap', 'foxglove')
+                                            or 'no rosdep key' in lines[0])
 
 
 def declared_console_scripts():
