@@ -258,6 +258,11 @@ def test_each_node_killed_and_restarted_the_loop_resumes(ros, tmp_path):
                 assert spinner.wait_for(lambda: probe.reported_since(
                     'uwr_recorder: bag', 'messages_written', 0) > 0, 30), 'nothing recorded'
                 time.sleep(CHUNK_S + 0.3)
+            # the controller's trips so far, taken before the kill: its next report can come
+            # before its first zeros are seen (2 runs in 6 here: the controller's report and
+            # its zeros both ~0.8 s late after the sim's SIGKILL, so the zeros were seen just
+            # after the report with the new trip, and a count taken then was already it)
+            trips = probe.reported_since(*controller_trips, 0)
             processes[victim].send_signal(signal.SIGKILL)
             killed = time.monotonic()
             processes[victim].wait(timeout=10)
@@ -270,9 +275,10 @@ def test_each_node_killed_and_restarted_the_loop_resumes(ros, tmp_path):
                 assert spinner.wait_for(lambda k=killed: probe.zeros_since(k) > 0, 5), victim
                 first = next(t for t, zero in probe.received if t > killed and zero)
                 safe_after[victim] = first - killed  # docs/reliability.md's figure
-                trips = probe.reported_since(*controller_trips, 0)
                 assert spinner.wait_for(lambda k=killed, n=trips: probe.reported_since(
-                    *controller_trips, k) > n, 5), victim
+                    *controller_trips, k) > n, 5), (victim, trips, [
+                        (round(t - killed, 3), values.get('trips'))
+                        for t, got, values in probe.reports if got == controller_trips[0]][-8:])
                 values = probe.newest_report('uwr_controller_node: control')
                 assert (float(values['last_trip_check_before_s']) <= 0.2
                         < float(values['last_trip_after_s'])), (victim, values)
