@@ -6,9 +6,9 @@ counting round trips longer than the 10 ms period); lockstep control steps/s thr
 uwr_closed_loop (three node processes); realtime state-to-command latency p50/p99 at 100 Hz
 and 1 kHz, missed commands and late sim ticks, as the sim measures them. The ping-pongs and
 realtime runs twice: normal scheduling, then SCHED_FIFO (--priority) for the pingers and the
-loop nodes alike (skipped, and said, where the OS refuses it). The e-stop latency: true
-published on /uwr/estop to the first zero command of an active uwr_controller_node process
-fed at 100 Hz, next to one control period plus the ping-pong p99.
+loop nodes alike (skipped, and said, where the OS refuses it, and in --quick). The e-stop
+latency: true published on /uwr/estop to the first zero command of an active
+uwr_controller_node process fed at 100 Hz, next to one control period plus the ping-pong p99.
 Usage: python benchmarks/bench_ros.py [--quick] [--json] [--domain-id N] [--priority P]
 """
 
@@ -334,8 +334,12 @@ def measure(quick: bool, domain_id: int, priority: int) -> dict:
     lockstep = closed_loop(domain_id + 1, 'lockstep', 1.0 if quick else 20.0, 0.01)
     stop = estop_latency(domain_id + 1, 20 if quick else 200)
     refusal = fifo_refusal()
-    fifo = ({'priority': priority, 'not_permitted': refusal} if refusal
-            else {'priority': priority} | realtime(quick, domain_id, priority))
+    if quick:  # (the same loops with --realtime-priority: bench_foxglove --quick runs those)
+        fifo = {'priority': priority, 'skipped': 'not in the quick version'}
+    elif refusal:
+        fifo = {'priority': priority, 'not_permitted': refusal}
+    else:
+        fifo = {'priority': priority} | realtime(quick, domain_id, priority)
     return normal | {
         'machine': f'{platform.machine()} {os.cpu_count()} cores, '
                    f'{platform.python_implementation()} {platform.python_version()}',
@@ -390,10 +394,10 @@ def both_realtime_sets(figures: dict) -> List[str]:
     """The rows of the normal-scheduling set, then of the SCHED_FIFO set (or why not)."""
     rows = realtime_rows(figures, 'normal scheduling')
     fifo = figures['fifo']
-    if 'not_permitted' in fifo:
-        return rows + [markdown_row(f'ROS realtime, SCHED_FIFO {fifo["priority"]}',
-                                    f'not permitted: {fifo["not_permitted"]}', '', None, '',
-                                    '', None)]
+    for reason, said in (('not_permitted', 'not permitted'), ('skipped', 'skipped')):
+        if reason in fifo:
+            return rows + [markdown_row(f'ROS realtime, SCHED_FIFO {fifo["priority"]}',
+                                        f'{said}: {fifo[reason]}', '', None, '', '', None)]
     return rows + realtime_rows(fifo, f'SCHED_FIFO {fifo["priority"]}')
 
 
