@@ -211,18 +211,21 @@ def test_two_clients_get_every_topic_as_the_recorder_recorded_it(tmp_path):
         for client in clients:
             client.subscribe(everything)
         _publish_estop_cleared(domain)
-        done, metrics, out = run_closed_loop(tmp_path, '--duration', '2', '--domain-id',
+        # 2000 steps, ~2.5 s of wall time: however late in the run the server matches a
+        # writer, that writer's transient-local history (5000) still holds all of it (a 200
+        # step run once ended before the server had matched the sim: 0 states reached it)
+        done, metrics, out = run_closed_loop(tmp_path, '--duration', '20', '--domain-id',
                                              str(domain))
         assert done.returncode == 0, done.stderr
-        assert metrics == run_experiment(ExperimentConfig(duration=2.0)).metrics
+        assert metrics == run_experiment(ExperimentConfig(duration=20.0)).metrics
         recorded = {}
         for message in BagReader(str(next(out.glob('bag-*')))).messages():
             recorded.setdefault(message.topic, []).append(message.data)
         store = _schemas(first)
         for client in clients:
             for topic in LOOP_TOPICS:
-                assert client.wait(_holds(client, topic, len(recorded[topic]))), \
-                    (topic, client.count(topic), len(recorded[topic]))
+                assert client.wait(_holds(client, topic, len(recorded[topic]))), {
+                    name: (client.count(name), len(recorded[name])) for name in LOOP_TOPICS}
                 received = [payload for _, payload in client.messages[topic]]
                 by_stamp = {}
                 for payload in recorded[topic]:
