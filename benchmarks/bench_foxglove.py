@@ -14,7 +14,6 @@ import json
 import os
 import platform
 import re
-import subprocess
 import sys
 import tempfile
 import threading
@@ -22,8 +21,10 @@ import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(os.path.dirname(HERE), 'test'))
-from bench_ros import closed_loop, markdown_row  # noqa: E402
+from bench_ros import closed_loop, fifo_refusal, markdown_row  # noqa: E402
 from foxglove_client import FoxgloveClient  # noqa: E402 (the tests' protocol client)
+
+from uwr_msgs_json.contract import ALL_TOPICS  # noqa: E402
 
 SERVING = re.compile(r'serving \d+ topics on ws://[\d.]+:(\d+)')
 
@@ -42,7 +43,7 @@ def _watch(log_path: str, stop: threading.Event, found: dict) -> None:
         return
     client = FoxgloveClient(int(match.group(1)))
     try:
-        client.wait(lambda: len(client.channels) >= 9, 30.0)
+        client.wait(lambda: len(client.channels) >= len(ALL_TOPICS), 30.0)
         client.subscribe(sorted(client.topics()))
         stop.wait()
         found['received'] = sum(len(kept) for kept in client.messages.values())
@@ -74,15 +75,9 @@ def loop(domain_id: int, period: float, duration: float, priority: int, folder: 
     return figures
 
 
-def _priority() -> int:
-    """50 where this machine permits SCHED_FIFO, else 0 (normal scheduling)."""
-    probe = 'import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))'
-    return 50 if subprocess.run([sys.executable, '-c', probe]).returncode == 0 else 0
-
-
 def measure(quick: bool, domain_id: int) -> dict:
     """Both rates, alone then watched; the p99 ratios."""
-    priority = _priority()
+    priority = 50 if fifo_refusal() is None else 0  # as on the robot, where permitted
     figures = {'machine': f'{platform.machine()}, {os.cpu_count()} cores, Python '
                           f'{platform.python_version()}', 'priority': priority, 'quick': quick}
     rates = {'100hz': (0.01, 3.0 if quick else 30.0)}
