@@ -43,6 +43,29 @@ def _release_domain_ids():
     domains.release_all()
 
 
+@pytest.fixture(autouse=True)
+def _one_worker_per_group(request, tmp_path_factory):
+    """Fail a test of an xdist_group that another worker already ran a test of: its module
+    fixtures (a live loop) would run twice at once. (pytest-xdist 3.8 under pytest 9.2
+    grouped nothing, silently: two live loops, and a launcher met the other's controller.)"""
+    mark = request.node.get_closest_marker('xdist_group')
+    worker = os.environ.get('PYTEST_XDIST_WORKER')
+    if mark is None or worker is None or not getattr(request.config.option, 'loadgroup', False):
+        return
+    group = mark.args[0] if mark.args else mark.kwargs.get('name', 'default')
+    folder = tmp_path_factory.getbasetemp().parent / 'xdist-groups'  # shared by the workers
+    folder.mkdir(exist_ok=True)
+    claim = folder / f'{group}.{worker}'
+    claim.write_text(worker)
+    try:
+        os.link(claim, folder / group)  # atomic: the first worker's name, whole
+    except FileExistsError:
+        first = (folder / group).read_text()
+        if first != worker:
+            pytest.fail(f'xdist_group {group!r}: {first} ran its tests and now {worker} does: '
+                        '--dist loadgroup is not grouping (this pytest-xdist and pytest?)')
+
+
 @pytest.fixture
 def ros():
     """An rclpy context on a domain of its own (rclpy is imported only by tests using it)."""
