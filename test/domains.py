@@ -3,6 +3,10 @@
 Two test runs on one machine (or two pytest workers) never share a domain: an id is taken
 only by the process that holds the exclusive flock on its file, and the lock goes with the
 file descriptor (released by release_all(), or by the kernel when the process dies).
+A lock given back does not end what ran on its domain: a launcher's nodes still stopping
+(SIGTERM from a killed parent), a module fixture's loop past its first test. So an id is
+taken only while no other process has it as ROS_DOMAIN_ID or --domain-id (/proc): once
+CI's launcher got its configure refused by a leftover controller, "in state active".
 No rclpy here: conftest imports it.
 """
 
@@ -10,11 +14,11 @@ import fcntl
 import os
 import random
 import tempfile
-from typing import Dict
+from typing import Dict, Set
 
 from uwr_msgs_json.ros.shm import remove_empty_segments
 
-__all__ = ['DOMAIN_IDS', 'reserve', 'release_all']
+__all__ = ['DOMAIN_IDS', 'in_use', 'reserve', 'release_all']
 
 # Fast DDS puts domain d on UDP ports 7400 + 250 d + ...: ids up to 101 stay below Linux's
 # ephemeral port range (32768-60999), ids from 215 above it, so no client socket takes them.
@@ -40,6 +44,38 @@ def _lock(domain_id: int):
     return descriptor
 
 
+def _domain_of(environ: bytes, cmdline: bytes):
+    """The ROS domain ids a process's environment and command line name (a set)."""
+    found = set()
+    for entry in environ.split(b'\0'):
+        if entry.startswith(b'ROS_DOMAIN_ID='):
+            found.add(entry[len(b'ROS_DOMAIN_ID='):])
+    arguments = cmdline.split(b'\0')
+    for argument, following in zip(arguments, arguments[1:] + [b'']):
+        if argument == b'--domain-id':
+            found.add(following)
+        elif argument.startswith(b'--domain-id='):
+            found.add(argument[len(b'--domain-id='):])
+    return {int(value) for value in found if value.strip().isdigit()}
+
+
+def in_use() -> Set[int]:
+    """Domain ids some other live process (one we may read) runs on, as /proc shows."""
+    busy = set()
+    for pid in os.listdir('/proc'):
+        if not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            with open(f'/proc/{pid}/environ', 'rb') as stream:
+                environ = stream.read()
+            with open(f'/proc/{pid}/cmdline', 'rb') as stream:
+                cmdline = stream.read()
+        except OSError:  # gone, or not ours to read
+            continue
+        busy |= _domain_of(environ, cmdline)
+    return busy
+
+
 def reserve(count: int = 1) -> int:
     """The first of count consecutive domain ids now held by this process alone (and no
     empty shared-memory segment a killed process left to hang its participants)."""
@@ -55,6 +91,11 @@ def reserve(count: int = 1) -> int:
                 break
             taken[domain_id] = descriptor
         else:
+            # only now, with the locks held, can no new process start on these ids
+            if taken.keys() & in_use():
+                for descriptor in taken.values():
+                    os.close(descriptor)
+                continue
             _held.update(taken)
             _order.remove(first)
             _order.append(first)  # used last: the next reservations try others first
