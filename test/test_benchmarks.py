@@ -43,7 +43,10 @@ def test_run_all_quick_measures_every_figure_and_renders_the_table(tmp_path):
     assert slowest['lost'] == 0 and slowest['received'] == slowest['sent'] > 1000
     assert bag['decode']['ratio_analysis'] > 1.0 and bag['decode']['ratio_columnar'] > 3.0
     found = bag['identification']
-    assert found['samples'] == 2000 and found['identify_s'] > found['read_s'] > 0.0
+    # two timings of different work (read + fit, and uwr_analyze's reader alone): typically
+    # 1.4x apart, once 0.9x on a loaded CI machine, so no order between them is asserted
+    assert found['samples'] == 2000 and found['identify_s'] > 0.0 and found['read_s'] > 0.0
+    assert found['ratio_to_read'] == found['identify_s'] / found['read_s']
     station = figures['station']
     assert station['lockstep']['metrics_equal']
     assert station['realtime_100hz']['station_latency_p50_s'] > 0.0
