@@ -44,8 +44,8 @@ def _lock(domain_id: int):
     return descriptor
 
 
-def _domain_of(environ: bytes, cmdline: bytes):
-    """The ROS domain ids a process's environment and command line name (a set)."""
+def _domain_of(environ: bytes, cmdline: bytes) -> Set[int]:
+    """The ROS domain ids a process's environment and command line name."""
     found = set()
     for entry in environ.split(b'\0'):
         if entry.startswith(b'ROS_DOMAIN_ID='):
