@@ -33,6 +33,25 @@ def test_the_fail_safe_times_out_on_commands_not_on_time_alone():
     assert hold.value == 0.0 and hold.trips == 1 and not hold.expired(5.0)  # zero stays zero
 
 
+def test_a_trip_keeps_the_check_before_it_and_the_one_that_tripped():
+    """The fail-safe's timing on its own clock: it tripped at its first check past the
+    timeout after the last command (a stalled check comes late, never early)."""
+    hold = CommandHold(0.25)
+    hold.received(50.0, wall=1.0)
+    assert not hold.check(1.2) and not hold.check(1.24)
+    assert hold.check(1.9)  # a stalled process: its next check came 0.66 s later
+    hold.trip()
+    assert hold.trip_checks == [(1.24, 1.9, 1.0)]
+    hold.received(20.0, wall=3.0)
+    assert hold.check(3.3)  # a first check after the command, past the timeout
+    hold.trip()
+    assert hold.trip_checks[-1] == (1.9, 3.3, 3.0) and hold.trips == 2
+    untracked = CommandHold(0.25)  # tripped with no check: nothing to report
+    untracked.received(1.0, wall=0.0)
+    untracked.trip()
+    assert untracked.trip_checks == [] and untracked.trips == 1
+
+
 def test_lockstep_awaits_each_step_resends_when_overdue_and_ends_the_run():
     lockstep = Lockstep(10_000_000, total_steps=2, step_timeout_s=1.0)
     lockstep.start(wall=10.0)
@@ -64,9 +83,13 @@ def test_the_diagnostics_carry_the_fail_safe_late_ticks_and_pace():
     side.lockstep.sent(0, wall=0.0)
     side.lockstep.advance(wall=0.5)
     side.hold.received(3.0, wall=0.0)
+    side.hold.check(0.125)
+    assert side.hold.check(0.5)
     side.hold.trip()
     side.clock.late_ticks = 2
-    assert side.values() == {'step': 1, 'command_timeouts': 1, 'late_ticks': 2,
+    assert side.values() == {'step': 1, 'command_timeouts': 1,
+                             'last_trip_check_before_s': 0.125,
+                             'last_trip_after_s': 0.5, 'late_ticks': 2,
                              'steps_per_s': 2.0}
 
 

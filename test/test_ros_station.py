@@ -118,7 +118,7 @@ class CommandProbe(Node):
     def __init__(self, context) -> None:
         """Subscribe to commands and /diagnostics."""
         super().__init__('station_probe', context=context)
-        self.commands, self.link = [], []
+        self.commands, self.link, self.bridge_values = [], [], []
         self.create_subscription(type(encode_command(0, 0.0)), contract.COMMAND.name,
                                  lambda m: self.commands.append((time.monotonic(), m)),
                                  qos_profile(contract.COMMAND, 'consumer'))
@@ -128,8 +128,10 @@ class CommandProbe(Node):
 
     def _on_status(self, message) -> None:
         for status in message.status:
-            if status.name == 'uwr_station_bridge: link':
+            if status.name == contract.DIAGNOSTIC_NAMES['uwr_station_bridge']:
                 self.link.append((time.monotonic(), status.message))
+                self.bridge_values.append((time.monotonic(), {item.key: item.value
+                                                              for item in status.values}))
 
     def answered_since(self, since: float) -> int:
         """Non-watchdog commands received after since."""
@@ -218,8 +220,9 @@ def _stop(processes: dict, logs: dict) -> None:
 
 @pytest.mark.slow
 def test_a_killed_controller_gets_zero_thrust_on_the_robot_side_through_the_bridge(tmp_path):
-    """The bridge heartbeats on after the controller dies; it sends zero itself after its
-    command_timeout (the robot's own fail-safe, set to 30 s here, never trips)."""
+    """The bridge heartbeats on after the controller dies; it sends zero itself at its first
+    check past command_timeout, on its own clock (the robot's own fail-safe, set to 30 s here,
+    never trips)."""
     key = tmp_path / 'station.key'
     emulator, stop_emulator = serve_emulator(key, mode='realtime', failsafe_timeout=30.0)
     ros = RosContext()
@@ -237,6 +240,10 @@ def test_a_killed_controller_gets_zero_thrust_on_the_robot_side_through_the_brid
         'uwr_trajectory_node': start('uwr_trajectory_node'),
         'uwr_controller_node': start('uwr_controller_node'),
     }
+    probe = CommandProbe(ros.context)
+    executor = SingleThreadedExecutor(context=ros.context)
+    executor.add_node(probe)
+    spinner = SpinningExecutor(executor)
     try:
         with lifecycle_manager(ros.context, *MANAGED) as lifecycle:
             bring_up(lifecycle, 'uwr_controller_node', 'uwr_station_bridge')
@@ -254,11 +261,23 @@ def test_a_killed_controller_gets_zero_thrust_on_the_robot_side_through_the_brid
         assert wait_for(lambda: emulator.command == 0.0, 5)
         events = list(emulator.command_events)
         index = next(i for i, (t, value) in enumerate(events) if t > killed and value == 0.0)
-        (last_at, last), (zeroed_at, _) = events[index - 1], events[index]
-        assert last != 0.0 and zeroed_at - last_at <= 0.25 + 0.3, zeroed_at - last_at
+        assert events[index - 1][1] != 0.0  # killed while commanding thrust
         assert emulator.failsafe_trips == 0  # the bridge's doing, not the robot's
         assert emulator.counts['received_heartbeat'] > 0 and emulator.active is not None
+        # on the bridge's own clock (the probe's would add any stall of either process): it
+        # zeroed at its first check past command_timeout (0.25 s) after the last command.
+        # Its reports (1 Hz, in order) give the last trip's checks; the second one received
+        # after the zero was made after it (no trip can follow: no command since).
+        zeroed_at = events[index][0]
+        assert spinner.wait_for(lambda: sum(1 for received, _ in probe.bridge_values
+                                            if received > zeroed_at) >= 2, 10)
+        trip = probe.bridge_values[-1][1]
+        assert int(trip['command_timeouts']) >= 1, trip
+        assert (float(trip['last_trip_check_before_s']) <= 0.25
+                < float(trip['last_trip_after_s'])), trip
     finally:
+        spinner.stop()
+        probe.destroy_node()
         _stop(processes, logs)
         stop_emulator()
         ros.close()

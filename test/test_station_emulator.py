@@ -98,8 +98,9 @@ def test_failsafe_zeroes_the_thrust_within_its_timeout():
         (held_at, held), (zeroed_at, zero) = running.emulator.command_events
         assert (held, zero) == (60.0, 0.0)
         # on the emulator's own clock: it tripped at the first check after the timeout
-        [(check_before, check)] = running.emulator.failsafe_checks
-        assert check == zeroed_at and check_before - held_at <= 0.2 < zeroed_at - held_at
+        [(check_before, check, command_at)] = running.emulator.hold.trip_checks
+        assert check == zeroed_at and command_at == held_at
+        assert check_before - held_at <= 0.2 < zeroed_at - held_at
     finally:
         sock.close()
         running.close()

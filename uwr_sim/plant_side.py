@@ -9,7 +9,7 @@ heartbeat is no command), and the state-to-command latency. Each caller keeps it
 
 import collections
 from dataclasses import dataclass
-from typing import Dict, Optional
+from typing import Dict, List, Optional, Tuple
 
 from uwr_control.metrics import LatencyTracker
 from uwr_msgs_json.codec import CommandSample
@@ -74,6 +74,11 @@ class CommandHold:
         self.value = 0.0
         self.last_command_wall: Optional[float] = None
         self.trips = 0
+        #: per trip (the newest 100): the check before it, the check that tripped and the
+        #: last command [s, the caller's wall clock]: the timeout is met on the node's own clock
+        self.trip_checks: List[Tuple[Optional[float], float, float]] = []
+        self._last_check: Optional[float] = None
+        self._expired_at: Optional[Tuple[Optional[float], float, float]] = None
 
     def received(self, omega_ref: float, wall: float) -> bool:
         """Hold a command received at wall [s]; True when the held value changed."""
@@ -87,8 +92,19 @@ class CommandHold:
         return (self.value != 0.0 and self.last_command_wall is not None
                 and wall - self.last_command_wall > self.timeout_s)
 
+    def check(self, wall: float) -> bool:
+        """The fail-safe's check at wall [s]: True when the hold expired (trip it now)."""
+        before, self._last_check = self._last_check, wall
+        expired = self.expired(wall)
+        self._expired_at = (before, wall, self.last_command_wall) if expired else None
+        return expired
+
     def trip(self) -> None:
-        """Zero the held command (the fail-safe acted), counted."""
+        """Zero the held command (the fail-safe acted at its last check), counted."""
+        if self._expired_at is not None:  # (sending the zero may count as a command)
+            self.trip_checks.append(self._expired_at)
+            del self.trip_checks[:-100]
+            self._expired_at = None
         self.value = 0.0
         self.trips += 1
 
@@ -267,6 +283,11 @@ class PlantSide:
         values = {'step': self.step, **self.counts, **self.latency.percentiles()}
         if self.hold.trips:
             values['command_timeouts'] = self.hold.trips
+        if self.hold.trip_checks:  # the last trip: each check's time since the last command
+            before, tripped, command = self.hold.trip_checks[-1]
+            if before is not None:
+                values['last_trip_check_before_s'] = before - command
+            values['last_trip_after_s'] = tripped - command
         if self.clock.late_ticks:
             values['late_ticks'] = self.clock.late_ticks
         if self.lockstep.run_wall_s:

@@ -115,8 +115,6 @@ class StationEmulator:
         origin = config.time_origin
         self.clock = RealtimeClock(self.period_ns, None if origin < 0 else round(origin * 1e9))
         self.command_events: list = []  # (monotonic time, command now held) on each change
-        self.failsafe_checks: list = []  # per trip: (the check before, the check that tripped)
-        self._last_check: Optional[float] = None
         self._next_heartbeat = 0.0
         self._next_tick: Optional[float] = None
 
@@ -338,12 +336,10 @@ class StationEmulator:
                 reason = 'no_hello' if client.endpoint.session is None else 'unconfirmed'
                 self._count(f'rejected_{reason}')
                 self._close(client, reason)
-        if self.config.mode == 'realtime' and self.hold.expired(now):
+        if self.config.mode == 'realtime' and self.hold.check(now):
             self.hold.trip()
             self._held_changed(now)
-            self.failsafe_checks.append((self._last_check, now))
             _log(f'fail-safe: no command for {self.config.failsafe_timeout} s: thrust zeroed')
-        self._last_check = now
         if self.active is not None and now >= self._next_heartbeat:
             self._next_heartbeat = now + self.config.heartbeat_period
             self._send(self.active, 'heartbeat', {'sent_ns': time.time_ns(), 'echo_ns': None})

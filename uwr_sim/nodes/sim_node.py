@@ -118,7 +118,7 @@ class SimNode(SerializedNode):
                 self.warn_throttled('missed', f'no command answered the state of '
                                     f'{last_ns * 1e-9:.3f} s before the next tick, '
                                     f'{(now_ns - last_ns) * 1e-6:.1f} ms later')
-            if hold.expired(time.monotonic()):
+            if hold.check(time.monotonic()):
                 hold.trip()
                 self.get_logger().error('no command for command_timeout: thrust command 0')
             advance_in_periods(self.plant, hold.value, clock.advance(now_ns),

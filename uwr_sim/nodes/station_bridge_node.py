@@ -213,8 +213,8 @@ class StationBridge(ManagedNode):
     @serialized
     def _check_commands(self) -> None:
         """Realtime fail-safe: no command for command_timeout -> zero to the station."""
-        if self.armed and self.side.hold.expired(time.monotonic()) \
-                and self._forward(None, 0.0):
+        expired = self.side.hold.check(time.monotonic())
+        if self.armed and expired and self._forward(None, 0.0):
             self.side.hold.trip()
             self.get_logger().error('no command for command_timeout: zero thrust sent to the '
                                     'station')
