@@ -263,6 +263,13 @@ def test_each_node_killed_and_restarted_the_loop_resumes(ros, tmp_path):
             # its zeros both ~0.8 s late after the sim's SIGKILL, so the zeros were seen just
             # after the report with the new trip, and a count taken then was already it)
             trips = probe.reported_since(*controller_trips, 0)
+            if victim == 'uwr_controller_node':
+                # killed while it answers states: the sim's fail-safe zeroes a held non-zero
+                # command only (one run killed it 0.8 s into watchdog zeros: the restarted
+                # trajectory's references had stopped again)
+                assert spinner.wait_for(lambda: bool(probe.received) and not probe.received[-1][1]
+                                        and time.monotonic() - probe.received[-1][0] < 0.02,
+                                        REJOIN_S), 'the controller is not controlling'
             processes[victim].send_signal(signal.SIGKILL)
             killed = time.monotonic()
             processes[victim].wait(timeout=10)
