@@ -27,7 +27,7 @@
     step_timeout: 1.0         # s of wall time before an unanswered step is published again
     realtime_priority: 0      # SCHED_FIFO priority 1-99 of every thread; 0: normal scheduling
     command_timeout: 0.25     # s: realtime, no command for this long gives thrust command 0
-    time_origin: -1.0         # realtime: ROS time [s] where eq. (29)'s time is 0; < 0: first tick
+    time_origin: -1.0         # realtime: ROS time [s] where eq. (29)'s time is 0; < 0: first tick; settable while to come
 
 /**/uwr_trajectory_node:
   ros__parameters:
@@ -41,7 +41,7 @@
     rate_hz: 100.0            # Hz, publishing rate without sim time (one per /clock step with)
     preview_points: 10        # points per message, the first at its stamp
     preview_step: 0.01        # s between points
-    time_origin: -1.0         # s of ROS time where path time is 0; < 0: the node's start
+    time_origin: -1.0         # s of ROS time where path time is 0; < 0: the node's start; settable while to come
 
 /**/uwr_controller_node:
   ros__parameters:

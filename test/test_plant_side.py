@@ -6,6 +6,7 @@ import math
 import pytest
 
 from uwr_msgs_json.codec import CommandSample
+from uwr_msgs_json.errors import ParameterError
 from uwr_sim.plant_side import CommandHold, Lockstep, PlantSide, RealtimeClock
 
 
@@ -75,6 +76,24 @@ def test_the_realtime_clock_sets_the_scenario_time_and_counts_late_ticks():
     assert clock.advance(5_041_000_000) == 0.0  # the clock did not move on
     assert clock.elapsed_steps(5_041_000_000) == 4
     assert RealtimeClock(10_000_000).scenario_time(123) == 0.0  # no origin: the first tick
+
+
+def test_the_origin_moves_only_before_it_came_and_only_to_a_time_to_come():
+    clock = RealtimeClock(10_000_000, origin_ns=100_000_000_000)  # a provisional origin
+    assert clock.move_origin(50_000_000_000, now_ns=9_000_000_000) is None  # no tick yet
+    clock.scenario_time(10_000_000_000)
+    clock.advance(10_010_000_000)
+    # the scenario time of the last tick under the new origin: the plant is put there
+    assert clock.move_origin(11_000_000_000, now_ns=10_015_000_000) == pytest.approx(-0.99)
+    assert clock.origin_ns == 11_000_000_000
+    with pytest.raises(ParameterError, match='has passed already'):
+        clock.move_origin(10_000_000_000, now_ns=10_020_000_000)
+    assert clock.move_origin(11_000_000_000, now_ns=12_000_000_000) is not None  # the same
+    with pytest.raises(ParameterError, match='has started already'):  # it came: it stays
+        clock.move_origin(13_000_000_000, now_ns=12_000_000_000)
+    assert clock.origin_ns == 11_000_000_000
+    with pytest.raises(ParameterError, match='has started already'):  # none: the first tick
+        RealtimeClock(10_000_000).move_origin(13_000_000_000, now_ns=12_000_000_000)
 
 
 def test_the_diagnostics_carry_the_fail_safe_late_ticks_and_pace():

@@ -3,6 +3,7 @@
 import math
 import os
 import subprocess
+import time
 
 from conftest import REPO, console_script
 import pytest
@@ -116,6 +117,49 @@ def test_runtime_changes_are_validated_over_the_parameter_service(ros):
         spinner.stop()
         client_node.destroy_node()
         node.destroy_node()
+
+
+def test_the_path_origin_moves_at_runtime_only_while_it_is_to_come(ros):
+    """What uwr_closed_loop does once the loop is closed, over the real parameter services:
+    plant and trajectory wait at the path's start under a provisional origin, take the real
+    one while it is to come, and refuse to move it once it came or to a time passed."""
+    from uwr_msgs_json.ros.lifecycle import LifecycleClient, LifecycleError
+    provisional = time.time() + 3600.0
+    sim = SimNode(context=ros.context, parameter_overrides=[
+        Parameter('mode', value='realtime'), Parameter('time_origin', value=provisional)])
+    trajectory = TrajectoryNode(context=ros.context, parameter_overrides=[
+        Parameter('time_origin', value=provisional)])
+    client_node = Node('uwr_test_origin_client', context=ros.context)
+    client = LifecycleClient(client_node, ())
+    executor = SingleThreadedExecutor(context=ros.context)
+    for node in (sim, trajectory, client_node):
+        executor.add_node(node)
+    spinner = SpinningExecutor(executor)
+    try:
+        assert spinner.wait_for(lambda: sim.side.clock.last_ns is not None, 10.0)
+        origin_s = time.time() + 2.0
+        for name in ('/uwr_sim_node', '/uwr_trajectory_node'):
+            client.set_parameters(name, {'time_origin': origin_s})
+        assert sim.side.clock.origin_ns == trajectory.origin_ns == round(origin_s * 1e9)
+        assert sim.get_parameter('time_origin').value == origin_s
+        # the plant's eq. (29) time was put under the new origin
+        with sim.callback_lock:
+            assert sim.plant.time == pytest.approx(
+                (sim.side.clock.last_ns - round(origin_s * 1e9)) * 1e-9, abs=1e-6)
+        for name in ('/uwr_sim_node', '/uwr_trajectory_node'):
+            with pytest.raises(LifecycleError, match='has passed already'):
+                client.set_parameters(name, {'time_origin': time.time() - 1.0})
+        while time.time() <= origin_s + 0.01:  # the path starts
+            time.sleep(0.01)
+        for name in ('/uwr_sim_node', '/uwr_trajectory_node'):
+            client.set_parameters(name, {'time_origin': origin_s})  # asked again: no move
+            with pytest.raises(LifecycleError, match='has started already'):
+                client.set_parameters(name, {'time_origin': time.time() + 10.0})
+        assert sim.side.clock.origin_ns == trajectory.origin_ns == round(origin_s * 1e9)
+    finally:
+        spinner.stop()
+        for node in (client_node, trajectory, sim):
+            node.destroy_node()
 
 
 @pytest.mark.parametrize('line, reason', [  # (inconsistent values: configure refuses them)

@@ -1,6 +1,7 @@
 """The emulator and the bridge's link over real TCP, without ROS: lockstep, fail-safe,
 rejections survived, slow senders dropped, reconnection."""
 
+import os
 import socket
 import threading
 import time
@@ -12,7 +13,12 @@ from uwr_msgs_json import station
 from uwr_msgs_json.station import Endpoint, FrameReader
 from uwr_msgs_json.station_link import LinkConfig, StationLink
 from uwr_sim.closed_loop import PlantConfig, make_plant
-from uwr_sim.station_emulator import EmulatorConfig, StationEmulator
+from uwr_sim.station_emulator import (
+    ControlLines,
+    EmulatorConfig,
+    StationEmulator,
+    parse_control_line,
+)
 
 KEY = bytes(range(32, 64))
 
@@ -20,12 +26,14 @@ KEY = bytes(range(32, 64))
 class Running:
     """An emulator serving in a thread."""
 
-    def __init__(self, mode='lockstep', port=0, **config) -> None:
-        """Bind and start serving."""
+    def __init__(self, mode='lockstep', port=0, control=False, **config) -> None:
+        """Bind and start serving (control: reading control lines from a pipe whose write
+        end is self.control)."""
         self.emulator = StationEmulator(KEY, PlantConfig(), EmulatorConfig(mode=mode, **config),
                                         port=port)
         self.stop = threading.Event()
-        self.thread = threading.Thread(target=self.emulator.serve, args=(self.stop,),
+        read_end, self.control = os.pipe() if control else (None, None)
+        self.thread = threading.Thread(target=self.emulator.serve, args=(self.stop, read_end),
                                        daemon=True)
         self.thread.start()
 
@@ -38,6 +46,8 @@ class Running:
         """Stop serving."""
         self.stop.set()
         self.thread.join(timeout=5)
+        if self.control is not None:
+            os.close(self.control)
 
 
 @pytest.fixture
@@ -449,3 +459,76 @@ def test_listening_beyond_loopback_is_warned_about(capfd):
     assert station.is_loopback('127.0.0.1') and station.is_loopback('::1')
     assert station.is_loopback('localhost') and not station.is_loopback('0.0.0.0')
     assert not station.is_loopback('192.168.1.20') and not station.is_loopback('robot.local')
+
+
+@pytest.mark.parametrize('line', [
+    b'', b'\n', b'time_origin\n', b'time_origin 5', b'time_origin  5\n', b'time_origin 5 6\n',
+    b'TIME_ORIGIN 5\n', b'time_origin nan\n', b'time_origin inf\n', b'time_origin -1\n',
+    b'time_origin 1e11\n', b'time_origin 0x10\n', b'time_origin \xff\n',
+    b'time_origin 5\r\n', b'time_origin ' + b'9' * 300 + b'\n', b'\x00' * 40 + b'\n'])
+def test_a_bad_control_line_is_refused_with_its_reason(line):
+    with pytest.raises(ValueError) as refused:
+        parse_control_line(line)
+    assert type(refused.value) is ValueError and str(refused.value)
+
+
+def test_random_control_lines_are_only_ever_refused_or_taken():
+    import random
+    generator = random.Random(14)
+    alphabet = b'time_origin 0123456789.e-+naif \n\x00\xff'
+    for _ in range(5000):
+        line = bytes(generator.choice(alphabet) for _ in range(generator.randrange(0, 40)))
+        try:
+            origin_ns = parse_control_line(line)
+        except ValueError:
+            continue
+        assert 0 <= origin_ns <= 10 ** 19
+    # as rclpy's double parameter, the sim node and the trajectory node take it
+    assert parse_control_line(b'time_origin 1797500000.25\n') == round(1797500000.25 * 1e9)
+
+
+def test_control_lines_are_the_same_however_the_input_is_chunked():
+    import random
+    generator = random.Random(7)
+    data = b'a\n' + b'x' * 600 + b'\nb\n' + b'y' * 256 + b'\n' + b'z' * 255 + b'\nc'
+    for _ in range(200):
+        lines, cuts = ControlLines(), sorted(generator.sample(range(len(data)), 5))
+        got = [line for start, end in zip([0, *cuts], [*cuts, len(data)])
+               for line in lines.feed(data[start:end])]
+        assert got == [b'a\n', None, b'b\n', None, b'z' * 255 + b'\n']
+        assert lines.pending == b'c'
+
+
+def test_the_control_input_moves_the_origin_before_it_came_and_survives_garbage(capfd):
+    """What uwr_closed_loop writes to the emulator's stdin, over a real pipe: the origin
+    moves while it is to come; junk, an overlong line and a late move are refused with the
+    reason and change nothing; the end of the input ends only the reading."""
+    origin_s = time.time() + 3600.0  # provisional, as the launcher gives it
+    running = Running('realtime', time_origin=origin_s, control=True)
+    emulator = running.emulator
+    try:
+        os.write(running.control, b'move it\n' + b'x' * 300)
+        new_s = time.time() + 30.0
+        os.write(running.control, f'\ntime_origin {new_s!r}\n'.encode())
+        assert wait_for(lambda: emulator.counts.get('control') == 1)
+        assert emulator.clock.origin_ns == round(new_s * 1e9)
+        past_s = time.time() - 1.0
+        os.write(running.control, f'time_origin {past_s!r}\n'.encode())
+        assert wait_for(lambda: emulator.counts.get('rejected_control') == 3)
+        assert emulator.clock.origin_ns == round(new_s * 1e9)
+        os.close(running.control)
+        running.control = None
+        sock = socket.create_connection(('127.0.0.1', running.port))  # still serving
+        try:
+            _open(sock, 'realtime')
+        finally:
+            sock.close()
+    finally:
+        running.close()
+    out = capfd.readouterr().out.splitlines()
+    answers = [line for line in out if 'time origin' in line]
+    assert answers[0].startswith('uwr_station_emulator: time origin refused: the one control')
+    assert answers[1].endswith('refused: a control line is at most 256 bytes')
+    assert answers[2] == ('uwr_station_emulator: time origin moved to '
+                          f'{round(new_s * 1e9) * 1e-9:.9f} s')
+    assert 'has passed already' in answers[3] and len(answers) == 4

@@ -154,7 +154,8 @@ class PreviewSettings:
                                   10_000, read_only=True)
     preview_step: float = setting(0.01, 'time between points [s]', 1e-4, 10.0, read_only=True)
     time_origin: float = setting(-1.0, 'ROS time [s] where path time is 0; < 0: the node '
-                                 'start time', -1.0, 1e10, read_only=True)
+                                 'start time; may move while it has not come, to a time still '
+                                 'to come', -1.0, 1e10)
 
     def __post_init__(self) -> None:
         """Refuse values outside their ranges."""

@@ -3,7 +3,7 @@
 from uwr_msgs_json.errors import ParameterError
 from uwr_msgs_json.parameters import require_positive
 
-__all__ = ['period_nanoseconds', 'sample_time']
+__all__ = ['period_nanoseconds', 'sample_time', 'check_origin_move']
 
 
 def period_nanoseconds(control_period: float) -> int:
@@ -18,3 +18,18 @@ def period_nanoseconds(control_period: float) -> int:
 def sample_time(step: int, period_ns: int) -> float:
     """Return the time [s] of control step `step`, exact in integer nanoseconds."""
     return step * period_ns * 1e-9
+
+
+def check_origin_move(current_ns, new_ns: int, now_ns: int) -> None:
+    """Refuse (ParameterError) to move a path's time origin from current_ns to new_ns [ns]
+    at now_ns unless the path has not started (now before current_ns; None: it started at
+    the node's start) and new_ns is still to come: a path that started never jumps. The
+    origin it has already is always accepted (a request asked again moves nothing)."""
+    if new_ns == current_ns:
+        return
+    if current_ns is None or now_ns >= current_ns:
+        raise ParameterError('time_origin: the path has started already (its origin has '
+                             'come); it can move only before that')
+    if new_ns <= now_ns:
+        raise ParameterError(f'time_origin: {new_ns * 1e-9:.3f} s has passed already (now '
+                             f'{now_ns * 1e-9:.3f} s); the new origin must be still to come')

@@ -16,7 +16,7 @@ from uwr_msgs_json.codec import CommandSample
 from uwr_msgs_json.contract import MODES
 from uwr_msgs_json.errors import ParameterError
 from uwr_msgs_json.parameters import check_ranges, setting
-from uwr_msgs_json.time_base import period_nanoseconds
+from uwr_msgs_json.time_base import check_origin_move, period_nanoseconds
 
 __all__ = ['LoopSettings', 'CommandHold', 'Lockstep', 'RealtimeClock', 'PlantSide',
            'advance_in_periods']
@@ -31,8 +31,8 @@ class LoopSettings:
     duration: float = setting(0.0, 'simulated time to run [s]; 0 runs for ever', 0.0, 1e9,
                               read_only=True)
     time_origin: float = setting(-1.0, 'realtime: ROS time [s] where the scenario time of '
-                                 'eq. (29) is 0; < 0: the first tick (the sim node)', -1.0,
-                                 1e10, read_only=True)
+                                 'eq. (29) is 0; < 0: the first tick (the sim node); may move '
+                                 'while it has not come, to a time still to come', -1.0, 1e10)
     min_state_subscribers: int = setting(
         1, 'lockstep: matched /uwr/state subscribers needed to start', 0, 100)
     min_clock_subscribers: int = setting(
@@ -177,6 +177,14 @@ class RealtimeClock:
         """The first tick, at now_ns: the scenario time [s] the plant starts at."""
         self.first_ns = self.last_ns = now_ns
         return (now_ns - (now_ns if self.origin_ns is None else self.origin_ns)) * 1e-9
+
+    def move_origin(self, origin_ns: int, now_ns: int) -> Optional[float]:
+        """Move the scenario's time 0 to origin_ns at now_ns, only before it came and only to
+        a time still to come (ParameterError otherwise); the scenario time [s] of the last
+        tick under the new origin, None before the first tick."""
+        check_origin_move(self.origin_ns, origin_ns, now_ns)
+        self.origin_ns = origin_ns
+        return None if self.last_ns is None else (self.last_ns - origin_ns) * 1e-9
 
     def advance(self, now_ns: int) -> float:
         """A later tick at now_ns: the time [s] to advance the plant by (0 if the clock did not

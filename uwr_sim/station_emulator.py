@@ -11,6 +11,10 @@ replayed hello confirms nothing); the newest confirmed session replaces the one 
 every change is logged with the peer's address. Anything a connection sends that does not
 parse is a refusal that may close that connection, never the emulator.
 
+With --control-stdin it also reads lines on its standard input: `time_origin SECONDS` moves
+eq. (29)'s time 0 while it has not come (uwr_closed_loop starts the path so once the loop is
+closed); it answers each on stdout, `time origin moved to ...` or `time origin refused: ...`.
+
 The fail-safe lives here, on the robot side: when no command arrived for failsafe_timeout,
 the held thruster command becomes 0 (and stays 0 until a new command). Heartbeats keep the
 link alive but never the thrust: a dead controller behind a live bridge still trips it. It
@@ -22,6 +26,7 @@ import argparse
 from dataclasses import dataclass, field
 import json
 import os
+import re
 import selectors
 import socket
 import sys
@@ -32,6 +37,7 @@ from typing import Dict, Optional, Sequence
 from uwr_control.metrics import LatencyTracker
 from uwr_msgs_json import contract, early_signals, station
 from uwr_msgs_json.cli import add_settings_options, run_cli, settings_from_args
+from uwr_msgs_json.errors import ParameterError
 from uwr_msgs_json.parameters import check_ranges, setting
 from uwr_msgs_json.station import (
     DEFAULT_PORT,
@@ -46,10 +52,12 @@ from uwr_msgs_json.time_base import period_nanoseconds
 from uwr_sim.closed_loop import PlantConfig, make_plant, make_sensor
 from uwr_sim.plant_side import CommandHold, RealtimeClock, advance_in_periods
 
-__all__ = ['EmulatorConfig', 'StationEmulator', 'main']
+__all__ = ['EmulatorConfig', 'StationEmulator', 'ControlLines', 'parse_control_line',
+           'main']
 
 PROGRAM = 'uwr_station_emulator'
 MAX_CLIENTS = 4
+MAX_CONTROL_LINE = 256  # bytes of one control line (stdin), its newline included
 SENSORS_OK = {name: 'ok' for name in station.SENSORS}
 
 
@@ -138,13 +146,46 @@ class StationEmulator:
                 'failsafe_trips': self.failsafe_trips, 'late_ticks': self.clock.late_ticks,
                 **self.latency.percentiles()}
 
+    def move_origin(self, origin_ns: int) -> None:
+        """Realtime: eq. (29)'s time 0 moves to origin_ns [ns of wall time], only while it has
+        not come and only to a time still to come (ParameterError otherwise)."""
+        if self.config.mode != 'realtime':
+            raise ParameterError('time_origin: lockstep runs start at time 0')
+        scenario_s = self.clock.move_origin(origin_ns, time.time_ns())
+        if scenario_s is not None:
+            self.plant.reset(self.plant.state, scenario_s)
+
+    def control(self, line: Optional[bytes]) -> str:
+        """Apply one control line (`time_origin SECONDS`; None: one too long); the answer to
+        print. Anything else is refused with the reason, changing nothing."""
+        try:
+            if line is None:
+                raise ValueError(f'a control line is at most {MAX_CONTROL_LINE} bytes')
+            origin_ns = parse_control_line(line)
+            self.move_origin(origin_ns)
+        except ValueError as error:
+            self._count('rejected_control')
+            return f'time origin refused: {error}'
+        self._count('control')
+        return f'time origin moved to {origin_ns * 1e-9:.9f} s'
+
     # the server loop --------------------------------------------------------------------
-    def serve(self, stop: threading.Event) -> None:
-        """Run until stop is set."""
+    def serve(self, stop: threading.Event, control: Optional[int] = None) -> None:
+        """Run until stop is set; control: a file descriptor to read control lines from
+        (answered on stdout; its end only ends the reading)."""
+        lines = ControlLines()
+        if control is not None:
+            os.set_blocking(control, False)
+            self.selector.register(control, selectors.EVENT_READ)
         while not stop.is_set():
             for key, _ in self.selector.select(timeout=self._timeout()):
                 if key.fileobj is self.listener:
                     self._accept()
+                    continue
+                if key.fileobj == control:
+                    if not self._read_control(control, lines):
+                        self.selector.unregister(control)
+                        control = None
                     continue
                 client = self.clients.get(key.fileobj)
                 try:
@@ -159,6 +200,21 @@ class StationEmulator:
             self._close(client, 'shutdown')
         self.selector.close()
         self.listener.close()
+
+    def _read_control(self, control: int, lines: 'ControlLines') -> bool:
+        """Read and answer the complete control lines that came; False at their end."""
+        try:
+            data = os.read(control, 4096)
+        except (BlockingIOError, InterruptedError):
+            return True
+        except OSError as error:
+            _log(f'control input failed: {error}; no longer read')
+            return False
+        if not data:
+            return False
+        for line in lines.feed(data):
+            print(f'{PROGRAM}: {self.control(line)}', flush=True)
+        return True
 
     def _timeout(self) -> float:
         now = time.monotonic()
@@ -358,6 +414,58 @@ class StationEmulator:
             self._send_state(self.active, now_ns)
 
 
+class ControlLines:
+    """Splits the control input into lines, however it comes in chunks: a line over
+    MAX_CONTROL_LINE bytes is one None (its bytes dropped up to its newline)."""
+
+    def __init__(self) -> None:
+        """No input yet."""
+        self.pending = bytearray()
+        self.skipping = False  # inside a line found too long: drop up to its newline
+
+    def feed(self, data: bytes) -> list:
+        """The lines data completes, each with its newline (None for one too long)."""
+        self.pending += data
+        lines = []
+        while True:
+            end = self.pending.find(b'\n')
+            if end < 0:
+                break
+            line = bytes(self.pending[:end + 1])
+            del self.pending[:end + 1]
+            if self.skipping:
+                self.skipping = False
+                continue
+            lines.append(line if len(line) <= MAX_CONTROL_LINE else None)
+        if len(self.pending) >= MAX_CONTROL_LINE:  # with its newline it would be too long
+            if not self.skipping:
+                lines.append(None)
+            self.skipping = True
+            del self.pending[:]
+        return lines
+
+
+def parse_control_line(line: bytes) -> int:
+    """The origin [ns] of a control line `time_origin SECONDS` (ASCII, one newline at its
+    end, at most MAX_CONTROL_LINE bytes, SECONDS finite within [0, 1e10]); ValueError
+    naming what is wrong."""
+    if len(line) > MAX_CONTROL_LINE or not line.endswith(b'\n'):
+        raise ValueError(f'a control line is at most {MAX_CONTROL_LINE} bytes ending in a '
+                         'newline')
+    try:
+        words = line[:-1].decode('ascii').split(' ')
+    except UnicodeDecodeError:
+        raise ValueError('a control line is ASCII') from None
+    if len(words) != 2 or words[0] != 'time_origin':
+        raise ValueError("the one control line is 'time_origin SECONDS'")
+    if not re.fullmatch(r'[0-9]+(\.[0-9]*)?([eE][-+]?[0-9]{1,3})?', words[1]):
+        raise ValueError(f'time_origin: not a decimal number of seconds: {words[1][:40]!r}')
+    seconds = float(words[1])
+    if seconds > 1e10:
+        raise ValueError(f'time_origin must be within [0, 1e10] s, got {words[1][:40]}')
+    return round(seconds * 1e9)
+
+
 def _address(peer) -> str:
     host, port = peer[:2]
     return f'[{host}]:{port}' if ':' in host else f'{host}:{port}'
@@ -380,6 +488,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--port-file', help='write the port listened on here once bound '
                         '(with --port 0: the one picked)')
     parser.add_argument('--stats', help='write counters and latency as JSON here on exit')
+    parser.add_argument('--control-stdin', action='store_true',
+                        help="read 'time_origin SECONDS' lines on stdin: eq. (29)'s time 0 "
+                        'moves there while it has not come (answered on stdout)')
     add_settings_options(parser, EmulatorConfig, choices={'mode': contract.MODES})
     add_settings_options(parser, PlantConfig)
     return parser
@@ -406,7 +517,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             os.replace(partial, args.port_file)  # whole or absent for a reader
         print(f'{PROGRAM}: listening on {args.host}:{emulator.port} ({emulator.config.mode})',
               flush=True)
-        emulator.serve(stop)
+        emulator.serve(stop, sys.stdin.fileno() if args.control_stdin else None)
         stats = emulator.stats()
         if args.stats:
             with open(args.stats, 'w') as stream:

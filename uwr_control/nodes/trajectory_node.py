@@ -8,26 +8,27 @@ from trajectory_msgs.msg import JointTrajectory
 
 from uwr_control.trajectory import CosinePath, PreviewSettings, SweepSettings, make_path
 from uwr_msgs_json import cdr, contract
-from uwr_msgs_json.errors import ContractError
+from uwr_msgs_json.errors import ContractError, ParameterError
 from uwr_msgs_json.ros.support import (
     SerializedNode,
+    SetParametersResult,
     declare_settings,
     diagnostic_array,
     run_node,
     serialized,
     settings_from_node,
 )
-from uwr_msgs_json.time_base import period_nanoseconds
+from uwr_msgs_json.time_base import check_origin_move, period_nanoseconds
 
 __all__ = ['TrajectoryNode', 'main']
-
 
 
 class TrajectoryNode(SerializedNode):
     """One reference per /clock step under sim time, else one per 1/rate_hz of ROS time.
 
     Each message holds preview_points points spaced preview_step apart, the first at its
-    stamp; the path's own time is the ROS time minus time_origin.
+    stamp; the path's own time is the ROS time minus time_origin, which may move while the
+    path has not started (a launcher starts it once the loop is closed).
     """
 
     def __init__(self, **kwargs) -> None:
@@ -53,6 +54,21 @@ class TrajectoryNode(SerializedNode):
         else:
             self.every(1.0 / preview.rate_hz, self._on_timer)
         self.every(1.0, self.report, steady=True)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+    @serialized
+    def _on_set_parameters(self, changes) -> SetParametersResult:
+        for change in changes:
+            if change.name != 'time_origin':
+                continue
+            origin_ns = round(change.value * 1e9)
+            try:
+                check_origin_move(self.origin_ns, origin_ns, self.get_clock().now().nanoseconds)
+            except ParameterError as error:
+                return SetParametersResult(successful=False, reason=str(error))
+            self.origin_ns = origin_ns
+            self.get_logger().info(f'time origin moved to {origin_ns * 1e-9:.3f} s')
+        return SetParametersResult(successful=True)
 
     def reference_message(self, stamp_ns: int) -> bytes:
         """The reference message for stamp_ns [ns of ROS time], as CDR."""

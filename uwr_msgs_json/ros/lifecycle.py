@@ -9,9 +9,11 @@ from typing import Dict, Iterable, Optional, Sequence
 
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
+from rcl_interfaces.srv import SetParameters
 import rclpy
 from rclpy.context import Context
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
 from uwr_msgs_json.ros.support import BackgroundSpinner, make_executor
@@ -38,12 +40,14 @@ class LifecycleError(RuntimeError):
 
 
 class LifecycleClient:
-    """change_state and get_state clients of managed nodes, made on a node that another
-    thread spins (the calls wait on their futures)."""
+    """change_state and get_state clients of managed nodes (and set_parameters of any node),
+    made on a node that another thread spins (the calls wait on their futures)."""
 
     def __init__(self, node: Node, names: Iterable[str]) -> None:
         """Clients for each node name (relative names resolve in node's namespace)."""
         self.retries = 0  # calls asked again after ATTEMPT_S without an answer
+        self._node = node
+        self._set: Dict[str, object] = {}
         self._change: Dict[str, object] = {}
         self._get: Dict[str, object] = {}
         for name in names:
@@ -81,6 +85,20 @@ class LifecycleClient:
                 raise LifecycleError(f'{name}: no answer to {transition} within '
                                      f'{timeout:g} s (in state {state})')
             self.retries += 1
+
+    def set_parameters(self, name: str, values: Dict[str, object],
+                       timeout: float = 10.0) -> None:
+        """Set name's parameters as `ros2 param set` does (asked again when no answer came:
+        setting a value twice is setting it once); LifecycleError with the node's reason
+        when it refused one."""
+        if name not in self._set:
+            self._set[name] = self._node.create_client(SetParameters, f'{name}/set_parameters')
+        request = SetParameters.Request(parameters=[
+            Parameter(key, value=value).to_parameter_msg() for key, value in values.items()])
+        response = self._call(self._set[name], request, name, time.monotonic() + timeout)
+        for key, result in zip(values, response.results):
+            if not result.successful:
+                raise LifecycleError(f'{name} refused {key}: {result.reason}')
 
     def state(self, name: str, timeout: float = 10.0) -> str:
         """name's current lifecycle state label."""
