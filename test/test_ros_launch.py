@@ -47,6 +47,10 @@ def test_realtime_rms_is_within_20_percent_of_lockstep(tmp_path):
     sim = json.loads((out / 'run.json').read_text())['diagnostics']['uwr_sim_node: plant']
     assert metrics['steps'] > 950 or int(sim['late_ticks']) > 0, (metrics['steps'], sim)
     assert metrics['rms_error_m'] == pytest.approx(lockstep['rms_error_m'], rel=0.2)
+    run = json.loads((out / 'run.json').read_text())
+    # the path started once the loop was closed (and the bag open), however long that took
+    assert run['loop_closed_ns'] < run['path_origin_ns']
+    assert run['bag_metrics']['steps'] >= metrics['steps']
 
 
 def test_bad_params_file_is_one_line_and_exit_2(tmp_path):

@@ -110,6 +110,9 @@ def test_realtime_through_the_bridge_is_within_20_percent(tmp_path):
     # ~100 Hz for 10 s; fewer only where the emulator's ticks came late (the host stalled it)
     assert run['metrics']['steps'] > 950 or run['station']['late_ticks'] > 0, run['station']
     assert run['metrics']['rms_error_m'] == pytest.approx(lockstep['rms_error_m'], rel=0.2)
+    # the path started once the loop was closed through the bridge, however long that took
+    assert run['loop_closed_ns'] < run['path_origin_ns']
+    assert run['station']['counts']['control'] == 1
 
 
 class CommandProbe(Node):

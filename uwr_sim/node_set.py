@@ -22,7 +22,8 @@ FOXGLOVE = 'uwr_foxglove'
 PLANTS = ('sim', 'bridge')
 #: The managed (lifecycle) nodes: unconfigured at start, nothing moves until they are active.
 MANAGED = (BRIDGE, CONTROLLER)
-#: Realtime: the path starts this long after the launch, once every node has matched [s].
+#: Realtime under `ros2 launch`: the path starts this long after the launch, by when every
+#: node should have matched [s] (uwr_closed_loop starts it once the loop is closed instead).
 REALTIME_STARTUP_S = 3.0
 
 

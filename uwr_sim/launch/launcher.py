@@ -54,7 +54,6 @@ from uwr_sim.node_set import (
     CONTROLLER,
     MANAGED,
     PLANTS,
-    REALTIME_STARTUP_S,
     RECORDER,
     SIM,
     TRAJECTORY,
@@ -78,6 +77,9 @@ RECORDED_PUBLISHERS = {**{topic.name: 1 for topic in contract.TOPICS.values()},
                        contract.DIAGNOSTICS.name: len(NODES) + 1}
 SIM_DIAGNOSTIC = contract.DIAGNOSTIC_NAMES[SIM]
 EMULATOR = 'uwr_station_emulator'
+#: Realtime: the path's origin, set once the loop is closed, is this far ahead [s]: time for
+#: the plant and the trajectory to take it (each refuses an origin that has passed).
+PATH_START_LEAD_S = 1.0
 DONE_DIAGNOSTIC = {'sim': SIM_DIAGNOSTIC, 'bridge': contract.DIAGNOSTIC_NAMES[BRIDGE]}
 
 
@@ -169,11 +171,13 @@ class Monitor(SerializedNode):
                     'message': status.message,
                     **{pair.key: pair.value for pair in status.values}}
 
-    def recorder_ready(self) -> bool:
-        """True once the recorder reports a match with every publisher of the loop."""
+    def recorder_ready(self, clock: bool = True) -> bool:
+        """True once the recorder reports a match with every publisher of the loop (clock
+        False: /clock aside, as realtime has none)."""
         values = self.diagnostics.get(RECORDER_DIAGNOSTIC, {})
         return all(int(values.get(f'publishers {topic}', 0)) >= count
-                   for topic, count in RECORDED_PUBLISHERS.items())
+                   for topic, count in RECORDED_PUBLISHERS.items()
+                   if clock or topic != contract.CLOCK.name)
 
     def sim_done(self) -> bool:
         """True once the sim's diagnostics say its lockstep run is done."""
@@ -255,9 +259,12 @@ def _start_node(node: str, params_files: Sequence[str], overrides: Dict[str, obj
     return _start_process(node, node_arguments(params_files, overrides, namespace), logs, env)
 
 
-def _start_process(name: str, arguments: List[str], logs: str, env: dict) -> subprocess.Popen:
+def _start_process(name: str, arguments: List[str], logs: str, env: dict,
+                   control: bool = False) -> subprocess.Popen:
+    """Start an executable, its output in logs/NAME.log (control: its stdin a pipe)."""
     log = open(os.path.join(logs, name + '.log'), 'w')
-    return subprocess.Popen([executable(name), *arguments], stdout=log,
+    return subprocess.Popen([executable(name), *arguments],
+                            stdin=subprocess.PIPE if control else None, stdout=log,
                             stderr=subprocess.STDOUT, env=env, start_new_session=True,
                             preexec_fn=_die_with_parent)
 
@@ -292,7 +299,7 @@ def _emulator_arguments(sim_params: dict, mode: str, period_s: float, origin_ns:
     arguments = ['--key-file', key, '--port', '0', '--port-file', port_file, '--mode', mode,
                  '--control-period', repr(period_s), '--stats', stats]
     if mode == 'realtime':
-        arguments += ['--time-origin', repr(origin_ns * 1e-9)]
+        arguments += ['--time-origin', repr(origin_ns * 1e-9), '--control-stdin']
     for spec in dataclasses.fields(PlantConfig):
         if spec.name in sim_params:
             arguments += ['--' + spec.name.replace('_', '-'), str(sim_params[spec.name])]
@@ -412,6 +419,7 @@ class RunPlan:
     nodes: tuple = ()  # the loop's executables, the recorder aside
     emulator_arguments: Optional[List[str]] = None
     port_file: str = ''
+    loop_closed_ns: Optional[int] = None  # realtime: the first state answered (ROS time)
 
     def start_clock(self, origin_ns: int) -> None:
         """Plan the nodes for a path that starts at origin_ns (realtime; lockstep: 0): their
@@ -454,6 +462,8 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
         raise ValueError(f'--domain-id must be within [0, 232], got {args.domain_id}')
     if args.duration <= 0:
         raise ValueError(f'--duration must be positive, got {args.duration}')
+    if not 0 < args.timeout <= 1e6:
+        raise ValueError(f'--timeout must be within (0, 1e6] s, got {args.timeout}')
     if args.realtime_priority is not None and not 0 <= args.realtime_priority <= 99:
         raise ValueError(f'--realtime-priority must be within [0, 99], got '
                          f'{args.realtime_priority}')
@@ -493,9 +503,10 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
         plan.port_file = os.path.abspath(os.path.join(args.out, 'station.port'))
         if os.path.exists(plan.port_file):
             os.unlink(plan.port_file)
-    # realtime: provisional (so the plan is complete and checked now); run() starts the
-    # clock again once the controller is up
-    plan.start_clock(0 if plan.lockstep else time.time_ns() + round(REALTIME_STARTUP_S * 1e9))
+    # realtime: an origin past the run's timeout, so the path waits at its start until
+    # run() sets the real one once the loop is closed
+    plan.start_clock(0 if plan.lockstep else
+                     time.time_ns() + round((args.timeout + 60.0) * 1e9))
     return plan
 
 
@@ -519,18 +530,22 @@ def run(args: argparse.Namespace) -> dict:
     spinner = BackgroundSpinner(executor)
     processes: Dict[str, subprocess.Popen] = {}
     interrupted = False
+    # Lockstep: the plant starts once the controller is up, as it starts the run (on its
+    # first step the trajectory publishes a reference once: a controller not configured yet
+    # would drop it). Realtime: all at once, the path waits for the loop to close.
+    plant = (SIM, BRIDGE) if plan.lockstep else ()
+    first = tuple(node for node in plan.nodes if node not in plant)
     try:
-        _start(plan, processes, (RECORDER,) if plan.record else ())
-        _start(plan, processes, (CONTROLLER,))
-        _bring_up(plan, monitor, processes, (CONTROLLER,))
-        if not plan.lockstep:  # the path starts once the controller is ready for it
-            plan.start_clock(time.time_ns() + round(REALTIME_STARTUP_S * 1e9))
-            log.origin_ns, log.end_ns = plan.origin_ns, plan.end_ns
-        _start(plan, processes, tuple(node for node in plan.nodes if node != CONTROLLER))
-        _bring_up(plan, monitor, processes, tuple(node for node in plan.nodes
-                                                  if node in MANAGED and node != CONTROLLER))
+        _start(plan, processes, ((RECORDER,) if plan.record else ()) + first)
+        _bring_up(plan, monitor, processes, tuple(node for node in first if node in MANAGED))
+        later = tuple(node for node in plan.nodes if node in plant)
+        _start(plan, processes, later)
+        _bring_up(plan, monitor, processes, tuple(node for node in later if node in MANAGED))
         _report_arming(plan)
         monitor.brought_up.set()
+        if not plan.lockstep:
+            _start_path(plan, monitor, processes)
+            log.origin_ns, log.end_ns = plan.origin_ns, plan.end_ns
         _supervise(plan, monitor, processes)
     except KeyboardInterrupt:
         interrupted = True
@@ -556,7 +571,7 @@ def _start(plan: RunPlan, processes: Dict[str, subprocess.Popen], nodes: tuple) 
     for node in nodes:
         if node == BRIDGE:
             processes[EMULATOR] = _start_process(EMULATOR, plan.emulator_arguments, plan.logs,
-                                                 plan.env)
+                                                 plan.env, control=not plan.lockstep)
             plan.overrides[BRIDGE]['station_port'] = _emulator_port(processes[EMULATOR],
                                                                     plan.port_file)
         processes[node] = _start_node(node, plan.params_files, plan.overrides[node], plan.logs,
@@ -583,6 +598,65 @@ def _bring_up(plan: RunPlan, monitor: 'Monitor', processes: Dict[str, subprocess
                 monitor.lifecycle.change(node, transition)
             except LifecycleError as error:
                 raise RuntimeError(f'{error}: {_last_error(plan, node)}') from None
+
+
+def _start_path(plan: RunPlan, monitor: 'Monitor',
+                processes: Dict[str, subprocess.Popen]) -> None:
+    """Realtime: once the loop is closed (the controller answered a state; with a recorder,
+    it is matched with every publisher), start the path PATH_START_LEAD_S ahead: its origin
+    goes to the plant (the sim, or the station emulator) and the trajectory, which take it
+    only while it is to come; RuntimeError saying why the path could not start."""
+    deadline = time.monotonic() + plan.args.timeout
+    while True:
+        monitor.drain()
+        if monitor.log.latest_answered_ns is not None and (
+                not plan.record or monitor.recorder_ready(clock=False)):
+            break
+        if STOP.is_set():
+            raise KeyboardInterrupt
+        dead = [name for name, process in processes.items() if process.poll() is not None]
+        if dead:
+            raise RuntimeError(f'{", ".join(dead)} exited early; see {plan.logs}')
+        if time.monotonic() > deadline:
+            raise RuntimeError(f'the loop did not close within {plan.args.timeout} s (no '
+                               f'state answered); see {plan.logs}')
+        time.sleep(0.01)
+    plan.loop_closed_ns = min(monitor.log.answered())
+    origin_s = time.time() + PATH_START_LEAD_S  # a double, as the nodes take it
+    try:
+        if plan.args.plant == 'bridge':
+            _move_emulator_origin(plan, processes[EMULATOR], origin_s)
+        else:
+            monitor.lifecycle.set_parameters(SIM, {'time_origin': origin_s})
+        monitor.lifecycle.set_parameters(TRAJECTORY, {'time_origin': origin_s})
+    except LifecycleError as error:
+        raise RuntimeError(f'the path could not start: {error}') from None
+    plan.start_clock(round(origin_s * 1e9))
+
+
+def _move_emulator_origin(plan: RunPlan, emulator: subprocess.Popen, origin_s: float,
+                          timeout: float = 10.0) -> None:
+    """Give the station emulator the path's origin on its control input; LifecycleError
+    with its answer when it refused (its answers are in its log)."""
+    log = os.path.join(plan.logs, EMULATOR + '.log')
+    answer = f'{EMULATOR}: time origin '
+    with open(log, 'rb') as stream:
+        stream.seek(0, os.SEEK_END)
+        emulator.stdin.write(f'time_origin {origin_s!r}\n'.encode())
+        emulator.stdin.flush()
+        deadline = time.monotonic() + timeout
+        pending = b''
+        while time.monotonic() < deadline:
+            pending += stream.read()
+            for line in pending.decode(errors='replace').splitlines():
+                if line.startswith(answer + 'moved'):
+                    return
+                if line.startswith(answer + 'refused'):
+                    raise LifecycleError(f'{EMULATOR} refused it: {line[len(answer):]}')
+            if emulator.poll() is not None:
+                break
+            time.sleep(0.01)
+    raise LifecycleError(f'{EMULATOR} did not answer its time origin within {timeout:g} s')
 
 
 def _report_arming(plan: RunPlan) -> None:
@@ -660,6 +734,8 @@ def _report(plan: RunPlan, monitor: 'Monitor', log: LoopLog, codes: Dict[str, in
               'exit_codes': codes, 'executables': executables, 'parameters': plan.overrides,
               'diagnostics': monitor.diagnostics, 'params_files': list(plan.params_files),
               'duplicates': log.duplicates, 'plant': args.plant}
+    if not plan.lockstep:  # the path started once the loop was closed, not before
+        result.update(path_origin_ns=plan.origin_ns, loop_closed_ns=plan.loop_closed_ns)
     stats = os.path.join(args.out, 'station_stats.json')
     if args.plant == 'bridge' and os.path.isfile(stats):
         with open(stats) as stream:
