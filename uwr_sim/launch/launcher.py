@@ -612,14 +612,8 @@ def _start_path(plan: RunPlan, monitor: 'Monitor',
         if monitor.log.latest_answered_ns is not None and (
                 not plan.record or monitor.recorder_ready(clock=False)):
             break
-        if STOP.is_set():
-            raise KeyboardInterrupt
-        dead = [name for name, process in processes.items() if process.poll() is not None]
-        if dead:
-            raise RuntimeError(f'{", ".join(dead)} exited early; see {plan.logs}')
-        if time.monotonic() > deadline:
-            raise RuntimeError(f'the loop did not close within {plan.args.timeout} s (no '
-                               f'state answered); see {plan.logs}')
+        _check_waiting(plan, processes, deadline, f'the loop did not close within '
+                       f'{plan.args.timeout} s (no state answered); see {plan.logs}')
         time.sleep(0.01)
     plan.loop_closed_ns = min(monitor.log.answered())
     origin_s = time.time() + PATH_START_LEAD_S  # a double, as the nodes take it
@@ -688,8 +682,6 @@ def _supervise(plan: RunPlan, monitor: 'Monitor',
     deadline = time.monotonic() + args.timeout
     shown = -1
     while True:
-        if STOP.is_set():
-            raise KeyboardInterrupt
         done = monitor.count_answered()
         if not args.quiet and done * 10 // steps > shown:
             shown = done * 10 // steps
@@ -701,13 +693,22 @@ def _supervise(plan: RunPlan, monitor: 'Monitor',
             return
         if not plan.lockstep and time.time_ns() > plan.end_ns and monitor.answered_past_end():
             return
-        dead = [name for name, process in processes.items() if process.poll() is not None]
-        if dead:
-            raise RuntimeError(f'{", ".join(dead)} exited early; see {plan.logs}')
-        if time.monotonic() > deadline:
-            raise RuntimeError(f'timed out after {args.timeout} s at {done}/{steps} steps '
-                               f'(received {dict(monitor.received)})')
+        _check_waiting(plan, processes, deadline, f'timed out after {args.timeout} s at '
+                       f'{done}/{steps} steps (received {dict(monitor.received)})')
         time.sleep(0.02)
+
+
+def _check_waiting(plan: RunPlan, processes: Dict[str, subprocess.Popen], deadline: float,
+                   timed_out: str) -> None:
+    """While the launcher waits on the loop: KeyboardInterrupt on a signal, RuntimeError when
+    a process exited or deadline [monotonic s] passed (timed_out says what)."""
+    if STOP.is_set():
+        raise KeyboardInterrupt
+    dead = [name for name, process in processes.items() if process.poll() is not None]
+    if dead:
+        raise RuntimeError(f'{", ".join(dead)} exited early; see {plan.logs}')
+    if time.monotonic() > deadline:
+        raise RuntimeError(timed_out)
 
 
 def _stop_all(processes: Dict[str, subprocess.Popen]) -> Dict[str, int]:
