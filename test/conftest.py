@@ -15,6 +15,15 @@ os.environ.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', os.path.join(REPO, 'conf
                                                                       'fastdds.xml'))
 
 
+def pytest_sessionstart(session) -> None:
+    """Once per run (not per xdist worker): the Fast DDS segments that killed processes of
+    earlier runs left behind go, as `fastdds shm clean` removes them (a day of runs on one
+    machine left 8204 files, and participants created among them hung at creation)."""
+    if not hasattr(session.config, 'workerinput'):
+        from uwr_msgs_json.ros.shm import remove_zombie_segments
+        remove_zombie_segments()
+
+
 @pytest.fixture
 def repo_root() -> str:
     """The repository root."""

@@ -1,9 +1,10 @@
-"""Leftover Fast DDS segments: only the empty, old ones go (they hang the next participant)."""
+"""Leftover Fast DDS segments: the empty old ones and those of dead owners go (they hang the
+next participant); a live owner's stay."""
 
 import os
 import time
 
-from uwr_msgs_json.ros.shm import remove_empty_segments
+from uwr_msgs_json.ros.shm import remove_empty_segments, remove_zombie_segments
 
 
 def test_only_empty_segments_older_than_the_age_are_removed(tmp_path):
@@ -20,3 +21,42 @@ def test_only_empty_segments_older_than_the_age_are_removed(tmp_path):
     assert sorted(os.listdir(tmp_path)) == sorted(
         set(files) - set(removed) | {'fastrtps_port7010'})
     assert remove_empty_segments(10.0, str(tmp_path / 'missing')) == []
+
+
+def test_segments_nobody_holds_go_and_those_a_live_process_holds_stay(tmp_path):
+    """As Fast DDS marks them: a live owner holds an exclusive flock on `<segment>_el`. A
+    SIGKILLed owner's lock is released by the kernel: its segment is a zombie."""
+    import signal
+    import subprocess
+    import sys
+    old = time.time() - 120
+    for segment in ('fastrtps_port7002', 'fastrtps_port7003', 'fastrtps_66742947ea7fd2aa',
+                    'fastrtps_port7004'):
+        for name in (segment, segment + '_el', f'sem.{segment}_mutex'):
+            (tmp_path / name).write_bytes(b'x')
+            os.utime(tmp_path / name, (old, old))
+    os.utime(tmp_path / 'fastrtps_port7004_el')  # just created: a participant starting
+    holder = [sys.executable, '-c', 'import fcntl, os, sys, time\n'
+              'fds = [os.open(p, os.O_RDONLY) for p in sys.argv[1:]]\n'
+              '[fcntl.flock(fd, fcntl.LOCK_EX) for fd in fds]\n'
+              'print("held", flush=True)\ntime.sleep(60)']
+    live = subprocess.Popen([*holder, str(tmp_path / 'fastrtps_port7003_el')],
+                            stdout=subprocess.PIPE, text=True)
+    killed = subprocess.Popen([*holder, str(tmp_path / 'fastrtps_port7002_el')],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert live.stdout.readline() == killed.stdout.readline() == 'held\n'
+        assert remove_zombie_segments(60.0, str(tmp_path)) == ['fastrtps_66742947ea7fd2aa']
+        killed.send_signal(signal.SIGKILL)
+        killed.wait()
+        assert remove_zombie_segments(60.0, str(tmp_path)) == ['fastrtps_port7002']
+        left = set(os.listdir(tmp_path))
+        assert not any(name.startswith(('fastrtps_port7002', 'fastrtps_6674',
+                                        'sem.fastrtps_port7002')) for name in left)
+        assert {'fastrtps_port7003', 'fastrtps_port7003_el', 'sem.fastrtps_port7003_mutex',
+                'fastrtps_port7004', 'fastrtps_port7004_el'} <= left
+    finally:
+        for process in (live, killed):
+            process.kill()
+            process.wait()
+    assert remove_zombie_segments(60.0, str(tmp_path / 'missing')) == []
