@@ -16,7 +16,7 @@ import random
 import tempfile
 from typing import Dict, Set
 
-from uwr_msgs_json.ros.shm import remove_empty_segments
+from uwr_msgs_json.ros.shm import remove_unfinished_segments
 
 __all__ = ['DOMAIN_IDS', 'in_use', 'reserve', 'release_all']
 
@@ -78,8 +78,8 @@ def in_use() -> Set[int]:
 
 def reserve(count: int = 1) -> int:
     """The first of count consecutive domain ids now held by this process alone (and no
-    empty shared-memory segment a killed process left to hang its participants)."""
-    remove_empty_segments()
+    unfinished shared-memory segment a killed process left to hang its participants)."""
+    remove_unfinished_segments()
     for first in _order:
         block = range(first, first + count)
         if any(domain_id not in DOMAIN_IDS or domain_id in _held for domain_id in block):

@@ -4,23 +4,33 @@ next participant); a live owner's stay."""
 import os
 import time
 
-from uwr_msgs_json.ros.shm import remove_empty_segments, remove_zombie_segments
+from uwr_msgs_json.ros.shm import remove_unfinished_segments, remove_zombie_segments
 
 
-def test_only_empty_segments_older_than_the_age_are_removed(tmp_path):
+def test_only_unfinished_segments_older_than_the_age_are_removed(tmp_path):
+    """Empty, too short for boost's state word, or with it 0 or 1 (as a killed creator
+    leaves them: seen, a sized fastrtps_port7006 at 1): removed; initialised (2) ones,
+    lock files, semaphores and young ones stay."""
     old = time.time() - 60
-    files = {'fastrtps_port62163': b'', 'fastrtps_port7002': b'x' * 64,
+    state = {n: n.to_bytes(4, 'little') + bytes(60) for n in range(4)}
+    files = {'fastrtps_port62163': b'', 'fastrtps_port7002': state[2],
+             'fastrtps_port7006': state[1], 'fastrtps_02b62132d26ba5aa': b'\x00',
+             'fastrtps_0540e8039fc18b06': state[0], 'fastrtps_31d99cc3bcb50d66': state[2],
+             'fastrtps_port7009': state[3],
              'fastrtps_port7002_el': b'', 'fastrtps_0066742947ea7fd2': b'',
              'sem.fastrtps_port7002_mutex': b'', 'other_empty': b''}
     for name, data in files.items():
         (tmp_path / name).write_bytes(data)
         os.utime(tmp_path / name, (old, old))
     (tmp_path / 'fastrtps_port7010').write_bytes(b'')  # empty, but just created: being sized
-    removed = remove_empty_segments(10.0, str(tmp_path))
-    assert sorted(removed) == ['fastrtps_0066742947ea7fd2', 'fastrtps_port62163']
+    (tmp_path / 'fastrtps_port7011').write_bytes(state[1])  # being initialised now
+    removed = remove_unfinished_segments(10.0, str(tmp_path))
+    assert sorted(removed) == ['fastrtps_0066742947ea7fd2', 'fastrtps_02b62132d26ba5aa',
+                               'fastrtps_0540e8039fc18b06', 'fastrtps_port62163',
+                               'fastrtps_port7006']
     assert sorted(os.listdir(tmp_path)) == sorted(
-        set(files) - set(removed) | {'fastrtps_port7010'})
-    assert remove_empty_segments(10.0, str(tmp_path / 'missing')) == []
+        set(files) - set(removed) | {'fastrtps_port7010', 'fastrtps_port7011'})
+    assert remove_unfinished_segments(10.0, str(tmp_path / 'missing')) == []
 
 
 def test_segments_nobody_holds_go_and_those_a_live_process_holds_stay(tmp_path):

@@ -1,12 +1,16 @@
-"""Fast DDS shared-memory segments a killed process left empty, which hang the next one.
+"""Fast DDS shared-memory segments killed processes left behind, which hang the next one.
 
-A process killed between creating a segment file in /dev/shm and sizing it leaves the file
-empty; the next participant that opens it (the same port: often the same domain) spins in
-boost.interprocess waiting for it to be initialised, for ever (seen in a test run: a
-launcher and an in-process node each hung in `SharedMemGlobal::open_port_internal` on an
-empty `fastrtps_port62163`). Fast DDS creates and sizes a segment within microseconds, so
-one empty for seconds is such a leftover: removing it is what `fastdds shm clean` would do
-for it. No rclpy here (the tests' domain reservation calls it too).
+A process killed while it creates a segment in /dev/shm leaves it unfinished: empty (killed
+before sizing it) or sized with boost.interprocess's state word still "initialising"
+(killed before that was done); the next participant that opens it (the same port, and
+participants of every domain try the same low SHM ports) spins in boost.interprocess
+waiting for it to be initialised, for ever (seen: a launcher and an in-process node each
+hung in `SharedMemGlobal::open_port_internal` on an empty `fastrtps_port62163`; a series
+of runs hung in 19 tests on a sized `fastrtps_port7006` whose word stayed 1). Fast DDS
+creates and initialises a segment within microseconds, so one unfinished for seconds is
+such a leftover. Segments whose owner died (nobody holds their lock file) are zombies:
+`fastdds shm clean` removes both kinds. No rclpy here (the tests' domain reservation
+calls it too).
 """
 
 import fcntl
@@ -14,14 +18,19 @@ import os
 import time
 from typing import List
 
-__all__ = ['SHM_FOLDER', 'remove_empty_segments', 'remove_zombie_segments']
+__all__ = ['SHM_FOLDER', 'remove_unfinished_segments', 'remove_zombie_segments']
 
 SHM_FOLDER = '/dev/shm'
+#: boost.interprocess's state word at the start of a managed segment: 0 uninitialised, 1
+#: being initialised (2 initialised, 3 corrupted); an opener spins while it reads 0 or 1.
+UNFINISHED = (0, 1)
 
 
-def remove_empty_segments(min_age_s: float = 10.0, folder: str = SHM_FOLDER) -> List[str]:
-    """Remove the Fast DDS segment files in folder that are empty and older than min_age_s
-    (their lock files `*_el` and semaphores `sem.*` are left alone); return their names."""
+def remove_unfinished_segments(min_age_s: float = 10.0, folder: str = SHM_FOLDER) -> List[str]:
+    """Remove the Fast DDS segment files in folder that were never initialised and are older
+    than min_age_s: empty, shorter than boost's 4-byte state word, or with that word still
+    0 (uninitialised) or 1 (initialising); their lock files `*_el` and semaphores `sem.*`
+    are left alone. Returns their names."""
     try:
         names = os.listdir(folder)
     except OSError:
@@ -33,10 +42,14 @@ def remove_empty_segments(min_age_s: float = 10.0, folder: str = SHM_FOLDER) -> 
             continue
         path = os.path.join(folder, name)
         try:
-            status = os.stat(path)
-            if status.st_size == 0 and now - status.st_mtime > min_age_s:
-                os.unlink(path)
-                removed.append(name)
+            if now - os.stat(path).st_mtime <= min_age_s:
+                continue
+            with open(path, 'rb') as stream:
+                state = stream.read(4)
+            if len(state) == 4 and int.from_bytes(state, 'little') not in UNFINISHED:
+                continue
+            os.unlink(path)
+            removed.append(name)
         except OSError:  # gone already, or not ours to remove
             continue
     return removed

@@ -38,7 +38,7 @@ from std_msgs.msg import Bool
 from uwr_msgs_json import contract, early_signals
 from uwr_msgs_json.contract import QosSpec, TopicSpec
 from uwr_msgs_json.dependencies import missing_module_message
-from uwr_msgs_json.ros.shm import remove_empty_segments
+from uwr_msgs_json.ros.shm import remove_unfinished_segments
 
 __all__ = ['serialized', 'SerializedNode', 'ManagedNode', 'TransitionCallbackReturn',
            'CountedPublisher', 'ACK_TIMEOUT_S', 'qos_profile',
@@ -503,7 +503,7 @@ def run_node(build: Callable[[], Node], args: Optional[Sequence[str]] = None,
     KeyboardInterrupt ever lands inside a callback (where it can leave the executor holding
     the node's handles and destroy_node() waiting for ever).
     """
-    remove_empty_segments()  # one a killed node left would hang this one's participant
+    remove_unfinished_segments()  # one a killed node left would hang this one's participant
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = early_signals.STOP  # set already if a signal came while the process started
     previous = early_signals.install()
