@@ -176,20 +176,26 @@ def test_a_huge_number_in_a_signed_frame_is_refused_not_raised():
 
 
 def test_the_structure_check_takes_linear_time():
-    """A 4 KB frame built to make a backtracking scanner quadratic costs what any frame does."""
+    """A 4 KB frame built to make a backtracking scanner quadratic costs what any frame does.
+
+    Each cost is the best of 15 interleaved rounds: a preemption only ever adds time (one
+    round of two suites on two cores took 36 ms against 0.7 ms), a quadratic scan is slow
+    in every round."""
     import time
     worst = b'"' + b'\\"' * 2047
     ordinary = bytes(random.Random(1).randrange(32, 127) for _ in range(len(worst)))
-    timings = {}
-    for name, data in (('worst', worst), ('ordinary', ordinary)):
-        start = time.perf_counter()
-        for _ in range(20):
-            try:
-                station._check_structure(data)
-            except ProtocolError:
-                pass
-        timings[name] = time.perf_counter() - start
-    assert timings['worst'] < 20 * timings['ordinary'] + 0.01, timings
+    timings = {'worst': [], 'ordinary': []}
+    for _ in range(15):
+        for name, data in (('worst', worst), ('ordinary', ordinary)):
+            start = time.perf_counter()
+            for _ in range(20):
+                try:
+                    station._check_structure(data)
+                except ProtocolError:
+                    pass
+            timings[name].append(time.perf_counter() - start)
+    best = {name: min(rounds) for name, rounds in timings.items()}
+    assert best['worst'] < 20 * best['ordinary'] + 0.01, best
 
 
 def test_frames_before_hello_and_a_second_hello_are_refused():
