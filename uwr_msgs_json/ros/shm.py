@@ -31,19 +31,9 @@ def remove_unfinished_segments(min_age_s: float = 10.0, folder: str = SHM_FOLDER
     than min_age_s: empty, shorter than boost's 4-byte state word, or with that word still
     0 (uninitialised) or 1 (initialising); their lock files `*_el` and semaphores `sem.*`
     are left alone. Returns their names."""
-    try:
-        names = os.listdir(folder)
-    except OSError:
-        return []
     removed = []
-    now = time.time()
-    for name in names:
-        if not name.startswith('fastrtps_') or name.endswith('_el'):
-            continue
-        path = os.path.join(folder, name)
+    for name, path in _old_files(folder, min_age_s, lock_files=False):
         try:
-            if now - os.stat(path).st_mtime <= min_age_s:
-                continue
             with open(path, 'rb') as stream:
                 state = stream.read(4)
             if len(state) == 4 and int.from_bytes(state, 'little') not in UNFINISHED:
@@ -61,22 +51,12 @@ def remove_zombie_segments(min_age_s: float = 60.0, folder: str = SHM_FOLDER) ->
     min_age_s that nobody holds is a zombie's (a SIGKILL leaves them), so the segment, its
     port mutex `sem.<name>_mutex` and the lock file go. Returns the segments removed.
 
-    A machine that runs the suite again and again collects thousands of them (8204 files
-    after a day here), and a participant created among them hung in its creation."""
-    try:
-        names = os.listdir(folder)
-    except OSError:
-        return []
+    A machine that runs the suite again and again collects thousands of them (8204 files,
+    3165 zombie segments, after a day of runs here)."""
     removed = []
-    now = time.time()
-    for name in names:
-        if not name.startswith('fastrtps_') or not name.endswith('_el'):
-            continue
-        lock_path = os.path.join(folder, name)
+    for name, lock_path in _old_files(folder, min_age_s, lock_files=True):
         segment = name[:-len('_el')]
         try:
-            if now - os.stat(lock_path).st_mtime <= min_age_s:
-                continue
             descriptor = os.open(lock_path, os.O_RDONLY)
         except OSError:
             continue
@@ -98,3 +78,22 @@ def remove_zombie_segments(min_age_s: float = 60.0, folder: str = SHM_FOLDER) ->
         finally:
             os.close(descriptor)
     return removed
+
+
+def _old_files(folder: str, min_age_s: float, lock_files: bool):
+    """(name, path) of the Fast DDS segment files (lock_files: their `_el` lock files) in
+    folder not modified for over min_age_s."""
+    try:
+        names = os.listdir(folder)
+    except OSError:
+        return
+    now = time.time()
+    for name in names:
+        if not name.startswith('fastrtps_') or name.endswith('_el') != lock_files:
+            continue
+        path = os.path.join(folder, name)
+        try:
+            if now - os.stat(path).st_mtime > min_age_s:
+                yield name, path
+        except OSError:  # gone already
+            continue
