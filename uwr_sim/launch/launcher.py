@@ -35,7 +35,7 @@ from uwr_msgs_json.codec import CommandSample, StateSample
 from uwr_msgs_json.contract import MODES
 from uwr_msgs_json.errors import ContractError
 from uwr_msgs_json.ros.lifecycle import LifecycleClient, LifecycleError
-from uwr_msgs_json.ros.shm import remove_unfinished_segments, remove_zombie_segments
+from uwr_msgs_json.ros.shm import remove_unfinished_segments
 from uwr_msgs_json.ros.support import (
     BackgroundSpinner,
     SerializedNode,
@@ -519,7 +519,6 @@ def run(args: argparse.Namespace) -> dict:
         if name in plan.env:
             os.environ[name] = plan.env[name]
     remove_unfinished_segments()  # a node killed mid-start must not hang this run
-    remove_zombie_segments()  # nor the thousands a day of killed nodes may leave
     context = Context()
     rclpy.init(context=context, domain_id=args.domain_id,
                signal_handler_options=SignalHandlerOptions.NO)
