@@ -8,15 +8,15 @@ from trajectory_msgs.msg import JointTrajectory
 
 from uwr_control.trajectory import CosinePath, PreviewSettings, SweepSettings, make_path
 from uwr_msgs_json import cdr, contract
-from uwr_msgs_json.errors import ContractError, ParameterError
+from uwr_msgs_json.errors import ContractError
 from uwr_msgs_json.ros.support import (
     SerializedNode,
-    SetParametersResult,
     declare_settings,
     diagnostic_array,
     run_node,
     serialized,
     settings_from_node,
+    time_origin_callback,
 )
 from uwr_msgs_json.time_base import check_origin_move, period_nanoseconds
 
@@ -54,21 +54,13 @@ class TrajectoryNode(SerializedNode):
         else:
             self.every(1.0 / preview.rate_hz, self._on_timer)
         self.every(1.0, self.report, steady=True)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_on_set_parameters_callback(time_origin_callback(self, self._move_origin))
 
     @serialized
-    def _on_set_parameters(self, changes) -> SetParametersResult:
-        for change in changes:
-            if change.name != 'time_origin':
-                continue
-            origin_ns = round(change.value * 1e9)
-            try:
-                check_origin_move(self.origin_ns, origin_ns, self.get_clock().now().nanoseconds)
-            except ParameterError as error:
-                return SetParametersResult(successful=False, reason=str(error))
-            self.origin_ns = origin_ns
-            self.get_logger().info(f'time origin moved to {origin_ns * 1e-9:.3f} s')
-        return SetParametersResult(successful=True)
+    def _move_origin(self, origin_ns: int) -> None:
+        """The path's time 0 moves to origin_ns [ns of ROS time] (it has not started)."""
+        check_origin_move(self.origin_ns, origin_ns, self.get_clock().now().nanoseconds)
+        self.origin_ns = origin_ns
 
     def reference_message(self, stamp_ns: int) -> bytes:
         """The reference message for stamp_ns [ns of ROS time], as CDR."""

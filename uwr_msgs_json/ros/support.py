@@ -38,6 +38,7 @@ from std_msgs.msg import Bool
 from uwr_msgs_json import contract, early_signals
 from uwr_msgs_json.contract import QosSpec, TopicSpec
 from uwr_msgs_json.dependencies import missing_module_message
+from uwr_msgs_json.errors import ParameterError
 from uwr_msgs_json.ros.shm import remove_unfinished_segments
 
 __all__ = ['serialized', 'SerializedNode', 'ManagedNode', 'TransitionCallbackReturn',
@@ -46,7 +47,7 @@ __all__ = ['serialized', 'SerializedNode', 'ManagedNode', 'TransitionCallbackRet
            'diagnostic_array', 'LEVELS', 'EXECUTORS', 'make_executor', 'BackgroundSpinner',
            'REALTIME_PRIORITY', 'declare_realtime_priority', 'use_fifo_scheduling', 'run_node',
            'end_process_keeping_participant', 'config_file', 'discovery_environment',
-           'SetParametersResult']
+           'SetParametersResult', 'time_origin_callback']
 
 #: How long a stopping node waits in all for its subscribers to acknowledge its messages [s].
 ACK_TIMEOUT_S = 5.0  # a recorder behind a 1 kHz lockstep loop needs more than 1 s
@@ -322,6 +323,26 @@ def settings_from_node(node: Node, settings_type: type, prefix: str = '',
     kwargs = {name[len(prefix):]: value for name, value in values.items()}
     kwargs.update(overrides)
     return settings_type(**kwargs)
+
+
+def time_origin_callback(node: Node, move: Callable[[int], None]):
+    """A set-parameters callback giving a new time_origin to move (in ns of ROS time).
+
+    move raises ParameterError to refuse; its message is the service's reason. The node
+    logs every accepted move.
+    """
+    def on_set_parameters(changes) -> SetParametersResult:
+        for change in changes:
+            if change.name != 'time_origin':
+                continue
+            origin_ns = round(change.value * 1e9)
+            try:
+                move(origin_ns)
+            except ParameterError as error:
+                return SetParametersResult(successful=False, reason=str(error))
+            node.get_logger().info(f'time origin moved to {origin_ns * 1e-9:.3f} s')
+        return SetParametersResult(successful=True)
+    return on_set_parameters
 
 
 def diagnostic_array(node: Node, name: str, level: str, message: str,

@@ -6,11 +6,11 @@ from uwr_msgs_json import contract
 from uwr_msgs_json.errors import ParameterError
 from uwr_msgs_json.ros.support import (
     SerializedNode,
-    SetParametersResult,
     declare_settings,
     run_node,
     serialized,
     settings_from_node,
+    time_origin_callback,
 )
 from uwr_sim.closed_loop import PlantConfig, make_plant, make_sensor
 from uwr_sim.nodes.loop_support import PlantTopics, decode_command, plant_side
@@ -48,7 +48,7 @@ class SimNode(SerializedNode):
         else:
             self.every(self.period_ns * 1e-9, self._tick)
         self.every(1.0, self.report, steady=True)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_on_set_parameters_callback(time_origin_callback(self, self._move_origin))
 
     @property
     def finished(self) -> bool:
@@ -56,16 +56,6 @@ class SimNode(SerializedNode):
         return self.side.lockstep.finished or self._realtime_done
 
     @serialized
-    def _on_set_parameters(self, changes) -> SetParametersResult:
-        for change in changes:
-            if change.name != 'time_origin':
-                continue
-            try:
-                self._move_origin(round(change.value * 1e9))
-            except ParameterError as error:
-                return SetParametersResult(successful=False, reason=str(error))
-        return SetParametersResult(successful=True)
-
     def _move_origin(self, origin_ns: int) -> None:
         """Realtime: eq. (29)'s time 0 moves to origin_ns (the path has not started)."""
         if self.mode != 'realtime':
@@ -73,7 +63,6 @@ class SimNode(SerializedNode):
         scenario_s = self.side.clock.move_origin(origin_ns, self.get_clock().now().nanoseconds)
         if scenario_s is not None:
             self.plant.reset(self.plant.state, scenario_s)
-        self.get_logger().info(f'time origin moved to {origin_ns * 1e-9:.3f} s')
 
     # lockstep ------------------------------------------------------------------------
     @serialized
