@@ -122,25 +122,25 @@ def rig(ros):
         yield control, operator, spinner
 
 
-def _window(spinner, seconds: float) -> float:
-    """Let the loop run for seconds; when it started."""
-    start = time.monotonic()
-    time.sleep(seconds)
-    return start
+def _commands_after(spinner, operator, since: float, count: int) -> list:
+    """The first count commands the operator got after since (waited for: a loaded machine
+    sends them later, never fewer); AssertionError if they do not come within 10 s."""
+    assert spinner.wait_for(lambda: len(operator.since(since)) >= count, 10), \
+        operator.since(since)
+    return operator.since(since)[:count]
 
 
 def test_the_controller_is_armed_only_while_active_through_the_lifecycle_services(rig):
     control, operator, spinner = rig
     lifecycle = operator.lifecycle
     assert lifecycle.state(CONTROLLER) == 'unconfigured'
-    start = _window(spinner, 0.5)  # fed valid states and references: zeros only
-    assert _only_disarmed_zeros(operator.since(start))
-    assert len(operator.since(start)) >= 10  # at the watchdog period: the plant holds zero
+    # fed valid states and references: zeros only, at the watchdog period (the plant holds
+    # zero)
+    assert _only_disarmed_zeros(_commands_after(spinner, operator, time.monotonic(), 10))
 
     lifecycle.change(CONTROLLER, 'configure')
     assert lifecycle.state(CONTROLLER) == 'inactive'
-    start = _window(spinner, 0.3)
-    assert _only_disarmed_zeros(operator.since(start))
+    assert _only_disarmed_zeros(_commands_after(spinner, operator, time.monotonic(), 6))
 
     lifecycle.change(CONTROLLER, 'activate')
     activated = time.monotonic()
@@ -149,9 +149,9 @@ def test_the_controller_is_armed_only_while_active_through_the_lifecycle_service
 
     deactivated = time.monotonic()
     lifecycle.change(CONTROLLER, 'deactivate')
-    time.sleep(0.3)
+    changed = time.monotonic()  # the answers before it may still arrive: then only zeros
+    assert spinner.wait_for(lambda: len(operator.since(changed)) >= 10, 10)
     assert _zeros_from_the_first(operator.since(deactivated))
-    assert len(operator.since(deactivated)) >= 10  # zeros at the watchdog period
     assert lifecycle.state(CONTROLLER) == 'inactive'
 
     lifecycle.change(CONTROLLER, 'activate')  # armed again: it answers again
@@ -221,8 +221,7 @@ def test_a_restarted_controller_finds_the_latched_estop_and_stays_disarmed(ros):
         operator.lifecycle.change(CONTROLLER, 'configure')
         with pytest.raises(LifecycleError, match='refused activate'):
             operator.lifecycle.change(CONTROLLER, 'activate')
-        start = _window(spinner, 0.3)
-        assert _only_disarmed_zeros(operator.since(start))
+        assert _only_disarmed_zeros(_commands_after(spinner, operator, time.monotonic(), 6))
     finally:
         spinner.stop()
         for node in (control, operator):
@@ -242,8 +241,7 @@ def test_a_bad_parameter_fails_configure_with_the_reason_and_stays_unconfigured(
         assert spinner.wait_for(lambda: any(  # and its diagnostics say why
             'configure failed: mass_min must be < mass_max' in status.message
             for status in list(operator.diagnostics)), 5)
-        start = _window(spinner, 0.3)
-        assert _only_disarmed_zeros(operator.since(start))
+        assert _only_disarmed_zeros(_commands_after(spinner, operator, time.monotonic(), 6))
         # fixed while unconfigured (the value is only range-checked now), configure passes
         control.set_parameters([Parameter('mass_min', value=50.0)])
         operator.lifecycle.change(CONTROLLER, 'configure')
