@@ -162,7 +162,19 @@ def best_time(function, repeats: int = 3) -> float:
     return min(times)
 
 
-def decode_rates(count: int) -> dict:
+def best_times(functions, rounds: int) -> list:
+    """The shortest timing of each of functions [s], over rounds in which each runs once in
+    turn: a stretch of load then slows every one of them, not the one it fell on."""
+    best = [float('inf')] * len(functions)
+    for _ in range(rounds):
+        for index, function in enumerate(functions):
+            started = time.perf_counter()
+            function()
+            best[index] = min(best[index], time.perf_counter() - started)
+    return best
+
+
+def decode_rates(count: int, rounds: int = 3) -> dict:
     """Messages/s, same messages: the analysis's decoder (the nodes' own, uwr_msgs_json.cdr,
     validating every field), uwr_bag.decode's numpy columns (every field), rosbags."""
     from uwr_bag.decode import decode_columns
@@ -177,10 +189,11 @@ def decode_rates(count: int) -> dict:
         messages.append(store.serialize_cdr(generic, 'nav_msgs/msg/Odometry').tobytes())
     decode_columns('nav_msgs/msg/Odometry', messages[:10])  # warm the layout cache
 
-    analysis = count / best_time(lambda: [cdr.decode_state(m) for m in messages])
-    columnar = count / best_time(lambda: decode_columns('nav_msgs/msg/Odometry', messages))
-    theirs = count / best_time(lambda: [store.deserialize_cdr(m, 'nav_msgs/msg/Odometry')
-                                        .pose.pose.position.x for m in messages], repeats=1)
+    analysis, columnar, theirs = (count / seconds for seconds in best_times([
+        lambda: [cdr.decode_state(m) for m in messages],
+        lambda: decode_columns('nav_msgs/msg/Odometry', messages),
+        lambda: [store.deserialize_cdr(m, 'nav_msgs/msg/Odometry').pose.pose.position.x
+                 for m in messages]], rounds))
     return {'messages': count, 'analysis_msgs_per_s': analysis,
             'columnar_msgs_per_s': columnar, 'rosbags_msgs_per_s': theirs,
             'ratio_analysis': analysis / theirs, 'ratio_columnar': columnar / theirs}
@@ -226,7 +239,7 @@ def measure(quick: bool, domain_id: int) -> dict:
             'message_bytes': len(_state_bytes()),
             'baseline_counter': baseline, 'recorder': recorder,
             'recorder_over_baseline': ratio,
-            'decode': decode_rates(20_000 if quick else 200_000),
+            'decode': decode_rates(*((20_000, 7) if quick else (200_000, 3))),
             'identification': identified}
 
 
