@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import time
+from xml.etree import ElementTree
 
 from conftest import REPO, console_script, wait_for
 import numpy as np
@@ -126,20 +127,23 @@ def test_a_lost_trajectory_gives_zero_commands_then_control_resumes(ros):
 
 
 def _fresh_participant_id(env: dict, folder, participant_id: int) -> dict:
-    """env for a process restarted after a SIGKILL: a DDS participant id of its own.
+    """env for a process restarted after a SIGKILL: the uwr profile (config/fastdds.xml,
+    what every other node has) with a DDS participant id of its own.
 
     With the id of the killed process, Fast DDS 2.14 takes over its shared-memory port,
     finds it a zombie and re-creates it, while the survivors' writers keep the old segment:
     the restarted process matches but never receives (eProsima/Fast-DDS#5053; seen in CI
     as a restarted sim that got no command for 8 s).
     """
+    namespace = 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'
+    ElementTree.register_namespace('', namespace)
+    tree = ElementTree.parse(os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'])
+    rtps = tree.getroot().find(f'{{{namespace}}}participant/{{{namespace}}}rtps')
+    own_id = ElementTree.Element(f'{{{namespace}}}participantID')
+    own_id.text = str(participant_id)
+    rtps.insert(0, own_id)
     profile = folder / f'participant_{participant_id}.xml'
-    profile.write_text(
-        '<?xml version="1.0" encoding="UTF-8" ?>\n'
-        '<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">\n'
-        '  <participant profile_name="restarted" is_default_profile="true">\n'
-        f'    <rtps><participantID>{participant_id}</participantID></rtps>\n'
-        '  </participant>\n</profiles>\n')
+    tree.write(profile, encoding='UTF-8', xml_declaration=True)
     return {**env, 'FASTRTPS_DEFAULT_PROFILES_FILE': str(profile)}
 
 
@@ -239,6 +243,7 @@ def test_each_node_killed_and_restarted_the_loop_resumes(ros, tmp_path):
 
     names = ['uwr_recorder', 'uwr_sim_node', 'uwr_trajectory_node', 'uwr_controller_node']
     processes = {name: start(name) for name in names}
+    rejoined = {}
     probe = Commands(ros.context)
     lifecycle = LifecycleClient(probe, ['uwr_controller_node'])
     executor = SingleThreadedExecutor(context=ros.context)
@@ -316,6 +321,7 @@ def test_each_node_killed_and_restarted_the_loop_resumes(ros, tmp_path):
                     *commands_at_sim, b) > n, REJOIN_S):
                 _skip_if_fast_dds_stalled(probe, victim, back)
                 raise AssertionError(f'{victim}: no command reaches the plant')
+            rejoined[victim] = round(time.monotonic() - back, 2)
     finally:
         spinner.stop()
         probe.destroy_node()
@@ -323,7 +329,8 @@ def test_each_node_killed_and_restarted_the_loop_resumes(ros, tmp_path):
             if process.poll() is None:
                 process.send_signal(signal.SIGINT)
         codes = {name: process.wait(timeout=20) for name, process in processes.items()}
-    print(f'time to a safe command after a kill: {safe_after}; lifecycle calls asked '
+    print(f'time to a safe command after a kill: {safe_after}; back in the loop after a '
+          f'restart: {rejoined}; lifecycle calls asked '
           f'again: {lifecycle.retries}')
     assert codes == {name: 0 for name in names}
     recordings = sorted(tmp_path.glob('bag*'))
@@ -601,8 +608,18 @@ def test_dropped_duplicated_reordered_delayed_messages_are_refused_and_counted(r
     if probe.count(sim, 'late_ticks') == 0:
         assert refused >= faulted
 
+    # the loop runs on: every state the controller took is answered, but those a newer one
+    # overtook while they waited for a reference. How many states the sim got out is the
+    # machine's doing (one loaded run: 496 in 9 s, 140 late ticks, against ~900), so the
+    # measure is the controller's own count, not a number of answers
+    took = probe.count(control, 'states_received') - sum(probe.count(control, key) for key in (
+        'duplicate_states', 'out_of_order_states', 'stale_states', 'rejected_states',
+        'states_while_disarmed'))
+    answered = probe.count(control, 'commands')
+    print(f'states the controller took: {took}, answered: {answered}')
+    assert 0.9 * took <= answered <= took and took > 100
     answers = [(stamp, omega) for stamp, omega, watchdog in probe.commands if not watchdog]
-    assert len(answers) > 500
+    assert answers
     limit = math.sqrt(INPUT_LIMIT)
     assert all(math.isfinite(omega) and abs(omega) <= limit + 1e-9 for _, omega in answers)
     # a command answers the newest state only: its stamps never go back (a copy repeats one)
