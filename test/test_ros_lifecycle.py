@@ -188,7 +188,8 @@ def test_the_estop_zeroes_within_a_period_and_holds_until_cleared_and_activated(
 
     stopped = operator.stop(True)  # (how fast: benchmarks/bench_ros.py measures it)
     assert spinner.wait_for(lambda: lifecycle.state(CONTROLLER) == 'inactive', 5)
-    time.sleep(0.3)
+    inactive = time.monotonic()
+    assert spinner.wait_for(lambda: len(operator.since(inactive)) >= 6, 10)
     assert _zeros_from_the_first(operator.since(stopped))
     with pytest.raises(LifecycleError, match='refused activate'):
         lifecycle.change(CONTROLLER, 'activate')  # latched: refused
@@ -198,8 +199,8 @@ def test_the_estop_zeroes_within_a_period_and_holds_until_cleared_and_activated(
 
     cleared = operator.stop(False)
     assert spinner.wait_for(lambda: not control.estop, 5)
-    time.sleep(0.2)  # cleared is not armed: still only zeros until activated
-    assert _only_disarmed_zeros(operator.since(cleared))
+    # cleared is not armed: still only zeros until activated
+    assert _only_disarmed_zeros(_commands_after(spinner, operator, cleared, 4))
     lifecycle.change(CONTROLLER, 'activate')
     again = time.monotonic()
     assert spinner.wait_for(lambda: len(_answering(operator.since(again))) > 20, 5)

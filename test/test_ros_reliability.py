@@ -445,21 +445,21 @@ def test_a_full_disk_is_reported_and_what_was_written_stays_readable(ros, tmp_pa
 def test_the_bag_folder_removed_mid_run_is_reported(ros, tmp_path):
     import shutil
     bag = tmp_path / 'gone'
-    recorder = subprocess.Popen(
-        [console_script('uwr_recorder'), '--ros-args', '-p', f'output:={bag}'],
-        env=_env(ros.domain_id), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    log = tmp_path / 'recorder.log'
+    with open(log, 'w') as stream:
+        recorder = subprocess.Popen(
+            [console_script('uwr_recorder'), '--ros-args', '-p', f'output:={bag}'],
+            env=_env(ros.domain_id), stdout=stream, stderr=subprocess.STDOUT)
+    removed = f'the bag folder {bag} was removed'
     try:
-        deadline = time.monotonic() + 20
-        while not bag.exists() and time.monotonic() < deadline:
-            time.sleep(0.05)
+        assert wait_for(bag.exists, 20)
         time.sleep(1.0)
         shutil.rmtree(bag)
-        time.sleep(1.5)
+        assert wait_for(lambda: removed in log.read_text(), 20)  # its next flush says so
     finally:
         recorder.send_signal(signal.SIGINT)
-        output = recorder.communicate(timeout=30)[0]
-    assert recorder.returncode == 0 and 'Traceback' not in output
-    assert f'the bag folder {bag} was removed' in output
+        recorder.wait(timeout=30)
+    assert recorder.returncode == 0 and 'Traceback' not in log.read_text()
 
 
 class FaultProbe(Node):
