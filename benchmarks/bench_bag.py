@@ -6,7 +6,7 @@ message is its sustained rate, with its CPU time per 1000 messages. Baseline: th
 search for a bare rclpy subscriber process that only counts (one callback per message).
 Analysis: state messages decoded per second by the analysis's decoder (the nodes' own,
 validating), and into numpy columns by uwr_bag.decode, next to rosbags' generic
-deserializer on the same messages.
+deserializer on the same messages, the three timed in interleaved rounds (best of each).
 Identification: uwr_identify on a 20 s, 100 Hz bag (states, thruster states, commands of a
 simulated excitation run with sensor noise): reading it and fitting, in-process, next to
 reading it alone for uwr_analyze (load_loop); and the console script end to end.

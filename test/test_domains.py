@@ -48,10 +48,16 @@ def test_an_id_a_live_process_still_runs_on_is_never_handed_out(tmp_path, monkey
                      'option=': [f'--domain-id={ours}']}[how]
         env = dict(os.environ, ROS_DOMAIN_ID=str(ours)) if how == 'environment' else {
             key: value for key, value in os.environ.items() if key != 'ROS_DOMAIN_ID'}
-        runner = subprocess.Popen([sys.executable, '-c', 'import sys; sys.stdin.read()',
-                                   *arguments], stdin=subprocess.PIPE, env=env)
+        runner = subprocess.Popen([sys.executable, '-c',
+                                   'import sys; print("up", flush=True); sys.stdin.read()',
+                                   *arguments], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                  env=env, text=True)
         try:
-            assert ours in domains.in_use()  # Popen returns once the child has exec'd
+            # its own word that it runs: Popen returns once exec is past its point of no
+            # return, before the kernel has set the new command line (/proc showed it empty
+            # in one loaded run)
+            assert runner.stdout.readline() == 'up\n'
+            assert ours in domains.in_use()
             with pytest.raises(RuntimeError, match='no 1 free consecutive ROS domain ids'):
                 domains.reserve()
         finally:
