@@ -608,16 +608,17 @@ def test_dropped_duplicated_reordered_delayed_messages_are_refused_and_counted(r
     if probe.count(sim, 'late_ticks') == 0:
         assert refused >= faulted
 
-    # the loop runs on: every state the controller took is answered, but those a newer one
-    # overtook while they waited for a reference. How many states the sim got out is the
-    # machine's doing (one loaded run: 496 in 9 s, 140 late ticks, against ~900), so the
-    # measure is the controller's own count, not a number of answers
+    # the loop runs on: every state the controller took is answered, but those that waited
+    # for a reference (a loaded run lost 408 of 1310 references: it keeps the newest 20).
+    # How many states the sim got out is the machine's doing (one loaded run: 496 in 9 s
+    # against ~900), so the measure is the controller's own count, not a number of answers
     took = probe.count(control, 'states_received') - sum(probe.count(control, key) for key in (
         'duplicate_states', 'out_of_order_states', 'stale_states', 'rejected_states',
         'states_while_disarmed'))
-    answered = probe.count(control, 'commands')
-    print(f'states the controller took: {took}, answered: {answered}')
-    assert 0.9 * took <= answered <= took and took > 100
+    answered, waited = probe.count(control, 'commands'), probe.count(
+        control, 'waits_for_reference')
+    print(f'states the controller took: {took}, answered: {answered}, waited: {waited}')
+    assert took - waited <= answered <= took and took > 100
     answers = [(stamp, omega) for stamp, omega, watchdog in probe.commands if not watchdog]
     assert answers
     limit = math.sqrt(INPUT_LIMIT)
