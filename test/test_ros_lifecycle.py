@@ -342,4 +342,10 @@ def test_uwr_estop_stops_and_releases_a_running_controller(rig, ros):
         assert spinner.wait_for(lambda: control.estop, 5)
     finally:
         held.send_signal(signal.SIGINT)
-        assert held.wait(timeout=30) == 0
+        try:
+            code = held.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            held.kill()
+            code = f'none: killed 30 s after SIGINT, its stderr after the first line: ' \
+                   f'{held.communicate()[1]!r}'
+    assert code == 0, code

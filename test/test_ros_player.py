@@ -46,7 +46,7 @@ def bag(tmp_path_factory):
 
 
 class Listener(Node):
-    """Receive times of states and commands, and the clock values."""
+    """States with the time the player sent each, commands, and the clock values."""
 
     def __init__(self, context) -> None:
         """Subscribe to state, command and /clock, as an observer: it keeps every message (a
@@ -55,13 +55,17 @@ class Listener(Node):
         self.states, self.commands, self.clock = [], [], []
         state_type, command_type = type(encode_state(0, 0, 0)), type(encode_command(0, 0))
         self.create_subscription(state_type, contract.STATE.name,
-                                 lambda m: self.states.append((time.monotonic(), m)),
-                                 qos_profile(contract.STATE, 'observer'))
+                                 self._on_state, qos_profile(contract.STATE, 'observer'))
         self.create_subscription(command_type, contract.COMMAND.name,
                                  lambda m: self.commands.append(m),
                                  qos_profile(contract.COMMAND, 'observer'))
         self.create_subscription(Clock, contract.CLOCK.name,
                                  lambda m: self.clock.append(time_to_ns(m.clock)), 100)
+
+    def _on_state(self, message, info) -> None:
+        """Keep the state with its source timestamp [s]: when the player wrote it, so the
+        pace is the player's, not this listener's (late in a loaded test process)."""
+        self.states.append((info['source_timestamp'] * 1e-9, message))
 
 
 @pytest.fixture

@@ -1,10 +1,12 @@
 """Every console script's first line: signals as a flag (nodes), missing modules as one line.
 
-The console scripts of the nodes enter through run_entry: the handlers go in before the slow
-imports (rclpy, numpy, the node module), so a signal while a node is still starting ends it
-with exit code 0 rather than a KeyboardInterrupt traceback or a death by SIGTERM. run_node
-spins until STOP is set. (Only the interpreter's own start-up, before this module runs, is
-left.) The offline tools enter through run_tool (Ctrl-C stays a KeyboardInterrupt there).
+The console scripts of the nodes and uwr_estop enter through run_entry: the handlers go in
+before the slow imports (rclpy, numpy, the node module), so a signal while a node is still
+starting ends it with exit code 0 rather than a KeyboardInterrupt traceback or a death by
+SIGTERM. run_node spins until STOP is set: a StopFlag, since a handler that sets a
+threading.Event can deadlock the very wait it interrupted. (Only the interpreter's own
+start-up, before this module runs, is left.) The offline tools enter through run_tool (Ctrl-C
+stays a KeyboardInterrupt there).
 Either way a module that is not installed ends the program with one line naming what to
 install, and exit code 2.
 """
@@ -12,19 +14,77 @@ install, and exit code 2.
 import functools
 import importlib
 import os
+import select
 import signal
 import sys
 import threading
+import time
+from typing import Optional
 
 from uwr_msgs_json.dependencies import missing_module_message
 
-__all__ = ['STOP', 'install', 'run_entry', 'sim_node', 'trajectory_node', 'controller_node',
-           'recorder', 'station_bridge', 'fault_relay', 'station_emulator', 'player',
-           'closed_loop', 'run_tool', 'experiment', 'reproduce_paper', 'analyze', 'regress',
-           'identify', 'bag', 'lifecycle', 'estop', 'foxglove']
+__all__ = ['StopFlag', 'STOP', 'install', 'run_entry', 'sim_node', 'trajectory_node',
+           'controller_node', 'recorder', 'station_bridge', 'fault_relay', 'station_emulator',
+           'player', 'closed_loop', 'run_tool', 'experiment', 'reproduce_paper', 'analyze',
+           'regress', 'identify', 'bag', 'lifecycle', 'estop', 'foxglove']
+
+
+class StopFlag:
+    """A flag a signal handler may set: threading.Event's set, wait and clear without a lock.
+
+    A handler runs in the main thread between two bytecodes, so one that calls
+    threading.Event.set while that thread is inside the same Event's wait (or clear) waits
+    for a lock the thread itself holds, for ever: uwr_estop --hold, which waits on the flag,
+    hung so once in CI. Here set is a plain store and one byte written to a pipe, which
+    wakes every wait at once (they select on the pipe; clear drains it).
+    """
+
+    def __init__(self) -> None:
+        """Not set, with its wake-up pipe."""
+        self._set = False
+        self._wake_read, self._wake_write = os.pipe()
+        os.set_blocking(self._wake_read, False)
+        os.set_blocking(self._wake_write, False)
+
+    def set(self) -> None:
+        """Set the flag and wake every wait (safe in a signal handler)."""
+        self._set = True
+        try:
+            os.write(self._wake_write, b'!')
+        except BlockingIOError:
+            pass  # the pipe is full of wake-ups already
+
+    def is_set(self) -> bool:
+        """Whether the flag is set."""
+        return self._set
+
+    def clear(self) -> None:
+        """Clear the flag and the wake-ups waiting in the pipe."""
+        self._set = False
+        self._drain()
+
+    def _drain(self) -> None:
+        """Read the pipe empty."""
+        try:
+            while os.read(self._wake_read, 4096):
+                pass
+        except BlockingIOError:
+            pass
+
+    def wait(self, timeout: Optional[float] = None) -> bool:
+        """Wait until the flag is set or timeout [s] has passed; whether it is set."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while not self._set:
+            left = None if deadline is None else deadline - time.monotonic()
+            if left is not None and left <= 0:
+                break
+            if select.select([self._wake_read], [], [], left)[0] and not self._set:
+                self._drain()  # a wake-up left over from a set before a clear
+        return self._set
+
 
 #: Set by SIGINT or SIGTERM.
-STOP = threading.Event()
+STOP = StopFlag()
 #: Set by run_entry: this process is a node's executable, not a host such as pytest.
 PROCESS_ENTRY = threading.Event()
 
@@ -83,6 +143,7 @@ fault_relay = functools.partial(run_entry, 'uwr_sim.nodes.fault_relay_node')
 station_emulator = functools.partial(run_entry, 'uwr_sim.station_emulator')
 player = functools.partial(run_entry, 'uwr_bag.nodes.player_node')
 closed_loop = functools.partial(run_entry, 'uwr_sim.launch.launcher')
+estop = functools.partial(run_entry, 'uwr_msgs_json.ros.estop')
 experiment = functools.partial(run_tool, 'uwr_sim.experiment')
 reproduce_paper = functools.partial(run_tool, 'uwr_sim.study')
 analyze = functools.partial(run_tool, 'uwr_bag.analyze')
@@ -90,4 +151,3 @@ regress = functools.partial(run_tool, 'uwr_bag.regress')
 identify = functools.partial(run_tool, 'uwr_bag.identify')
 bag = functools.partial(run_tool, 'uwr_bag.cli')
 lifecycle = functools.partial(run_tool, 'uwr_msgs_json.ros.lifecycle')
-estop = functools.partial(run_tool, 'uwr_msgs_json.ros.estop')

@@ -32,7 +32,7 @@ import socket
 import sys
 import threading
 import time
-from typing import Dict, Optional, Sequence
+from typing import Dict, Optional, Sequence, Union
 
 from uwr_control.metrics import LatencyTracker
 from uwr_msgs_json import contract, early_signals, station
@@ -170,7 +170,8 @@ class StationEmulator:
         return f'time origin moved to {origin_ns * 1e-9:.9f} s'
 
     # the server loop --------------------------------------------------------------------
-    def serve(self, stop: threading.Event, control: Optional[int] = None) -> None:
+    def serve(self, stop: Union[early_signals.StopFlag, threading.Event],
+              control: Optional[int] = None) -> None:
         """Run until stop is set; control: a file descriptor to read control lines from
         (answered on stdout; its end only ends the reading)."""
         lines = ControlLines()

@@ -17,9 +17,9 @@ from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Bool
 
 from uwr_msgs_json import contract, early_signals
-from uwr_msgs_json.ros.support import qos_profile
+from uwr_msgs_json.ros.support import end_process_keeping_participant, qos_profile
 
-__all__ = ['main']
+__all__ = ['main', 'interrupted_at_start']
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
@@ -59,7 +59,16 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         while args.hold and not stop.is_set():
             stop.wait(1.0)
             publisher.publish(message)
-        return 0 if acked and count else 1
+        code = 0 if acked and count else 1
     finally:
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
+        node.destroy_node()  # its endpoints: the subscribers unmatch them at once
+    if early_signals.PROCESS_ENTRY.is_set():  # its own process: leave it as the nodes do
+        end_process_keeping_participant(code)
+    rclpy.try_shutdown(context=context)
+    return code
+
+
+def interrupted_at_start() -> int:
+    """A signal before main ran: nothing was published (exit code 1, as for no subscriber)."""
+    print('uwr_estop: interrupted before anything was published', file=sys.stderr)
+    return 1
