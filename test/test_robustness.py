@@ -106,15 +106,18 @@ def test_nmpc_tracks_reports_its_solver_and_costs_far_more_than_rnpc():
     controller = make_controller(ControllerSettings(controller='nmpc'))
     rnpc = make_controller(ControllerSettings(controller='rnpc'))
     reference = CosinePath().sample(1.0)
-    started = time.perf_counter()
-    for _ in range(20):
-        controller.compute(1.0, 0.01, 0.02, reference)
-    nmpc_s = (time.perf_counter() - started) / 20
-    started = time.perf_counter()
-    for _ in range(2000):
-        rnpc.compute(1.0, 0.01, 0.02, reference)
-    rnpc_s = (time.perf_counter() - started) / 2000
-    assert nmpc_s > 100 * rnpc_s  # a ratio measured here, not a time
+
+    def per_call_s(law, calls):
+        started = time.perf_counter()
+        for _ in range(calls):
+            law.compute(1.0, 0.01, 0.02, reference)
+        return (time.perf_counter() - started) / calls
+
+    # a ratio measured here, not a time: the best of interleaved rounds on each side, so a
+    # stretch of load on a shared machine falls on both (idle: 900-2600 times)
+    rounds = [(per_call_s(controller, 4), per_call_s(rnpc, 400)) for _ in range(5)]
+    nmpc_s, rnpc_s = (min(times) for times in zip(*rounds))
+    assert nmpc_s > 100 * rnpc_s
     assert controller.solver_status == 'ok' and controller.solver_failures == 0
     capped = make_controller(ControllerSettings(controller='nmpc', nmpc_max_iterations=1))
     capped.compute(1.0, 0.05, 0.0, reference)

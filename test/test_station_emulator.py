@@ -381,8 +381,10 @@ def test_a_replayed_hello_neither_takes_over_nor_keeps_the_thrust(capfd):
         assert emulator.active is legitimate and client.link.up  # never replaced
         assert emulator.counts['sessions'] == 1 and 'closed_replaced' not in emulator.counts
         # the bridge kept heartbeating, the replays kept coming: the thrust was zeroed anyway
-        assert emulator.command == 0.0 and emulator.failsafe_trips == 1
-        assert client.link.counts['sent_heartbeat'] > 5
+        assert wait_for(lambda: emulator.failsafe_trips == 1)  # 0.25 s after the command
+        assert emulator.command == 0.0
+        assert wait_for(lambda: client.link.counts['sent_heartbeat'] > 5)
+        assert emulator.failsafe_trips == 1
         assert wait_for(lambda: emulator.counts.get('rejected_unconfirmed', 0)
                         + emulator.counts.get('closed_evicted', 0) >= len(replays) - 4, 3)
     finally:
