@@ -266,3 +266,41 @@ def test_log_times_never_go_back_on_a_topic_whatever_order_the_reader_queued(ros
                        ('/diagnostics', 1_000_100, b'd')]
     [status] = BagReader(str(tmp_path / 'bag')).messages(['/uwr/controller/status'])
     assert status.log_time_ns == 500  # per topic: another topic's times are its own
+
+
+def test_a_namespaced_recorder_writes_what_its_subscriptions_hold_at_close(ros, tmp_path):
+    """In a loop's namespace the bag's names are the loop's (/robot1/uwr/state): what the
+    subscriptions still hold at close goes in under those too (it was written under the
+    contract's names, refused as unregistered, and everything after it dropped)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.duration import Duration
+    from rclpy.parameter import Parameter
+
+    from uwr_bag.nodes.recorder_node import RecorderNode
+    from uwr_sim.node_set import namespace_remaps
+    remaps = [item for source, target in namespace_remaps('robot1')
+              for item in ('-r', f'{source}:={target}')]
+    recorder = RecorderNode(context=ros.context, namespace='/robot1',
+                            cli_args=['--ros-args', *remaps], parameter_overrides=[
+                                Parameter('output', value=str(tmp_path / 'bag'))])
+    source = Node('namespaced_source', context=ros.context, namespace='/robot1')
+    publishers = {contract.DIAGNOSTICS: source.create_publisher(
+                      DiagnosticArray, '/robot1/diagnostics', qos_profile(contract.DIAGNOSTICS)),
+                  contract.STATE: source.create_publisher(
+                      type(encode_state(0, 0.0, 0.0)), 'uwr/state', qos_profile(contract.STATE))}
+    try:
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and not all(
+                publisher.get_subscription_count() >= 1 for publisher in publishers.values()):
+            time.sleep(0.01)
+        for index in range(5):
+            publishers[contract.DIAGNOSTICS].publish(DiagnosticArray())
+            publishers[contract.STATE].publish(encode_state(index, 0.1 * index, 0.0))
+        for publisher in publishers.values():
+            assert publisher.wait_for_all_acked(Duration(seconds=10))
+    finally:
+        recorder.destroy_node()  # never spun: the ten messages wait in its subscriptions
+        source.destroy_node()
+    assert recorder.dropped == 0 and recorder.failure is None, recorder.failure
+    counts = BagReader(str(tmp_path / 'bag')).scan().topic_counts
+    assert counts['/robot1/diagnostics'] >= 5 and counts['/robot1/uwr/state'] == 5, counts

@@ -8,6 +8,7 @@ import pytest
 from ros_helpers import run_closed_loop as closed_loop
 
 from uwr_control.controllers import ControllerSettings
+from uwr_msgs_json import contract
 from uwr_sim.closed_loop import ExperimentConfig, run_experiment
 
 # one pytest-xdist worker runs the module: its fixtures are made once
@@ -143,6 +144,8 @@ def test_two_loops_in_two_namespaces_on_one_domain_each_equal_offline(tmp_path):
                                                          segments[name][0] + '_el'))
         assert json.loads(stdout) == offline, name  # to the last bit
         run = json.loads((out / 'run.json').read_text())
+        recorder = run['diagnostics'][contract.DIAGNOSTIC_NAMES['uwr_recorder']]
+        assert (recorder['dropped'], recorder['lost_in_transport']) == ('0', '0'), recorder
         assert run['bag_metrics'] == offline and run['bag_complete'], name
         topics = set(BagReader(run['bag']).scan().topics)
         assert f'/{name}/uwr/state' in topics and f'/{name}/clock' in topics, topics

@@ -8,7 +8,7 @@ subscription holds, so one executor wake-up writes a burst.
 import datetime
 import importlib
 import os
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.event_handler import SubscriptionEventCallbacks
@@ -66,7 +66,7 @@ class RecorderNode(SerializedNode):
         self._log_ns: Dict[str, int] = {}  # bag topic -> the log time last written
         self.failure: Optional[str] = None
         self.closed_count = 0  # messages in the bag once it is closed
-        self._recorded: Dict[str, object] = {}
+        self._recorded: Dict[str, Tuple[str, object]] = {}  # name -> (bag name, subscription)
         self._bag_names: set = set()  # topics in the bag (resolved names)
         self._matched: Dict[str, int] = {}
         self._diagnostics_pub = self.publisher(DiagnosticArray, contract.DIAGNOSTICS)
@@ -112,12 +112,12 @@ class RecorderNode(SerializedNode):
         holder['subscription'] = self.create_subscription(
             message_class(type_name), bag_name, on_message, qos, raw=True,
             event_callbacks=events)
-        self._recorded[name] = holder['subscription']
+        self._recorded[name] = (bag_name, holder['subscription'])
 
     def publisher_counts(self) -> Dict[str, int]:
         """Publishers matched per recorded topic."""
         return {name: subscription.get_publisher_count()
-                for name, subscription in self._recorded.items()}
+                for name, (_, subscription) in self._recorded.items()}
 
     def _on_lost(self, status) -> None:
         self.lost_in_transport += status.total_count_change
@@ -184,9 +184,9 @@ class RecorderNode(SerializedNode):
         with self.callback_lock:
             if self.writer is None:
                 return
-            for topic, subscription in self._recorded.items():
+            for bag_name, subscription in self._recorded.values():
                 for data, info in _drain(subscription):
-                    self._store(topic, data, info)
+                    self._store(bag_name, data, info)
             try:
                 info = self.writer.close()
             except OSError as error:
