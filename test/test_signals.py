@@ -22,7 +22,7 @@ early_signals.install()
 seen = 0
 print(seen, flush=True)
 while True:
-    # every other signal lands in a spin of wait(0), the others mostly inside a select
+    # every other signal lands in a spin of wait(0), the others mostly inside a poll
     timeout = 0.0005 if seen % 2 else 0
     while not early_signals.STOP.wait(timeout):
         pass

@@ -36,7 +36,7 @@ class StopFlag:
     threading.Event.set while that thread is inside the same Event's wait (or clear) waits
     for a lock the thread itself holds, for ever: uwr_estop --hold, which waits on the flag,
     hung so once in CI. Here set is a plain store and one byte written to a pipe, which
-    wakes every wait at once (they select on the pipe; clear drains it).
+    wakes every wait at once (they poll the pipe; clear drains it).
     """
 
     def __init__(self) -> None:
@@ -78,7 +78,9 @@ class StopFlag:
             left = None if deadline is None else deadline - time.monotonic()
             if left is not None and left <= 0:
                 break
-            if select.select([self._wake_read], [], [], left)[0] and not self._set:
+            poller = select.poll()  # not select(): a descriptor past FD_SETSIZE is fine
+            poller.register(self._wake_read, select.POLLIN)
+            if poller.poll(None if left is None else left * 1e3) and not self._set:
                 self._drain()  # a wake-up left over from a set before a clear
         return self._set
 
