@@ -349,3 +349,32 @@ def test_uwr_estop_stops_and_releases_a_running_controller(rig, ros):
             code = f'none: killed 30 s after SIGINT, its stderr after the first line: ' \
                    f'{held.communicate()[1]!r}'
     assert code == 0, code
+
+
+def test_a_call_waiting_for_an_answer_ends_at_once_when_its_caller_is_interrupted(ros):
+    """The launcher's calls give up on a signal (its STOP), not at their deadline: a node
+    stopped by the same Ctrl-C never answers, and waiting the call's 10 s out ended the run
+    with exit code 2 and an error instead of 'interrupted'."""
+    from lifecycle_msgs.srv import ChangeState, GetState
+    from rclpy.node import Node
+
+    from uwr_msgs_json.ros.lifecycle import LifecycleInterrupted
+    mute = Node('mute', context=ros.context)  # its service is never spun: no answer comes
+    for service_type, name in ((GetState, 'get_state'), (ChangeState, 'change_state')):
+        mute.create_service(service_type, f'mute/{name}', lambda request, response: response)
+    caller = Node('caller', context=ros.context)
+    interrupted = threading.Event()
+    client = LifecycleClient(caller, ['mute'], interrupted=interrupted.is_set)
+    executor = SingleThreadedExecutor(context=ros.context)
+    executor.add_node(caller)
+    spinner = SpinningExecutor(executor)
+    try:
+        assert client.wait_for_services('mute', 30)
+        threading.Timer(0.3, interrupted.set).start()
+        with pytest.raises(LifecycleInterrupted, match='mute/get_state: interrupted'):
+            client.state('mute', timeout=60)
+        assert client.retries == 0  # given up within its first attempt, not asked again
+    finally:
+        spinner.stop()
+        caller.destroy_node()
+        mute.destroy_node()

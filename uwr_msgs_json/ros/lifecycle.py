@@ -5,7 +5,7 @@ import argparse
 import sys
 import threading
 import time
-from typing import Dict, Iterable, Optional, Sequence
+from typing import Callable, Dict, Iterable, Optional, Sequence
 
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
@@ -18,7 +18,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from uwr_msgs_json.ros.support import BackgroundSpinner, make_executor
 
-__all__ = ['TRANSITIONS', 'LifecycleError', 'LifecycleClient', 'main']
+__all__ = ['TRANSITIONS', 'LifecycleError', 'LifecycleInterrupted', 'LifecycleClient', 'main']
 
 #: The transitions a manager asks for, by the label `ros2 lifecycle set` takes.
 TRANSITIONS = {'configure': Transition.TRANSITION_CONFIGURE,
@@ -39,14 +39,21 @@ class LifecycleError(RuntimeError):
     """A lifecycle service did not answer, or refused the transition; the text says which."""
 
 
+class LifecycleInterrupted(LifecycleError):
+    """A call given up because the caller was interrupted (a signal), not for its answer."""
+
+
 class LifecycleClient:
     """change_state and get_state clients of managed nodes (and set_parameters of any node),
     made on a node that another thread spins (the calls wait on their futures)."""
 
-    def __init__(self, node: Node, names: Iterable[str]) -> None:
-        """Clients for each node name (relative names resolve in node's namespace)."""
+    def __init__(self, node: Node, names: Iterable[str],
+                 interrupted: Callable[[], bool] = lambda: False) -> None:
+        """Clients for each node name (relative names resolve in node's namespace); a call
+        waiting for an answer ends with LifecycleInterrupted once interrupted() is true."""
         self.retries = 0  # calls asked again after ATTEMPT_S without an answer
         self._node = node
+        self._interrupted = interrupted
         self._set: Dict[str, object] = {}
         self._change: Dict[str, object] = {}
         self._get: Dict[str, object] = {}
@@ -116,15 +123,30 @@ class LifecycleClient:
             done = threading.Event()
             future = client.call_async(request)
             future.add_done_callback(lambda _, done=done: done.set())
-            if done.wait(max(0.0, min(ATTEMPT_S, deadline - time.monotonic()))):
+            answered = self._wait(done, max(0.0, min(ATTEMPT_S, deadline - time.monotonic())))
+            if answered:
                 return future.result()
             future.cancel()
             client.remove_pending_request(future)
+            if answered is None:
+                raise LifecycleInterrupted(f'{client.srv_name}: interrupted while waiting for '
+                                           'its answer')
             if once:
                 return None
             if time.monotonic() >= deadline:
                 raise LifecycleError(f'{client.srv_name} did not answer in time')
             self.retries += 1
+
+    def _wait(self, done: threading.Event, timeout: float) -> Optional[bool]:
+        """Whether done was set within timeout [s]; None once interrupted() (checked every
+        0.1 s)."""
+        deadline = time.monotonic() + timeout
+        while not done.wait(max(0.0, min(0.1, deadline - time.monotonic()))):
+            if self._interrupted():
+                return None
+            if time.monotonic() >= deadline:
+                return False
+        return True
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:

@@ -34,7 +34,7 @@ from uwr_msgs_json import cdr, contract, early_signals
 from uwr_msgs_json.codec import CommandSample, StateSample
 from uwr_msgs_json.contract import MODES
 from uwr_msgs_json.errors import ContractError
-from uwr_msgs_json.ros.lifecycle import LifecycleClient, LifecycleError
+from uwr_msgs_json.ros.lifecycle import LifecycleClient, LifecycleError, LifecycleInterrupted
 from uwr_msgs_json.ros.shm import remove_unfinished_segments
 from uwr_msgs_json.ros.support import (
     BackgroundSpinner,
@@ -106,7 +106,7 @@ class Monitor(SerializedNode):
         once the managed nodes are brought up (brought_up) and the recorder is ready."""
         super().__init__('uwr_closed_loop_monitor', context=context,
                          namespace='/' + namespace, cli_args=_ros_arguments(namespace))
-        self.lifecycle = LifecycleClient(self, MANAGED)
+        self.lifecycle = LifecycleClient(self, MANAGED, interrupted=early_signals.STOP.is_set)
         self.brought_up = threading.Event()
         self.log = log
         self.wait_for_recorder = wait_for_recorder
@@ -596,6 +596,8 @@ def _bring_up(plan: RunPlan, monitor: 'Monitor', processes: Dict[str, subprocess
         for transition in transitions:
             try:
                 monitor.lifecycle.change(node, transition)
+            except LifecycleInterrupted:
+                raise KeyboardInterrupt from None  # a signal: the launcher stops, exit 0
             except LifecycleError as error:
                 raise RuntimeError(f'{error}: {_last_error(plan, node)}') from None
 
@@ -623,6 +625,8 @@ def _start_path(plan: RunPlan, monitor: 'Monitor',
         else:
             monitor.lifecycle.set_parameters(SIM, {'time_origin': origin_s})
         monitor.lifecycle.set_parameters(TRAJECTORY, {'time_origin': origin_s})
+    except LifecycleInterrupted:
+        raise KeyboardInterrupt from None
     except LifecycleError as error:
         raise RuntimeError(f'the path could not start: {error}') from None
     plan.start_clock(round(origin_s * 1e9))
