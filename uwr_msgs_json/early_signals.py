@@ -34,9 +34,10 @@ class StopFlag:
 
     A handler runs in the main thread between two bytecodes, so one that calls
     threading.Event.set while that thread is inside the same Event's wait (or clear) waits
-    for a lock the thread itself holds, for ever: uwr_estop --hold, which waits on the flag,
-    hung so once in CI. Here set is a plain store and one byte written to a pipe, which
-    wakes every wait at once (they poll the pipe; clear drains it).
+    for a lock the thread itself holds, for ever (uwr_estop --hold waits on the flag; a hang
+    of it after SIGINT in CI is how this came to light). Here set is a plain store and one
+    byte written to a pipe, which wakes every wait at once (they poll the pipe; clear drains
+    it).
     """
 
     def __init__(self) -> None:
