@@ -3,6 +3,7 @@ excitation path of identification runs (cosine cycles ever faster)."""
 
 import bisect
 from dataclasses import dataclass
+from functools import cached_property
 import math
 from typing import NamedTuple, Tuple, Union
 
@@ -47,11 +48,15 @@ class CosinePath:
         """Return x_d, xdot_d, xddot_d at time t [s]."""
         if t < self.start_time or t > self.end_time:
             return Reference()
-        omega = 2.0 * math.pi / self.period
-        phase = omega * (t - self.start_time)
-        a = self.amplitude
-        return Reference(a * (1.0 - math.cos(phase)), a * omega * math.sin(phase),
-                         a * omega * omega * math.cos(phase))
+        return _cosine(self.amplitude, self.period, t - self.start_time)
+
+
+def _cosine(amplitude: float, period: float, elapsed: float) -> Reference:
+    """One cosine cycle's x_d, xdot_d, xddot_d, elapsed [s] after it started."""
+    omega = 2.0 * math.pi / period
+    phase = omega * elapsed
+    return Reference(amplitude * (1.0 - math.cos(phase)), amplitude * omega * math.sin(phase),
+                     amplitude * omega * omega * math.cos(phase))
 
 
 #: The reference paths uwr_trajectory_node can publish.
@@ -99,7 +104,7 @@ class ExcitationPath:
         if isinstance(self.cycles, bool) or not isinstance(self.cycles, int) or self.cycles < 1:
             raise ConfigError(f'cycles must be an integer >= 1, got {self.cycles!r}')
 
-    @property
+    @cached_property
     def cycle_periods(self) -> Tuple[float, ...]:
         """T_i of one sweep [s], slowest first."""
         if self.cycles == 1:
@@ -108,10 +113,17 @@ class ExcitationPath:
         return tuple(self.base.period * ratio ** (i / (self.cycles - 1))
                      for i in range(self.cycles))
 
-    @property
+    @cached_property
     def sweep_time(self) -> float:
         """Duration of one sweep [s]."""
         return sum(self.cycle_periods)
+
+    @cached_property
+    def _cycle_starts(self) -> Tuple[float, ...]:
+        starts = [0.0]
+        for period in self.cycle_periods[:-1]:
+            starts.append(starts[-1] + period)
+        return tuple(starts)
 
     @property
     def end_time(self) -> float:
@@ -124,14 +136,10 @@ class ExcitationPath:
         """Return x_d, xdot_d, xddot_d at time t [s]."""
         if t < self.base.start_time or t > self.end_time:
             return Reference()
-        periods = self.cycle_periods
-        starts = [0.0]
-        for period in periods[:-1]:
-            starts.append(starts[-1] + period)
+        starts = self._cycle_starts
         in_sweep = math.fmod(t - self.base.start_time, self.sweep_time)
         index = bisect.bisect_right(starts, in_sweep) - 1
-        cycle = CosinePath(self.base.amplitude, periods[index])
-        return cycle.sample(in_sweep - starts[index])
+        return _cosine(self.base.amplitude, self.cycle_periods[index], in_sweep - starts[index])
 
 
 Path = Union[CosinePath, ExcitationPath]
