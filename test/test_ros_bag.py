@@ -17,7 +17,7 @@ from uwr_bag.analysis import load_loop, loop_metrics, published_and_recorded
 from uwr_bag.decode import decode_columns
 from uwr_bag.msgdefs import typestore
 from uwr_bag.reader import BagReader
-from uwr_msgs_json import contract
+from uwr_msgs_json import cdr, contract
 from uwr_msgs_json.ros.messages import encode_state
 from uwr_msgs_json.ros.support import qos_profile
 from uwr_sim.closed_loop import ExperimentConfig, run_experiment
@@ -266,6 +266,51 @@ def test_log_times_never_go_back_on_a_topic_whatever_order_the_reader_queued(ros
                        ('/diagnostics', 1_000_100, b'd')]
     [status] = BagReader(str(tmp_path / 'bag')).messages(['/uwr/controller/status'])
     assert status.log_time_ns == 500  # per topic: another topic's times are its own
+
+
+@pytest.mark.parametrize('executor', ['single', 'events'])
+def test_a_spun_recorder_writes_every_message_as_it_comes(ros, tmp_path, executor):
+    """rclpy's executors never wait on the recorder's subscriptions (its timer takes what
+    they hold); the EventsExecutor, which ignores callback groups, hands it each message
+    without its info: both ways every message is in the bag, written while it spins."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.duration import Duration
+    from rclpy.parameter import Parameter
+    from ros_helpers import SpinningExecutor
+
+    from uwr_bag.nodes.recorder_node import RecorderNode
+    from uwr_msgs_json.ros.support import make_executor
+    recorder = RecorderNode(context=ros.context, parameter_overrides=[
+        Parameter('output', value=str(tmp_path / 'bag'))])
+    source = Node('two_topic_source', context=ros.context)
+    publishers = [source.create_publisher(DiagnosticArray, contract.DIAGNOSTICS.name,
+                                          qos_profile(contract.DIAGNOSTICS)),
+                  source.create_publisher(type(encode_state(0, 0.0, 0.0)), contract.STATE.name,
+                                          qos_profile(contract.STATE))]
+    spinner = SpinningExecutor(make_executor(ros.context, executor))
+    spinner.executor.add_node(recorder)
+    try:
+        assert spinner.wait_for(lambda: all(publisher.get_subscription_count() >= 1
+                                            for publisher in publishers), 20)
+        sent_at = time.time_ns()
+        for index in range(200):
+            publishers[0].publish(DiagnosticArray())
+            publishers[1].publish(encode_state(index * 10_000_000, 0.001 * index, 0.0))
+        for publisher in publishers:
+            assert publisher.wait_for_all_acked(Duration(seconds=10))
+        assert spinner.wait_for(lambda: recorder.writer.message_count >= 400, 10), \
+            recorder.writer.message_count  # written while spinning, not only at close
+    finally:
+        spinner.stop()
+        recorder.destroy_node()
+        source.destroy_node()
+    assert recorder.dropped == 0 and recorder.failure is None, recorder.failure
+    reader = BagReader(str(tmp_path / 'bag'))
+    states = list(reader.messages([contract.STATE.name]))
+    assert [cdr.decode_state(m.data).stamp_ns for m in states] == [
+        i * 10_000_000 for i in range(200)]  # all, in the order sent
+    assert reader.scan().topic_counts[contract.DIAGNOSTICS.name] >= 200
+    assert all(m.log_time_ns >= sent_at for m in states)
 
 
 def test_a_namespaced_recorder_writes_what_its_subscriptions_hold_at_close(ros, tmp_path):

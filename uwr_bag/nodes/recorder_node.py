@@ -1,19 +1,28 @@
 """uwr_recorder: every contract topic (or the ones given, or all) into a rosbag2 MCAP bag.
 
 Subscriptions are raw: the serialized CDR goes straight to the bag, with the receive time
-as log time and the source time as publish time. Each callback drains everything its
-subscription holds, so one executor wake-up writes a burst.
+as log time and the source time as publish time. No executor waits on them: a timer takes
+what they all hold every TAKE_PERIOD_S and writes it in receive order. rclpy's executors
+rebuild their wait set on every wake-up: woken once or twice per message, the recorder of a
+100 Hz loop used more CPU than the loop's three nodes together.
+Their QoS events (messages lost, incompatible QoS) are taken on the report timer, not
+waited on either: with rmw_fastrtps an event in a wait set wakes it on every message.
 """
 
 import datetime
+import functools
 import importlib
 import os
-from typing import Dict, List, Optional, Tuple
+import time
+from typing import Dict, List, NamedTuple, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.callback_groups import CallbackGroup
+from rclpy.event_handler import QoSSubscriptionEventType, SubscriptionEventCallbacks
 from rclpy.exceptions import InvalidHandle
-from rclpy.qos import QoSProfile
+from rclpy.impl.implementation_singleton import rclpy_implementation
+from rclpy.qos import QoSProfile, qos_policy_name_from_kind
+from rclpy.subscription import Subscription
 
 from uwr_bag.errors import BagError
 from uwr_bag.recording import RecorderSettings
@@ -33,6 +42,33 @@ from uwr_msgs_json.ros.support import (
 __all__ = ['RecorderNode', 'message_class', 'main']
 
 DIAGNOSTIC_NAME = contract.DIAGNOSTIC_NAMES['uwr_recorder']
+#: How often the recorder takes what its subscriptions hold [s]: with the default history
+#: (queue_depth 1000) a topic may carry up to 100 000 messages a second.
+TAKE_PERIOD_S = 0.01
+
+
+class _TakenOnATimer(CallbackGroup):
+    """A group whose subscriptions no executor waits on: their node takes their messages."""
+
+    def can_execute(self, entity) -> bool:
+        """Anything but a subscription."""
+        return not isinstance(entity, Subscription)
+
+    def beginning_execution(self, entity) -> bool:
+        """Anything but a subscription."""
+        return not isinstance(entity, Subscription)
+
+    def ending_execution(self, entity) -> None:
+        """Nothing to release."""
+
+
+class _Recorded(NamedTuple):
+    """A recorded topic: its name in the bag, its subscription and the QoS events polled."""
+
+    bag_name: str
+    subscription: Subscription
+    lost: object  # rcl events, taken by the recorder (never in a wait set)
+    incompatible: object
 
 
 def message_class(type_name: str) -> type:
@@ -66,12 +102,14 @@ class RecorderNode(SerializedNode):
         self._log_ns: Dict[str, int] = {}  # bag topic -> the log time last written
         self.failure: Optional[str] = None
         self.closed_count = 0  # messages in the bag once it is closed
-        self._recorded: Dict[str, Tuple[str, object]] = {}  # name -> (bag name, subscription)
+        self._recorded: Dict[str, _Recorded] = {}  # by name (the contract's, if one of it)
+        self._taken_on_a_timer = _TakenOnATimer()
         self._bag_names: set = set()  # topics in the bag (resolved names)
         self._matched: Dict[str, int] = {}
         self._diagnostics_pub = self.publisher(DiagnosticArray, contract.DIAGNOSTICS)
         self._discover()
         self.every(settings.discovery_period, self._discover, steady=True)
+        self.every(TAKE_PERIOD_S, self._take, steady=True)
         self.every(0.1, self._flush, steady=True)
         self.every(1.0, self.report, steady=True)
         self.get_logger().info(f'recording into {os.path.abspath(self.path)}')
@@ -104,30 +142,54 @@ class RecorderNode(SerializedNode):
         self._bag_names.add(bag_name)
         qos.depth = max(qos.depth, self.depth)
         self.writer.add_topic(bag_name, type_name, [to_record(profile) for profile in offered])
-        holder = {}
+        subscription = self.create_subscription(
+            message_class(type_name), bag_name, functools.partial(self._untimed, bag_name), qos,
+            raw=True, callback_group=self._taken_on_a_timer,
+            event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+        with subscription.handle:
+            self._recorded[name] = _Recorded(bag_name, subscription, *(
+                rclpy_implementation.EventHandle(subscription.handle, kind) for kind in (
+                    QoSSubscriptionEventType.RCL_SUBSCRIPTION_MESSAGE_LOST,
+                    QoSSubscriptionEventType.RCL_SUBSCRIPTION_REQUESTED_INCOMPATIBLE_QOS)))
 
-        def on_message(data: bytes, info: dict) -> None:
-            self._write(bag_name, holder['subscription'], data, info)
-        events = SubscriptionEventCallbacks(message_lost=self._on_lost)
-        holder['subscription'] = self.create_subscription(
-            message_class(type_name), bag_name, on_message, qos, raw=True,
-            event_callbacks=events)
-        self._recorded[name] = (bag_name, holder['subscription'])
+    @serialized
+    def _untimed(self, bag_name: str, data: bytes) -> None:
+        # Only an executor that ignores callback groups (the EventsExecutor) calls this, and
+        # it passes no message info: the time it came is the best there is.
+        now = time.time_ns()
+        self._store(bag_name, data, {'received_timestamp': now, 'source_timestamp': now})
 
     def publisher_counts(self) -> Dict[str, int]:
         """Publishers matched per recorded topic."""
-        return {name: subscription.get_publisher_count()
-                for name, (_, subscription) in self._recorded.items()}
+        return {name: recorded.subscription.get_publisher_count()
+                for name, recorded in self._recorded.items()}
 
-    def _on_lost(self, status) -> None:
-        self.lost_in_transport += status.total_count_change
+    def _take_events(self) -> None:
+        """Count messages DDS reports lost; warn of publishers with incompatible QoS."""
+        for recorded in self._recorded.values():
+            try:
+                with recorded.lost:
+                    self.lost_in_transport += recorded.lost.take_event().total_count_change
+                with recorded.incompatible:
+                    status = recorded.incompatible.take_event()
+            except InvalidHandle:
+                continue
+            if status.total_count_change:
+                self.get_logger().warning(
+                    f"a publisher on {recorded.bag_name} offers QoS incompatible with the "
+                    f"recorder's: none of its messages are recorded (last incompatible "
+                    f"policy: {qos_policy_name_from_kind(status.last_policy_kind)})")
 
     # writing -----------------------------------------------------------------------------
     @serialized
-    def _write(self, topic: str, subscription, data: bytes, info: dict) -> None:
-        self._store(topic, data, info)
-        for data, info in _drain(subscription):
-            self._store(topic, data, info)
+    def _take(self) -> None:
+        """Write what every subscription holds, in the order it was received."""
+        taken = [(info['received_timestamp'], index, recorded.bag_name, data, info)
+                 for index, recorded in enumerate(self._recorded.values())
+                 for data, info in _drain(recorded.subscription)]
+        taken.sort(key=lambda item: item[:2])  # stable: a topic's own order kept on a tie
+        for _, _, bag_name, data, info in taken:
+            self._store(bag_name, data, info)
 
     def _store(self, topic: str, data: bytes, info: dict) -> None:
         if self.writer is None or self.failure is not None:
@@ -162,6 +224,7 @@ class RecorderNode(SerializedNode):
     @serialized
     def report(self) -> None:
         """Publish messages written, per topic, and what was dropped or lost."""
+        self._take_events()
         written = self.writer.message_count if self.writer is not None else self.closed_count
         values = {'bag': os.path.abspath(self.path), 'messages_written': written,
                   'dropped': self.dropped, 'lost_in_transport': self.lost_in_transport}
@@ -184,9 +247,8 @@ class RecorderNode(SerializedNode):
         with self.callback_lock:
             if self.writer is None:
                 return
-            for bag_name, subscription in self._recorded.values():
-                for data, info in _drain(subscription):
-                    self._store(bag_name, data, info)
+            self._take()
+            self._take_events()
             try:
                 info = self.writer.close()
             except OSError as error:
@@ -204,6 +266,9 @@ class RecorderNode(SerializedNode):
     def destroy_node(self) -> None:
         """Close the bag first: SIGINT and SIGTERM always leave a finished bag."""
         self.close_bag()
+        for recorded in self._recorded.values():
+            recorded.lost.destroy_when_not_in_use()
+            recorded.incompatible.destroy_when_not_in_use()
         super().destroy_node()
 
 
