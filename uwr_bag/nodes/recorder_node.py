@@ -287,4 +287,5 @@ def _drain(subscription):
 
 def main(args=None) -> int:
     """Run uwr_recorder."""
-    return run_node(RecorderNode, args, executor_choice='single')  # its callbacks take info
+    # rclpy's executor: the EventsExecutor would ignore the group its subscriptions are in
+    return run_node(RecorderNode, args, executor_choice='single')
