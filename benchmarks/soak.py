@@ -70,7 +70,7 @@ def soak(duration: float, domain_id: int, sample_s: float) -> dict:
     launcher = os.path.join(os.path.dirname(sys.executable), 'uwr_closed_loop')
     started = time.monotonic()
     process = subprocess.Popen([launcher, '--duration', str(duration), '--out', out,
-                                '--quiet', '--domain-id', str(domain_id),
+                                '--quiet', '--no-plot', '--domain-id', str(domain_id),
                                 '--timeout', str(max(600.0, duration * 2))],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     rss: Dict[str, List[int]] = {name: [] for name in NODES}

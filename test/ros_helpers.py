@@ -42,12 +42,13 @@ def run_reporting_stacks(command, timeout: float, env: dict) -> subprocess.Compl
     return subprocess.CompletedProcess(command, process.returncode, output, errors)
 
 
-def run_closed_loop(tmp_path, *arguments, timeout=240):
-    """Run uwr_closed_loop on a domain of its own; return (process, metrics or None, out)."""
+def run_closed_loop(tmp_path, *arguments, timeout=240, plot=False):
+    """Run uwr_closed_loop on a domain of its own; return (process, metrics or None, out).
+    Its plot (matplotlib, ~1 s of CPU) only with plot=True."""
     out = tmp_path / 'run'
     done = run_reporting_stacks(
         [console_script('uwr_closed_loop'), '--out', str(out), '--quiet', '--domain-id',
-         str(next_domain_id()), *arguments], timeout,
+         str(next_domain_id()), *([] if plot else ['--no-plot']), *arguments], timeout,
         {**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
     metrics = json.loads(done.stdout) if done.returncode == 0 else None
     return done, metrics, out

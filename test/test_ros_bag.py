@@ -40,8 +40,8 @@ def recorded_run(request, tmp_path_factory):
     period, duration = RUNS[request.param]
     out = tmp_path_factory.mktemp(request.param)
     done = subprocess.run(
-        [console_script('uwr_closed_loop'), '--out', str(out), '--quiet', '--duration',
-         str(duration), '--control-period', str(period), '--domain-id',
+        [console_script('uwr_closed_loop'), '--out', str(out), '--quiet', '--no-plot',
+         '--duration', str(duration), '--control-period', str(period), '--domain-id',
          str(next_domain_id())], capture_output=True, text=True, timeout=300,
         env=_env(0))
     assert done.returncode == 0, done.stderr

@@ -17,10 +17,14 @@ pytestmark = [pytest.mark.ros, pytest.mark.xdist_group('ros_launch')]
 
 @pytest.fixture(scope='module')
 def lockstep_metrics(tmp_path_factory):
-    """The README's main command with its defaults: lockstep RNPC, paper scenario, 20 s."""
-    done, metrics, out = closed_loop(tmp_path_factory.mktemp('lockstep'))
+    """The README's main command with its defaults: lockstep RNPC, paper scenario, 20 s;
+    the bag and its plot (the other runs of the suite leave the plot out: --no-plot)."""
+    done, metrics, out = closed_loop(tmp_path_factory.mktemp('lockstep'), plot=True)
     assert done.returncode == 0, done.stderr
     assert 'Traceback' not in done.stderr
+    plot = out / 'closed_loop.png'
+    assert f'closed_loop: plot: {plot}' in done.stderr.splitlines()
+    assert plot.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n' and plot.stat().st_size > 10_000
     assert json.loads((out / 'metrics.json').read_text()) == metrics
     run = json.loads((out / 'run.json').read_text())
     assert set(run['exit_codes'].values()) == {0}
@@ -98,6 +102,9 @@ def test_nmpc_runs_in_the_ros_loop_like_offline(tmp_path):
         duration=1.0, controller=ControllerSettings(controller='nmpc'))).metrics
     assert metrics == offline  # to the last bit
     run = json.loads((out / 'run.json').read_text())
+    # --no-plot (the suite's helper passes it): the bag analysed, no plot drawn nor named
+    assert run['bag_metrics'] == offline and 'plot' not in run
+    assert not (out / 'closed_loop.png').exists() and 'plot:' not in done.stderr
     from uwr_bag.msgdefs import typestore
     from uwr_bag.reader import BagReader
     from uwr_msgs_json.status import decode_status
@@ -125,8 +132,8 @@ def test_two_loops_in_two_namespaces_on_one_domain_each_equal_offline(tmp_path):
     for name in ('robot1', 'robot2'):
         out = tmp_path / name
         runs[name] = (out, subprocess.Popen(
-            [console_script('uwr_closed_loop'), '--out', str(out), '--quiet', '--duration',
-             '5', '--namespace', name, '--domain-id', str(domain)],
+            [console_script('uwr_closed_loop'), '--out', str(out), '--quiet', '--no-plot',
+             '--duration', '5', '--namespace', name, '--domain-id', str(domain)],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
             env={**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}))
     # Each launcher's monitor is a participant of its own: it is left to the process's end

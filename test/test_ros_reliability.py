@@ -361,8 +361,8 @@ def test_signals_at_random_moments_stop_the_launcher_cleanly(tmp_path, signum):
     for attempt in range(3):
         out = tmp_path / f'run{attempt}'
         process = subprocess.Popen(
-            [console_script('uwr_closed_loop'), '--out', str(out), '--quiet', '--duration',
-             '60', '--domain-id', str(next_domain_id())], env=_env(0),
+            [console_script('uwr_closed_loop'), '--out', str(out), '--quiet', '--no-plot',
+             '--duration', '60', '--domain-id', str(next_domain_id())], env=_env(0),
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         # from the moment its entry point took the signals (only the interpreter's own
         # start-up is before): while importing, starting the nodes, running

@@ -40,7 +40,7 @@ def _env(domain_id: int) -> dict:
 def closed_loop(out, *arguments):
     """uwr_closed_loop --plant bridge --arm on a domain of its own; returns run.json."""
     done = run_reporting_stacks([console_script('uwr_closed_loop'), '--plant', 'bridge',
-                                 '--arm', '--out', str(out), '--quiet', '--domain-id',
+                                 '--arm', '--out', str(out), '--quiet', '--no-plot', '--domain-id',
                                  str(next_domain_id()), *arguments], 300, _env(0))
     assert done.returncode == 0, done.stderr
     return json.loads((out / 'run.json').read_text())

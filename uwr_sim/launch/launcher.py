@@ -1,8 +1,9 @@
 """uwr_closed_loop: sim, trajectory, controller and recorder nodes as processes, and metrics.
 
 The backend of `launch_scripts/closed_loop`: writes DIR/metrics.json, DIR/run.json, the
-nodes' logs in DIR/logs/ and (unless --no-record) the bag DIR/bag-<UTC time>/ with its plot
-DIR/closed_loop.png; prints the metrics as JSON (the keys of uwr_experiment --json).
+nodes' logs in DIR/logs/ and (unless --no-record) the bag DIR/bag-<UTC time>/ with (unless
+--no-plot) its plot DIR/closed_loop.png; prints the metrics as JSON (the keys of
+uwr_experiment --json).
 """
 
 import argparse
@@ -389,6 +390,9 @@ def build_parser() -> argparse.ArgumentParser:
                         'too): two loops on one domain, or two robots')
     parser.add_argument('--no-record', action='store_true',
                         help='do not record the bag (DIR/bag-<UTC time>/) nor plot it')
+    parser.add_argument('--no-plot', action='store_true',
+                        help='record and analyse the bag, but do not plot it '
+                        '(DIR/closed_loop.png; matplotlib takes ~1 s of CPU)')
     parser.add_argument('--foxglove-port', type=int, default=None, metavar='P',
                         help='also run uwr_foxglove on port P (127.0.0.1; 0: any free one, '
                         'in its log): watch and tune the loop in Foxglove')
@@ -746,8 +750,8 @@ def _report(plan: RunPlan, monitor: 'Monitor', log: LoopLog, codes: Dict[str, in
         with open(stats) as stream:
             result['station'] = json.load(stream)
     if plan.record:
-        result.update(_analyze_bag(plan.bag, os.path.abspath(os.path.join(
-            args.out, 'closed_loop.png'))))
+        result.update(_analyze_bag(plan.bag, None if args.no_plot else os.path.abspath(
+            os.path.join(args.out, 'closed_loop.png'))))
     with open(os.path.join(args.out, 'metrics.json'), 'w') as stream:
         json.dump(metrics, stream, indent=2, sort_keys=True)
     with open(os.path.join(args.out, 'run.json'), 'w') as stream:
@@ -755,15 +759,18 @@ def _report(plan: RunPlan, monitor: 'Monitor', log: LoopLog, codes: Dict[str, in
     return result
 
 
-def _analyze_bag(bag: str, plot: str) -> dict:
-    """The bag's own metrics and plot (uwr_analyze), or why they could not be made."""
+def _analyze_bag(bag: str, plot: Optional[str]) -> dict:
+    """The bag's own metrics and (plot: to that file) plot, as uwr_analyze makes them, or why
+    they could not be made."""
     from uwr_bag.analysis import load_loop, loop_metrics, plot_loop
     try:
         record = load_loop(bag)
-        return {'bag': bag, 'bag_metrics': loop_metrics(record), 'bag_complete': record.complete,
-                'bag_messages': record.counts,
-                'plot': plot_loop(record, plot, f'{record.controller}: ROS 2 closed loop, '
-                                                f'{record.steps} samples from the bag')}
+        result = {'bag': bag, 'bag_metrics': loop_metrics(record),
+                  'bag_complete': record.complete, 'bag_messages': record.counts}
+        if plot is not None:
+            result['plot'] = plot_loop(record, plot, f'{record.controller}: ROS 2 closed loop, '
+                                                     f'{record.steps} samples from the bag')
+        return result
     except ValueError as error:
         return {'bag': bag, 'bag_error': str(error)}
 
