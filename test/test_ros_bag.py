@@ -7,10 +7,12 @@ import subprocess
 import time
 
 from conftest import console_script
+from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 import pytest
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from ros_helpers import RosContext, next_domain_id
 
 from uwr_bag.analysis import load_loop, loop_metrics, published_and_recorded
@@ -201,7 +203,6 @@ def test_all_topics_sigterm_and_the_recorders_own_report(tmp_path):
         while publisher.get_subscription_count() < 1:
             assert time.monotonic() < deadline, 'the recorder never found /chatter'
             time.sleep(0.05)
-        from diagnostic_msgs.msg import DiagnosticArray
         reports = []
         node.create_subscription(DiagnosticArray, contract.DIAGNOSTICS.name, lambda m: reports.
                                  extend(s for s in m.status if s.name == 'uwr_recorder: bag'),
@@ -242,7 +243,6 @@ def test_log_times_never_go_back_on_a_topic_whatever_order_the_reader_queued(ros
     """Two writers' samples stamped in two transport threads may reach the recorder a few
     microseconds out of order: each is written in the order taken, at a time not before the
     topic's last (CI saw a /diagnostics bag go back 23 us)."""
-    from rclpy.parameter import Parameter
 
     from uwr_bag.nodes.recorder_node import RecorderNode
     from uwr_bag.reader import BagReader
@@ -273,9 +273,7 @@ def test_a_spun_recorder_writes_every_message_as_it_comes(ros, tmp_path, executo
     """rclpy's executors never wait on the recorder's subscriptions (its timer takes what
     they hold); the EventsExecutor, which ignores callback groups, hands it each message
     without its info: both ways every message is in the bag, written while it spins."""
-    from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.duration import Duration
-    from rclpy.parameter import Parameter
     from ros_helpers import SpinningExecutor
 
     from uwr_bag.nodes.recorder_node import RecorderNode
@@ -313,13 +311,44 @@ def test_a_spun_recorder_writes_every_message_as_it_comes(ros, tmp_path, executo
     assert all(m.log_time_ns >= sent_at for m in states)
 
 
+def test_a_publisher_of_incompatible_qos_is_reported_not_silently_unheard(ros, tmp_path):
+    """The recorder takes its subscriptions' QoS events itself (in a wait set they would wake
+    it on every message): a volatile /uwr/state publisher, which its transient-local
+    subscription cannot match, is counted in its report (WARN) and logged."""
+    from rclpy.qos import QoSProfile
+    from ros_helpers import SpinningExecutor
+
+    from uwr_bag.nodes.recorder_node import DIAGNOSTIC_NAME, RecorderNode
+    from uwr_msgs_json.ros.support import make_executor
+    recorder = RecorderNode(context=ros.context, parameter_overrides=[
+        Parameter('output', value=str(tmp_path / 'bag'))])
+    source = Node('volatile_source', context=ros.context)
+    source.create_publisher(type(encode_state(0, 0.0, 0.0)), contract.STATE.name,
+                            QoSProfile(depth=10))  # reliable, volatile
+    reports = []
+    listener = Node('report_listener', context=ros.context)
+    listener.create_subscription(
+        DiagnosticArray, contract.DIAGNOSTICS.name, lambda message: reports.extend(
+            {pair.key: pair.value for pair in status.values} | {'level': status.level}
+            for status in message.status if status.name == DIAGNOSTIC_NAME),
+        qos_profile(contract.DIAGNOSTICS, 'consumer'))
+    spinner = SpinningExecutor(make_executor(ros.context, 'single'))
+    for node in (recorder, listener):
+        spinner.executor.add_node(node)
+    try:
+        assert spinner.wait_for(lambda: any(r['incompatible_qos'] == '1' for r in reports), 20)
+        assert reports[-1]['level'] == b'\x01' and reports[-1]['publishers /uwr/state'] == '0'
+    finally:
+        spinner.stop()
+        for node in (recorder, source, listener):
+            node.destroy_node()
+
+
 def test_a_namespaced_recorder_writes_what_its_subscriptions_hold_at_close(ros, tmp_path):
     """In a loop's namespace the bag's names are the loop's (/robot1/uwr/state): what the
     subscriptions still hold at close goes in under those too (it was written under the
     contract's names, refused as unregistered, and everything after it dropped)."""
-    from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.duration import Duration
-    from rclpy.parameter import Parameter
 
     from uwr_bag.nodes.recorder_node import RecorderNode
     from uwr_sim.node_set import namespace_remaps

@@ -99,6 +99,7 @@ class RecorderNode(SerializedNode):
         self.all_topics = settings.all_topics
         self.dropped = 0
         self.lost_in_transport = 0
+        self.incompatible_qos = 0  # publishers refused for their QoS (none of theirs recorded)
         self._log_ns: Dict[str, int] = {}  # bag topic -> the log time last written
         self.failure: Optional[str] = None
         self.closed_count = 0  # messages in the bag once it is closed
@@ -169,12 +170,14 @@ class RecorderNode(SerializedNode):
         for recorded in self._recorded.values():
             try:
                 with recorded.lost:
-                    self.lost_in_transport += recorded.lost.take_event().total_count_change
+                    lost = recorded.lost.take_event()
                 with recorded.incompatible:
                     status = recorded.incompatible.take_event()
             except InvalidHandle:
                 continue
-            if status.total_count_change:
+            self.lost_in_transport += lost.total_count_change if lost is not None else 0
+            if status is not None and status.total_count_change:
+                self.incompatible_qos += status.total_count_change
                 self.get_logger().warning(
                     f"a publisher on {recorded.bag_name} offers QoS incompatible with the "
                     f"recorder's: none of its messages are recorded (last incompatible "
@@ -227,7 +230,8 @@ class RecorderNode(SerializedNode):
         self._take_events()
         written = self.writer.message_count if self.writer is not None else self.closed_count
         values = {'bag': os.path.abspath(self.path), 'messages_written': written,
-                  'dropped': self.dropped, 'lost_in_transport': self.lost_in_transport}
+                  'dropped': self.dropped, 'lost_in_transport': self.lost_in_transport,
+                  'incompatible_qos': self.incompatible_qos}
         if self.writer is not None:
             values.update({f'topic {name}': topic.message_count
                            for name, topic in self.writer.topics.items()})
@@ -237,6 +241,9 @@ class RecorderNode(SerializedNode):
             level, message = 'ERROR', f'not recording: {self.failure}'
         elif self.dropped or self.lost_in_transport:
             level, message = 'WARN', f'{self.dropped + self.lost_in_transport} messages lost'
+        elif self.incompatible_qos:
+            level, message = 'WARN', (f'{self.incompatible_qos} publishers with incompatible '
+                                      'QoS not recorded')
         else:
             level, message = 'OK', f'recording: {written} messages'
         self._diagnostics_pub.publish(diagnostic_array(self, DIAGNOSTIC_NAME, level, message,
