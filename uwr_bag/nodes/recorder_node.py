@@ -147,6 +147,8 @@ class RecorderNode(SerializedNode):
             message_class(type_name), bag_name, functools.partial(self._untimed, bag_name), qos,
             raw=True, callback_group=self._taken_on_a_timer,
             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+        # rclpy's EventHandler would put these in the wait set; rclpy has no public way to
+        # take an event without one, so this is the handle its EventHandler itself wraps
         with subscription.handle:
             self._recorded[name] = _Recorded(bag_name, subscription, *(
                 rclpy_implementation.EventHandle(subscription.handle, kind) for kind in (
