@@ -104,7 +104,7 @@ def test_a_realtime_run_identifies_as_well(tmp_path, capsys):
     _, bag = recorded_loop(tmp_path, constant(HEAVY), '--mode', 'realtime', '--path',
                            'excitation', '--duration', '10')
     if identify_main([bag, '--json', '--mass-kg', str(HEAVY.mass_kg)]) != 0:
-        # A host that stalls the loop (CI's VM once lost 20-40 % of its CPU time to steal)
+        # A host that stalls the loop (this project's VM once lost 20-40 % of its CPU to steal)
         # leaves no 2 s run of regular steps: that is refused in one line, never misfitted.
         error = capsys.readouterr().err.strip()
         run = json.loads((tmp_path / 'run' / 'run.json').read_text())

@@ -42,8 +42,9 @@ from uwr_msgs_json.ros.support import (
 __all__ = ['RecorderNode', 'message_class', 'main']
 
 DIAGNOSTIC_NAME = contract.DIAGNOSTIC_NAMES['uwr_recorder']
-#: How often the recorder takes what its subscriptions hold [s]: with the default history
-#: (queue_depth 1000) a topic may carry up to 100 000 messages a second.
+#: How often the recorder takes what its subscriptions hold [s]: the default history
+#: (queue_depth 1000) holds one period of 100 000 messages a second on a topic, more than the
+#: recorder writes (30 000 a second measured: benchmarks/bench_bag.py).
 TAKE_PERIOD_S = 0.01
 
 
