@@ -95,6 +95,28 @@ def test_decoders_read_any_valid_message_like_the_message_objects(frame_id):
     assert cdr.decode_clock(serialize(messages.encode_clock(42), 'rosgraph_msgs/msg/Clock')) == 42
 
 
+@pytest.mark.parametrize('frame_id', ['', 'o', 'od', 'odo', 'odom'])
+def test_a_reference_of_any_point_layout_decodes_like_the_message_objects(frame_id):
+    """Points laid out as encode_reference writes them (read in one unpack each) mixed with
+    others (an effort, a second position: read field by field), at every alignment."""
+    offsets = [index * 10_000_000 for index in range(9)]
+    points = [(0.5 * index, -0.25 * index, 1e-3 * index) for index in range(9)]
+    reference = messages.encode_reference(7_000_000_123, offsets, points)
+    reference.header.frame_id = frame_id
+    reference.points[3].effort = [1.0, 2.0]
+    reference.points[6].effort = [0.5]
+    data = serialize(reference, 'trajectory_msgs/msg/JointTrajectory')
+    assert cdr.decode_reference(data) == messages.decode_reference(reference)
+    assert cdr.decode_reference(data).points[6] == points[6]
+    reference.points[4].positions = [1.0, 2.0]
+    with pytest.raises(ContractError, match='point 4 needs one position'):
+        cdr.decode_reference(serialize(reference, 'trajectory_msgs/msg/JointTrajectory'))
+    plain = messages.encode_reference(7_000_000_123, offsets, points)
+    plain.header.frame_id = frame_id
+    assert cdr.decode_reference(serialize(plain, 'trajectory_msgs/msg/JointTrajectory')) == \
+        messages.decode_reference(plain)
+
+
 def _valid_messages():
     return {
         'state': (cdr.decode_state, cdr.encode_state(10, 0.1, 0.2)),

@@ -43,6 +43,32 @@ _INT32_RANGE = (-2 ** 31, 2 ** 31 - 1)
 _POSE = struct.Struct('<43d')  # geometry_msgs/PoseWithCovariance
 _TWIST = struct.Struct('<42d')  # geometry_msgs/TwistWithCovariance
 _WRENCH = struct.Struct('<6d')  # geometry_msgs/Wrench: force, torque
+_REFERENCE_POINT_COUNTS = (1, 1, 1, 0)  # positions, velocities, accelerations, effort
+
+
+def _reference_point_layout(start: int) -> struct.Struct:
+    """A reference point (trajectory_msgs/JointTrajectoryPoint with one position, velocity
+    and acceleration, no effort) as one struct, for a point starting `start` bytes after the
+    header: count, value (8-aligned) three times, the effort count, time_from_start."""
+    layout, at = '<', start
+    for _ in range(3):
+        padding = -(at + 4) % 8
+        layout += 'I' + 'x' * padding + 'd'
+        at += 4 + padding + 8
+    return struct.Struct(layout + 'IiI')  # at is 4-aligned here: no padding before the stamp
+
+
+# Where a point's doubles fall against 8-byte alignment depends on where it starts: one
+# layout for each start modulo 8 (0 or 4: a point starts 4-aligned).
+_REFERENCE_POINT_AT = {start: _reference_point_layout(start) for start in (0, 4)}
+
+
+def _time_fields(nanoseconds: int) -> Tuple[int, int]:
+    """(sec, nanosec) of builtin_interfaces/Time (or Duration) for a time [ns]."""
+    seconds, rest = divmod(int(nanoseconds), 1_000_000_000)
+    if not _INT32_RANGE[0] <= seconds <= _INT32_RANGE[1]:
+        raise ContractError(f'time {nanoseconds} ns does not fit builtin_interfaces/Time')
+    return seconds, rest
 
 
 class _Writer:
@@ -58,10 +84,7 @@ class _Writer:
 
     def stamp(self, nanoseconds: int) -> None:
         self.align(4)
-        seconds, rest = divmod(int(nanoseconds), 1_000_000_000)
-        if not _INT32_RANGE[0] <= seconds <= _INT32_RANGE[1]:
-            raise ContractError(f'time {nanoseconds} ns does not fit builtin_interfaces/Time')
-        self.data += _STAMP.pack(seconds, rest)
+        self.data += _STAMP.pack(*_time_fields(nanoseconds))
 
     def string(self, text: str) -> None:
         encoded = text.encode()
@@ -267,10 +290,9 @@ def encode_reference(stamp_ns: int, offsets_ns: Sequence[int],
     count = min(len(offsets_ns), len(points))
     writer.data += _UINT32.pack(count)
     for offset, (x_d, xdot_d, xddot_d) in zip(offsets_ns, points):
-        for value in (x_d, xdot_d, xddot_d):
-            writer.doubles((float(value),))
-        writer.doubles(())  # effort
-        writer.stamp(offset)  # time_from_start: a Duration, the same layout as Time
+        layout = _REFERENCE_POINT_AT[(len(writer.data) - _HEADER) % 8]
+        writer.data += layout.pack(1, float(x_d), 1, float(xdot_d), 1, float(xddot_d), 0,
+                                   *_time_fields(offset))  # time_from_start: a Duration
     return writer.bytes()
 
 
@@ -282,9 +304,28 @@ def decode_reference(data: bytes) -> ReferenceWindow:
     joint_names = reader.strings()
     points = []
     for _ in range(reader.count()):
-        values = reader.doubles(), reader.doubles(), reader.doubles(), reader.doubles()
-        points.append((reader.stamp_ns(), *values))  # positions, velocities, ..., effort
+        point = _reference_point(reader)
+        if point is None:  # another layout (effort, more values) or an error: field by field
+            values = reader.doubles(), reader.doubles(), reader.doubles(), reader.doubles()
+            point = (reader.stamp_ns(), *values)  # positions, velocities, ..., effort
+        points.append(point)
     return codec.reference_window(stamp_ns, joint_names, points)
+
+
+def _reference_point(reader: _Reader):
+    """The next point in one unpack when it has the layout encode_reference writes, else
+    None with the reader where it was."""
+    layout = _REFERENCE_POINT_AT[(reader.offset - _HEADER) % 8]
+    try:
+        (positions, x_d, velocities, xdot_d, accelerations, xddot_d, efforts, seconds,
+         nanoseconds) = layout.unpack_from(reader.data, reader.offset)
+    except struct.error:
+        return None
+    if (positions, velocities, accelerations, efforts) != _REFERENCE_POINT_COUNTS \
+            or nanoseconds >= 1_000_000_000:
+        return None
+    reader.offset += layout.size
+    return seconds * 1_000_000_000 + nanoseconds, (x_d,), (xdot_d,), (xddot_d,), ()
 
 
 def encode_clock(stamp_ns: int) -> bytes:
