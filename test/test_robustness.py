@@ -12,7 +12,7 @@ import pytest
 from uwr_control.controllers import BATCH_CONTROLLERS, ControllerSettings, make_controller
 from uwr_control.model import NominalModel
 from uwr_control.trajectory import CosinePath
-from uwr_sim.batch import PlantBatch, run_batch
+from uwr_sim.batch import PlantBatch, run_batch, run_batches
 from uwr_sim.closed_loop import ExperimentConfig, PlantConfig, run_closed_loop, run_experiment
 from uwr_sim.montecarlo import UncertaintyModel, draw, monte_carlo, parse_sweep, sweep
 from uwr_sim.plant import PaperVariation, UWRPlant, VaryingScenario, make_thruster
@@ -49,6 +49,27 @@ def test_batch_equals_the_scalar_closed_loop_run_by_run(controller, tau):
         got = result.metrics(run)
         for name in METRICS:
             assert got[name] == pytest.approx(expected[name], rel=1e-12, abs=1e-15), name
+
+
+def test_controllers_in_one_pass_equal_each_run_alone_to_the_last_bit():
+    """run_batches integrates every controller's runs at once; each run is what run_batch
+    gives it alone, noise included (each controller with its own generator)."""
+    batch = draw(UncertaintyModel(time_varying=1, current_max=3.0), 8, seed=5)
+    settings = [ControllerSettings(controller=name) for name in BATCH_CONTROLLERS]
+    settings.append(ControllerSettings(h=0.5))  # the same controller twice, other settings
+    noise = (5e-4, 2e-3)
+    together = run_batches(batch, settings, steps=300, noise_std=noise,
+                           rngs=[np.random.default_rng(11) for _ in settings])
+    for chosen, result in zip(settings, together):
+        alone = run_batch(batch, chosen, steps=300, noise_std=noise,
+                          rng=np.random.default_rng(11))
+        assert result.controller == chosen.controller
+        for name in METRICS + ('failed',):
+            assert getattr(result, name).tobytes() == getattr(alone, name).tobytes(), name
+    with pytest.raises(ValueError, match='2 settings need as many generators, got 1'):
+        run_batches(batch, settings[:2], rngs=[np.random.default_rng(0)])
+    with pytest.raises(ValueError, match="not 'nmpc'"):
+        run_batches(batch, [ControllerSettings(controller='nmpc')])
 
 
 def test_batch_flags_a_diverging_run_and_keeps_the_others():

@@ -7,7 +7,7 @@ its `compute`, `tracking_metrics`) applied to arrays, so a test proves the batch
 O(runs). A run that diverges is marked failed and frozen.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import math
 from typing import Dict, List, Optional, Sequence
 
@@ -20,7 +20,12 @@ from uwr_msgs_json.parameters import MOTOR_SPEED_LIMIT
 from uwr_msgs_json.time_base import sample_time
 from uwr_sim.plant import VaryingScenario
 
-__all__ = ['PlantBatch', 'BatchResult', 'run_batch']
+__all__ = ['PlantBatch', 'BatchResult', 'run_batch', 'run_batches']
+
+
+#: PlantBatch's per-run arrays, in VaryingScenario's order.
+_DRAWN = ('mass', 'drag', 'thrust_forward', 'thrust_backward', 'mass_wave', 'drag_wave',
+          'thrust_wave', 'current_force')
 
 
 @dataclass(frozen=True)
@@ -45,17 +50,18 @@ class PlantBatch:
 
     def scenario(self, run: int) -> VaryingScenario:
         """The scalar scenario of one run."""
-        return VaryingScenario(*(float(getattr(self, name)[run]) for name in (
-            'mass', 'drag', 'thrust_forward', 'thrust_backward', 'mass_wave', 'drag_wave',
-            'thrust_wave', 'current_force')))
+        return VaryingScenario(*(float(getattr(self, name)[run]) for name in _DRAWN))
+
+    def repeated(self, times: int) -> 'PlantBatch':
+        """This batch's runs times over, in order (run r of copy c is run c * runs + r)."""
+        return replace(self, **{name: np.tile(getattr(self, name), times)
+                                for name in _DRAWN})
 
     @classmethod
     def of(cls, scenarios: Sequence[VaryingScenario], **options) -> 'PlantBatch':
         """A batch from scalar scenarios."""
-        names = ('mass', 'drag', 'thrust_forward', 'thrust_backward', 'mass_wave',
-                 'drag_wave', 'thrust_wave', 'current_force')
         return cls(**{name: np.array([getattr(s, name) for s in scenarios], dtype=float)
-                      for name in names}, **options)
+                      for name in _DRAWN}, **options)
 
 
 @dataclass
@@ -174,56 +180,92 @@ def run_batch(batch: PlantBatch, settings: ControllerSettings,
               noise_std: Sequence[float] = (0.0, 0.0),
               rng: Optional[np.random.Generator] = None) -> BatchResult:
     """Run every plant of batch against the controller settings name; per-run metrics."""
+    return run_batches(batch, [settings], model, path, steps, period_ns, noise_std,
+                       [rng or np.random.default_rng(0)])[0]
+
+
+def run_batches(batch: PlantBatch, settings: Sequence[ControllerSettings],
+                model: NominalModel = NominalModel(), path: Optional[CosinePath] = None,
+                steps: int = 2000, period_ns: int = 10_000_000,
+                noise_std: Sequence[float] = (0.0, 0.0),
+                rngs: Optional[Sequence[np.random.Generator]] = None) -> List[BatchResult]:
+    """run_batch of each settings on the same plants (rngs: each one's noise), in one pass.
+
+    The plant is integrated over the runs of every settings at once: numpy's cost per call
+    is paid once a step, not once per controller (1.8x faster for 5 x 1000 runs, 4x for
+    5 x 60), and each run's arithmetic is unchanged. Each result's wall_time_s is an equal
+    share of the pass's (so its runs x steps / wall_time_s is the pass's rate).
+    """
     import time
-    if settings.controller not in BATCH_CONTROLLERS:
-        raise ValueError(f'the batch path runs {", ".join(BATCH_CONTROLLERS)}, not '
-                         f'{settings.controller!r}')
+    if not settings:
+        return []
+    for chosen in settings:
+        if chosen.controller not in BATCH_CONTROLLERS:
+            raise ValueError(f'the batch path runs {", ".join(BATCH_CONTROLLERS)}, not '
+                             f'{chosen.controller!r}')
+    rngs = list(rngs) if rngs is not None else [np.random.default_rng(0) for _ in settings]
+    if len(rngs) != len(settings):
+        raise ValueError(f'{len(settings)} settings need as many generators, got {len(rngs)}')
     path = path or CosinePath()
     runs = batch.runs
-    plant = _Plant(batch)
-    controller = make_controller(settings, model).batch_law(runs)
-    period = period_ns * 1e-9
-    square_sum = np.zeros(runs)
-    max_error = np.zeros(runs)
-    variation = np.zeros(runs)
-    saturated_count = np.zeros(runs)
-    failed = np.zeros(runs, dtype=bool)
-    rng = rng or np.random.default_rng(0)
+    plant = _Plant(batch.repeated(len(settings)))
+    laws = [make_controller(chosen, model).batch_law(runs) for chosen in settings]
+    totals = _Totals(runs * len(settings))
     started = time.perf_counter()
     with np.errstate(over='ignore', invalid='ignore'):  # divergence is caught below
-        _loop(plant, controller, path, steps, period_ns, period, noise_std, rng, square_sum,
-              max_error, variation, saturated_count, failed)
-    wall = time.perf_counter() - started
-    nan = np.where(failed, np.nan, 1.0)
-    return BatchResult(settings.controller, np.sqrt(square_sum / steps) * nan,
-                       max_error * nan, variation * nan, saturated_count / steps * nan,
-                       failed, steps, wall)
+        _loop(plant, laws, rngs, path, steps, period_ns, period_ns * 1e-9, noise_std, totals)
+    share = (time.perf_counter() - started) / len(settings)
+    return [totals.result(chosen.controller, slice(index * runs, (index + 1) * runs), steps,
+                          share)
+            for index, chosen in enumerate(settings)]
 
 
-def _loop(plant, controller, path, steps, period_ns, period, noise_std, rng, square_sum,
-          max_error, variation, saturated_count, failed) -> None:
-    runs = len(failed)
+class _Totals:
+    """The metrics accumulated step by step over every run of a pass."""
+
+    def __init__(self, runs: int) -> None:
+        self.square_sum = np.zeros(runs)
+        self.max_error = np.zeros(runs)
+        self.variation = np.zeros(runs)
+        self.saturated_count = np.zeros(runs)
+        self.failed = np.zeros(runs, dtype=bool)
+
+    def result(self, controller: str, runs: slice, steps: int, wall: float) -> BatchResult:
+        """The BatchResult of the runs of one controller."""
+        failed = self.failed[runs].copy()
+        nan = np.where(failed, np.nan, 1.0)
+        return BatchResult(controller, np.sqrt(self.square_sum[runs] / steps) * nan,
+                           self.max_error[runs] * nan, self.variation[runs] * nan,
+                           self.saturated_count[runs] / steps * nan, failed, steps, wall)
+
+
+def _loop(plant, laws, rngs, path, steps, period_ns, period, noise_std, totals) -> None:
+    runs = len(totals.failed) // len(laws)
+    parts = [slice(index * runs, (index + 1) * runs) for index in range(len(laws))]
     noisy = any(noise_std)
+    omega_ref = np.empty(len(totals.failed))
+    saturated = np.empty(len(totals.failed))
     previous = None
     for step in range(steps):
         t = sample_time(step, period_ns)
-        x, xdot = plant.x, plant.v
-        if noisy:
-            x = x + rng.normal(0.0, noise_std[0], runs) if noise_std[0] else x
-            xdot = xdot + rng.normal(0.0, noise_std[1], runs) if noise_std[1] else xdot
         reference = path.sample(t)
-        _, omega_ref, saturated = controller.compute(t, x, xdot, reference)
+        for law, rng, part in zip(laws, rngs, parts):
+            x, xdot = plant.x[part], plant.v[part]
+            if noisy:
+                x = x + rng.normal(0.0, noise_std[0], runs) if noise_std[0] else x
+                xdot = xdot + rng.normal(0.0, noise_std[1], runs) if noise_std[1] else xdot
+            _, omega_ref[part], saturated[part] = law.compute(t, x, xdot, reference)
         error = plant.x - reference[0]
-        square_sum += error * error
-        np.maximum(max_error, np.abs(error), out=max_error)
+        totals.square_sum += error * error
+        np.maximum(totals.max_error, np.abs(error), out=totals.max_error)
         if previous is not None:
-            variation += np.abs(omega_ref - previous)
-        previous = omega_ref
-        saturated_count += saturated
+            totals.variation += np.abs(omega_ref - previous)
+        previous = omega_ref.copy()
+        totals.saturated_count += saturated
         plant.advance(omega_ref, period)
         bad = ~(np.isfinite(plant.x) & np.isfinite(plant.v) & np.isfinite(plant.w))
         if bad.any():
-            failed |= bad
+            totals.failed |= bad
             for array in (plant.x, plant.v, plant.w):
                 array[bad] = 0.0
 

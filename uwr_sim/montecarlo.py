@@ -17,7 +17,7 @@ from uwr_control.controllers import BATCH_CONTROLLERS, ControllerSettings
 from uwr_control.model import NominalModel
 from uwr_control.trajectory import CosinePath
 from uwr_msgs_json.parameters import check_ranges, setting
-from uwr_sim.batch import BatchResult, PlantBatch, run_batch, summary
+from uwr_sim.batch import BatchResult, PlantBatch, run_batches, summary
 from uwr_sim.closed_loop import PlantConfig, run_closed_loop
 
 __all__ = ['UncertaintyModel', 'draw', 'monte_carlo', 'regions', 'sweep', 'parse_sweep',
@@ -113,19 +113,26 @@ def monte_carlo(controllers: Sequence[str], runs: int, seed: int,
                 period_ns: int = 10_000_000) -> dict:
     """Every controller on the same runs drawn plants; summary rows, regions, raw results."""
     batch = draw(uncertainty, runs, seed, plant)
-    results = []
-    for name in controllers:
-        controller = replace(settings, controller=name)
-        if name in BATCH_CONTROLLERS:
-            results.append(run_batch(batch, controller, model, path, steps, period_ns,
-                                     (uncertainty.noise_std_x, uncertainty.noise_std_xdot),
-                                     np.random.default_rng(seed + 1)))
-        else:
-            results.append(_scalar(batch, controller, model, path, steps, period_ns))
+    chosen = [replace(settings, controller=name) for name in controllers]
+    results = _run_all(batch, chosen, uncertainty, seed, model, path, steps, period_ns)
     steps_per_s = {r.controller: runs * steps / r.wall_time_s for r in results}
     return {'runs': runs, 'seed': seed, 'summary': summary(results),
             'regions': regions(batch, results), 'steps_per_s': steps_per_s,
             'results': results, 'batch': batch}
+
+
+def _run_all(batch: PlantBatch, settings: Sequence[ControllerSettings],
+             uncertainty: UncertaintyModel, seed: int, model: NominalModel, path: CosinePath,
+             steps: int, period_ns: int) -> List[BatchResult]:
+    """Each settings on the batch, in order: the batch controllers in one pass (each with the
+    noise of a generator seeded seed + 1), the others (nmpc) run by run."""
+    batched = [chosen for chosen in settings if chosen.controller in BATCH_CONTROLLERS]
+    noise = (uncertainty.noise_std_x, uncertainty.noise_std_xdot)
+    passed = iter(run_batches(batch, batched, model, path, steps, period_ns, noise,
+                              [np.random.default_rng(seed + 1) for _ in batched])
+                  if batched else ())
+    return [next(passed) if chosen.controller in BATCH_CONTROLLERS
+            else _scalar(batch, chosen, model, path, steps, period_ns) for chosen in settings]
 
 
 def regions(batch: PlantBatch, results: List[BatchResult]) -> List[dict]:
@@ -182,19 +189,15 @@ def sweep(grid: Dict[str, List[float]], controller: str, runs: int, seed: int,
     points = [[]]
     for name in names:
         points = [point + [value] for point in points for value in grid[name]]
+    changes = [dict(zip(names, point)) for point in points]
+    chosen = [replace(settings, controller=controller, **{
+        k: (int(v) if isinstance(getattr(settings, k), int) else v) for k, v in change.items()})
+        for change in changes]
     rows = []
-    for point in points:
-        changes = dict(zip(names, point))
-        chosen = replace(settings, controller=controller, **{
-            k: (int(v) if isinstance(getattr(settings, k), int) else v)
-            for k, v in changes.items()})
-        result = run_batch(batch, chosen, model, path, steps, period_ns,
-                           (uncertainty.noise_std_x, uncertainty.noise_std_xdot),
-                           np.random.default_rng(seed + 1)) \
-            if controller in BATCH_CONTROLLERS else \
-            _scalar(batch, chosen, model, path, steps, period_ns)
+    for change, result in zip(changes, _run_all(batch, chosen, uncertainty, seed, model, path,
+                                                 steps, period_ns)):
         ok = result.rms_error_m[~result.failed]
-        rows.append({**changes, 'median_rms_m': float(np.median(ok)) if len(ok) else None,
+        rows.append({**change, 'median_rms_m': float(np.median(ok)) if len(ok) else None,
                      'p95_rms_m': float(np.percentile(ok, 95)) if len(ok) else None,
                      'failures': int(result.failed.sum()), 'runs': runs})
     return rows
