@@ -215,10 +215,32 @@ RECEIVED_BY = {'uwr_sim_node': ('uwr_sim_node: plant', 'commands'),
                'uwr_controller_node': ('uwr_controller_node: control', 'states_received')}
 
 
-def _skip_if_fast_dds_stalled(probe, victim: str, since: float) -> None:
-    """Skip when the restarted victim is up and reporting yet received nothing: the Fast DDS
-    2.14 restart stall (nothing from surviving writers; measured 1-26 s, once over 45 s), not
-    a fault of ours. Anything else is left to fail."""
+def _skip_on_a_fast_dds_limitation(probe, processes, victim: str, since: float) -> None:
+    """Skip on the exact symptom of one of the two Fast DDS 2.14 limitations
+    docs/reliability.md describes, not faults of ours; anything else is left to fail.
+
+    The restart stall: the restarted victim is up and reporting yet received nothing from
+    surviving writers (measured 1-26 s, once over 45 s). The shared-memory wedge: a survivor
+    fell silent after the kill (no report for 5 s; the nodes report every second) and stays
+    deaf to SIGINT (spinning on the killed peer's port mutex); it is killed here, so the test
+    ends.
+    """
+    now = time.monotonic()
+    silent = [name for name, process in processes.items()
+              if name != victim and process.poll() is None
+              and max((t for t, got, _ in probe.reports
+                       if got == contract.DIAGNOSTIC_NAMES[name]), default=now) < now - 5.0]
+    for name in silent:
+        processes[name].send_signal(signal.SIGINT)
+    wedged = [name for name in silent if not wait_for(lambda n=name: processes[n].poll()
+                                                       is not None, 10.0)]
+    for name in wedged:
+        processes[name].kill()
+        processes[name].wait(timeout=10)
+    if wedged:
+        pytest.skip(f'{", ".join(wedged)} fell silent after {victim} was SIGKILLed and ignored '
+                    'SIGINT: the Fast DDS 2.14 shared-memory wedge docs/reliability.md '
+                    'describes')
     if victim in RECEIVED_BY and probe.reported_since(*RECEIVED_BY[victim], since) == 0:
         pytest.skip(f'{victim} restarted and reporting, but Fast DDS 2.14 delivered it nothing '
                     f'for {REJOIN_S:.0f} s (the restart stall docs/reliability.md describes)')
@@ -310,16 +332,16 @@ def test_each_node_killed_and_restarted_the_loop_resumes(ros, tmp_path):
                     assert probe.answers_since(back) == 0
                     bring_up(lifecycle, victim, timeout=REJOIN_S)
                 except (AssertionError, LifecycleError):
-                    _skip_if_fast_dds_stalled(probe, victim, back)
+                    _skip_on_a_fast_dds_limitation(probe, processes, victim, back)
                     raise
             # the loop resumes: commands answer states, and reach the plant again
             if not spinner.wait_for(lambda b=back: probe.answers_since(b) > 50, REJOIN_S):
-                _skip_if_fast_dds_stalled(probe, victim, back)
+                _skip_on_a_fast_dds_limitation(probe, processes, victim, back)
                 raise AssertionError(f'{victim}: the loop did not resume')
             applied = max(0, probe.reported_since(*commands_at_sim, sim_started))  # so far
             if not spinner.wait_for(lambda b=back, n=applied: probe.reported_since(
                     *commands_at_sim, b) > n, REJOIN_S):
-                _skip_if_fast_dds_stalled(probe, victim, back)
+                _skip_on_a_fast_dds_limitation(probe, processes, victim, back)
                 raise AssertionError(f'{victim}: no command reaches the plant')
             rejoined[victim] = round(time.monotonic() - back, 2)
     finally:
