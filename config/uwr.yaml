@@ -24,6 +24,7 @@
     noise_seed: 0             # seed of the measurement noise
     min_state_subscribers: 1  # lockstep: matched /uwr/state subscribers needed to start
     min_clock_subscribers: 0  # lockstep: matched /clock subscribers needed to start
+    start_gate: ''            # lockstep: also wait for this node's /uwr/state subscription (uwr_closed_loop's); '' none
     step_timeout: 1.0         # s of wall time before an unanswered step is published again
     realtime_priority: 0      # SCHED_FIFO priority 1-99 of every thread; 0: normal scheduling
     command_timeout: 0.25     # s: realtime, no command for this long gives thrust command 0
@@ -161,6 +162,7 @@
     duration: 0.0             # s of simulated time to run (lockstep); 0 runs for ever
     min_state_subscribers: 1  # lockstep: matched /uwr/state subscribers needed to start
     min_clock_subscribers: 0  # lockstep: matched /clock subscribers needed to start
+    start_gate: ''            # lockstep: also wait for this node's /uwr/state subscription (uwr_closed_loop's); '' none
     step_timeout: 1.0         # s of wall time before the station is asked for the step again
     command_timeout: 0.25     # s: realtime, no command for this long sends the station thrust 0
     realtime_priority: 0      # SCHED_FIFO priority 1-99 of every thread; 0: normal scheduling

@@ -7,20 +7,25 @@ import importlib.util
 import inspect
 import json
 import os
+import signal
+import subprocess
 import sys
 import time
 import types
 
-from conftest import REPO
+from conftest import REPO, console_script, wait_for
 import pytest
-from ros_helpers import run_closed_loop
+from ros_helpers import next_domain_id, run_closed_loop
 from test_package import declared_console_scripts
 from test_ros_params import _required
+import yaml
 
 from uwr_bag.nodes.foxglove_node import FoxgloveNode
 from uwr_bag.nodes.recorder_node import RecorderNode
 from uwr_control.nodes.controller_node import ControllerNode
 from uwr_control.nodes.trajectory_node import TrajectoryNode
+from uwr_sim.closed_loop import ExperimentConfig, run_experiment
+from uwr_sim.launch.launcher import MONITOR
 from uwr_sim.node_set import LAUNCH_ARGUMENTS
 from uwr_sim.nodes.sim_node import SimNode
 from uwr_sim.nodes.station_bridge_node import StationBridge
@@ -217,7 +222,8 @@ def test_every_node_is_an_installed_executable_with_parameters_it_declares(
         if executable == 'uwr_sim_node' and given.get('mode', 'lockstep') == 'lockstep':
             watchers = (given.get('record', 'true') == 'true') + ('foxglove_port' in given)
             assert (overrides['min_state_subscribers'],
-                    overrides['min_clock_subscribers']) == (2 + watchers, 3 + watchers)
+                    overrides['min_clock_subscribers']) == (1 + watchers, 3 + watchers)
+            assert 'start_gate' not in overrides  # no monitor under ros2 launch
         built = NODE_TYPES[executable](context=ros.context,
                                        parameter_overrides=_required(NODE_TYPES[executable],
                                                                      tmp_path))
@@ -233,6 +239,8 @@ def test_the_launch_file_starts_what_uwr_closed_loop_starts(launch_file, tmp_pat
     done, _, out = run_closed_loop(tmp_path, '--duration', '0.3', '--no-record')
     assert done.returncode == 0, done.stderr
     started = json.loads((out / 'run.json').read_text())['parameters']
+    # one difference: uwr_closed_loop's sim also waits for its monitor (ros2 launch has none)
+    assert started['uwr_sim_node'].pop('start_gate') == MONITOR
     nodes = _launch(launch_file, duration='0.3', record='false')
     assert {node.arguments['executable']: node.arguments['parameters'][-1]
             for node in nodes} == started
@@ -309,3 +317,66 @@ def test_managed_nodes_are_configured_and_activated_only_after_configure(
         event = activate.arguments['event'].arguments
         assert event['lifecycle_node_matcher'](action)
         assert event['transition_id'] == Transition.TRANSITION_ACTIVATE
+
+
+def _as_launch_ros_runs(action, folder) -> list:
+    """The command line launch_ros's Node action runs for action (Jazzy): the executable,
+    then --ros-args with its node name, namespace, each params file in order (a dict written
+    to a `/**` file first, as its _create_params_file_from_dict does) and its remappings."""
+    given = action.arguments
+    command = [console_script(given['executable']), '--ros-args']
+    if given.get('name'):
+        command += ['-r', f'__node:={given["name"]}']
+    if given.get('namespace'):
+        command += ['-r', f'__ns:=/{given["namespace"]}']
+    for index, params in enumerate(given.get('parameters') or []):
+        if isinstance(params, dict):
+            path = folder / f'launch_params_{given["executable"]}_{index}'
+            path.write_text(yaml.dump({'/**': {'ros__parameters': params}},
+                                      default_flow_style=False))
+            params = path
+        command += ['--params-file', str(params)]
+    for source, target in given.get('remappings') or []:
+        command += ['-r', f'{source}:={target}']
+    return command
+
+
+@pytest.mark.slow
+def test_the_lockstep_loop_runs_to_its_end_as_ros2_launch_starts_it(launch_file, tmp_path):
+    """Every node started as launch_ros starts it, the controller configured and then
+    activated as its event handler asks, on a domain of its own: the run starts without
+    uwr_closed_loop's monitor, ends, and its bag equals uwr_experiment to the last bit.
+    (Until 2026-12-21 the sim waited for one /uwr/state subscriber more than ros2 launch
+    starts, uwr_closed_loop's monitor: the run never began.)"""
+    env = {**os.environ, 'ROS_DOMAIN_ID': str(next_domain_id()),
+           'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
+    entities = _entities(launch_file, duration='1.0', bag=str(tmp_path / 'bag'))
+    logs = {}
+    processes = {}
+    for action in (entity for entity in entities if isinstance(entity, Node)):
+        name = action.arguments['executable']
+        logs[name] = tmp_path / f'{name}.log'
+        with open(logs[name], 'w') as log:
+            processes[name] = subprocess.Popen(_as_launch_ros_runs(action, tmp_path), env=env,
+                                               stdout=log, stderr=subprocess.STDOUT)
+    activated = [handler.arguments['event_handler'].arguments['target_lifecycle_node']
+                 .arguments['executable'] for handler in entities
+                 if isinstance(handler, RegisterEventHandler)]
+    try:
+        for transition in ('configure', 'activate'):
+            for name in activated:
+                done = subprocess.run([console_script('uwr_lifecycle'), 'set', name, transition],
+                                      env=env, capture_output=True, text=True, timeout=60)
+                assert done.returncode == 0, done.stderr
+        assert wait_for(lambda: 'steps done' in logs['uwr_sim_node'].read_text(), 120), \
+            logs['uwr_sim_node'].read_text()[-2000:]
+    finally:
+        for process in processes.values():
+            process.send_signal(signal.SIGINT)
+        codes = {name: process.wait(timeout=30) for name, process in processes.items()}
+    assert codes == {name: 0 for name in processes}, codes
+    analyzed = subprocess.run([console_script('uwr_analyze'), str(tmp_path / 'bag')],
+                              capture_output=True, text=True, timeout=120)
+    assert analyzed.returncode == 0, analyzed.stderr
+    offline = run_experiment(ExperimentConfig(duration=1.0)).metrics
+    assert json.loads(analyzed.stdout) == offline and offline['steps'] == 100

@@ -4,7 +4,7 @@ import pytest
 from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter
-from ros_helpers import LoopProbe, RosContext, armed, spin_until
+from ros_helpers import LoopProbe, RosContext, SpinningExecutor, armed, spin_until
 
 from uwr_control.controllers import ControllerSettings
 from uwr_control.nodes.controller_node import ControllerNode
@@ -62,3 +62,58 @@ def test_lockstep_equals_offline_step_for_step(executor_type, controller, durati
         state = probe.states[stamp]
         assert (state.x, state.xdot, probe.commands[stamp].omega_ref) == (
             offline['x'][k], offline['xdot'][k], offline['omega_ref'][k])  # to the last bit
+
+
+def test_a_start_gate_is_waited_for_by_name_not_stood_in_for_by_any_subscriber():
+    """A lockstep sim with start_gate starts once that node subscribes to the state, not
+    when an outside subscriber (a `ros2 topic echo`) makes the count it needs."""
+    from nav_msgs.msg import Odometry
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+
+    from uwr_msgs_json import contract
+    from uwr_msgs_json.errors import ParameterError
+    from uwr_msgs_json.ros.support import qos_profile
+
+    def subscriber(name):
+        node = Node(name, context=ros.context)
+        node.create_subscription(Odometry, contract.STATE.endpoint_name, lambda data: None,
+                                 qos_profile(contract.STATE, 'observer'), raw=True)
+        return node
+
+    ros = RosContext()
+    for bad in ('9lives', 'a/b', 'uwr closed loop'):
+        with pytest.raises(ParameterError, match='start_gate must be a node name'):
+            SimNode(context=ros.context, parameter_overrides=[Parameter('start_gate',
+                                                                        value=bad)])
+    sim = SimNode(context=ros.context, parameter_overrides=[
+        Parameter('min_state_subscribers', value=1), Parameter('start_gate', value='gate')])
+    commander = Node('uwr_test_commander', context=ros.context)
+    commander.create_publisher(JointState, contract.COMMAND.endpoint_name,
+                               qos_profile(contract.COMMAND, 'publisher'))
+    outsider = subscriber('uwr_test_outsider')
+    nodes = [sim, commander, outsider]
+    executor = SingleThreadedExecutor(context=ros.context)
+    for node in nodes:
+        executor.add_node(node)
+    spinner = SpinningExecutor(executor)
+    try:
+        seen = lambda name: any(endpoint.node_name == name  # noqa: E731
+                                for endpoint in sim.get_subscriptions_info_by_topic(
+                                    sim.topics.state.topic_name))
+        # the counts are met (the outsider is the state subscriber asked for) and the sim
+        # sees who subscribes: still waiting, for its gate
+        assert spinner.wait_for(lambda: sim.topics.state.get_subscription_count() >= 1
+                                and sim.topics.command.get_publisher_count() >= 1
+                                and seen('uwr_test_outsider'), 30)
+        with sim.callback_lock:  # (its start timer runs in the spinner's thread)
+            assert not sim.topics.participants_matched()
+            assert sim.side.lockstep.awaiting_ns is None and sim.side.step == 0
+        nodes.append(subscriber('gate'))
+        executor.add_node(nodes[-1])
+        assert spinner.wait_for(lambda: sim.side.lockstep.awaiting_ns == 0, 30)
+    finally:
+        spinner.stop()
+        for node in nodes:
+            node.destroy_node()
+        ros.close()

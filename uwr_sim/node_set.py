@@ -133,14 +133,15 @@ def check_namespace(namespace: str) -> str:
 def loop_nodes(*, controller: str, mode: str, plant: str, record: bool, duration: float,
                control_period: float, origin_s: Optional[float] = None, bag: str = '',
                key_file: str = '', realtime_priority: Optional[int] = None,
-               path: Optional[str] = None,
-               foxglove_port: Optional[int] = None) -> Tuple[NodeLaunch, ...]:
+               path: Optional[str] = None, foxglove_port: Optional[int] = None,
+               start_gate: str = '') -> Tuple[NodeLaunch, ...]:
     """The loop's nodes in start order (recorder, Foxglove server, plant, trajectory,
     controller); the Foxglove server only with a foxglove_port.
 
     lockstep: the plant owns time and starts once the controller, the trajectory (and the
-    recorder) are matched; preview points fall on the sample times. realtime: plant and
-    trajectory share origin_s (wall time [s]) as eq. (29)'s time 0.
+    recorder, the Foxglove server) are matched, and with a start_gate (uwr_closed_loop's
+    monitor) once that node subscribes to the state too; preview points fall on the sample
+    times. realtime: plant and trajectory share origin_s (wall time [s]) as eq. (29)'s time 0.
     """
     if controller not in CONTROLLERS or mode not in MODES or plant not in PLANTS:
         raise ValueError(f'controller, mode and plant must be in {CONTROLLERS}, {MODES} and '
@@ -151,13 +152,15 @@ def loop_nodes(*, controller: str, mode: str, plant: str, record: bool, duration
         raise ValueError(f'path must be one of {", ".join(PATHS)}, got {path!r}')
     watchers = record + (foxglove_port is not None)
     if mode == 'lockstep':
-        # state: controller and trajectory; /clock: the controller's TimeSource and the
-        # trajectory's own subscription and TimeSource; the recorder and the Foxglove server
-        # take both (the run starts once they see it from its first step)
+        # state: the controller; /clock: the controller's TimeSource and the trajectory's
+        # own subscription and TimeSource; the recorder and the Foxglove server take both
+        # (the run starts once they see it from its first step). A start gate is waited for
+        # by name, not counted.
         plant_params = {'mode': 'lockstep', 'duration': duration,
                         'control_period': control_period,
-                        'min_state_subscribers': 2 + watchers,
-                        'min_clock_subscribers': 3 + watchers}
+                        'min_state_subscribers': 1 + watchers,
+                        'min_clock_subscribers': 3 + watchers,
+                        **({'start_gate': start_gate} if start_gate else {})}
         trajectory = {'use_sim_time': True, 'time_origin': 0.0, 'preview_step': control_period}
         control = {'use_sim_time': True, 'controller': controller}
     else:

@@ -9,6 +9,7 @@ heartbeat is no command), and the state-to-command latency. Each caller keeps it
 
 import collections
 from dataclasses import dataclass
+import re
 from typing import Dict, List, Optional, Tuple
 
 from uwr_control.metrics import LatencyTracker
@@ -17,6 +18,9 @@ from uwr_msgs_json.contract import MODES
 from uwr_msgs_json.errors import ParameterError
 from uwr_msgs_json.parameters import check_ranges, setting
 from uwr_msgs_json.time_base import check_origin_move, period_nanoseconds
+
+#: A ROS node name, as rcl checks it: ASCII letters, digits and _, not starting with a digit.
+_NODE_NAME = re.compile(r'[A-Za-z_][A-Za-z0-9_]*')
 
 __all__ = ['LoopSettings', 'CommandHold', 'Lockstep', 'RealtimeClock', 'PlantSide',
            'advance_in_periods']
@@ -37,6 +41,9 @@ class LoopSettings:
         1, 'lockstep: matched /uwr/state subscribers needed to start', 0, 100)
     min_clock_subscribers: int = setting(
         0, 'lockstep: matched /clock subscribers needed to start', 0, 100)
+    start_gate: str = setting('', "lockstep: also wait for a /uwr/state subscription of the "
+                              "node of this name (uwr_closed_loop's start gate); '': the "
+                              'matched counts alone', read_only=True)
     step_timeout: float = setting(1.0, 'lockstep: wall time [s] before the current step is '
                                   'sent again', 1e-3, 3600.0)
     command_timeout: float = setting(0.25, 'realtime: no command for this long [s] of wall '
@@ -48,6 +55,9 @@ class LoopSettings:
         check_ranges(self)
         if self.mode not in MODES:
             raise ParameterError(f'mode must be one of {", ".join(MODES)}, got {self.mode!r}')
+        if self.start_gate and not _NODE_NAME.fullmatch(self.start_gate):
+            raise ParameterError(f'start_gate must be a node name (letters, digits, _; not '
+                                 f'starting with a digit) or empty, got {self.start_gate!r}')
 
     @property
     def period_ns(self) -> int:

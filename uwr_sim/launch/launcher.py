@@ -70,6 +70,8 @@ from uwr_sim.node_set import (
 __all__ = ['NODES', 'default_params_file', 'Monitor', 'main']
 
 PROGRAM = 'closed_loop'
+#: The monitor's node name: in lockstep, the sim's start_gate.
+MONITOR = 'uwr_closed_loop_monitor'
 NODES = (SIM, TRAJECTORY, CONTROLLER)
 RECORDER_DIAGNOSTIC = contract.DIAGNOSTIC_NAMES[RECORDER]
 #: Publishers the recorder must be matched with before the loop starts (one node each;
@@ -105,7 +107,7 @@ class Monitor(SerializedNode):
                  plant_diagnostic: str = SIM_DIAGNOSTIC, namespace: str = '') -> None:
         """Subscribe (raw) with the contract's QoS in the loop's namespace; start the loop
         once the managed nodes are brought up (brought_up) and the recorder is ready."""
-        super().__init__('uwr_closed_loop_monitor', context=context,
+        super().__init__(MONITOR, context=context,
                          namespace='/' + namespace, cli_args=_ros_arguments(namespace))
         self.lifecycle = LifecycleClient(self, MANAGED, interrupted=early_signals.STOP.is_set)
         self.brought_up = threading.Event()
@@ -129,10 +131,11 @@ class Monitor(SerializedNode):
             qos_profile(topic, 'observer'), raw=True)
 
     def _arm(self) -> None:
-        # The sim starts once the state has all its subscribers: be one of them (the gate)
-        # only when the controller is active (its first answer is to the first state); with
-        # a recorder, also wait until it is matched with every publisher of the loop. Once
-        # statuses flow, the gate has done its work: drop it.
+        # In lockstep the sim starts once this node subscribes to the state (its
+        # start_gate, waited for by name): do so (the gate) only when the controller is
+        # active (its first answer is to the first state); with a recorder, also wait until
+        # it is matched with every publisher of the loop. Once statuses flow, the gate has
+        # done its work: drop it.
         if self._gate is None:
             if self.brought_up.is_set() and (not self.wait_for_recorder
                                              or self.recorder_ready()):
@@ -435,7 +438,8 @@ class RunPlan:
                            control_period=self.period_ns * 1e-9,
                            origin_s=None if self.lockstep else origin_ns * 1e-9, bag=self.bag,
                            key_file=self.key, realtime_priority=args.realtime_priority,
-                           path=args.path, foxglove_port=args.foxglove_port)
+                           path=args.path, foxglove_port=args.foxglove_port,
+                           start_gate=MONITOR)
         self.overrides = {node.executable: dict(node.parameters) for node in nodes}
         self.nodes = tuple(node.executable for node in nodes if node.executable != RECORDER)
         if args.plant == 'bridge':

@@ -62,11 +62,17 @@ class PlantTopics:
         self.command = node.subscribe(JointState, contract.COMMAND, on_command, raw=True)
 
     def participants_matched(self) -> bool:
-        """True when every lockstep participant is matched (the parameters say how many)."""
+        """True when every lockstep participant is matched (the parameters say how many)
+        and, with a start_gate, that node subscribes to the state (named: an outside
+        subscriber, a `ros2 topic echo`, cannot stand in for it)."""
         value = lambda name: self.node.get_parameter(name).value  # noqa: E731
+        gate = value('start_gate')
         return (self.state.get_subscription_count() >= value('min_state_subscribers')
                 and self.clock.get_subscription_count() >= value('min_clock_subscribers')
-                and self.command.get_publisher_count() >= 1)
+                and self.command.get_publisher_count() >= 1
+                and (not gate or any(
+                    endpoint.node_name == gate for endpoint in
+                    self.node.get_subscriptions_info_by_topic(self.state.topic_name))))
 
     def publish_sample(self, stamp_ns: int, x: float, xdot: float, omega: float,
                        thrust_force: float) -> None:
