@@ -54,6 +54,19 @@ def run_closed_loop(tmp_path, *arguments, timeout=240, plot=False):
     return done, metrics, out
 
 
+def interrupt(process, timeout: float = 30.0) -> None:
+    """SIGINT a DDS process and wait for it; SIGKILL only one that does not end. A process
+    killed while it holds a Fast DDS shared-memory port can hang processes of any domain
+    (docs/reliability.md): no test kills one it does not mean to."""
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+    try:
+        process.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait()
+
+
 def next_domain_id() -> int:
     """A ROS domain id no other process holds, until the end of the test (domains.py)."""
     return domains.reserve()

@@ -13,7 +13,7 @@ import pytest
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from ros_helpers import RosContext, next_domain_id
+from ros_helpers import RosContext, next_domain_id, run_reporting_stacks
 
 from uwr_bag.analysis import load_loop, loop_metrics, published_and_recorded
 from uwr_bag.decode import decode_columns
@@ -41,11 +41,10 @@ def recorded_run(request, tmp_path_factory):
     """A lockstep closed loop recorded by uwr_closed_loop: (bag path, run.json, period, T)."""
     period, duration = RUNS[request.param]
     out = tmp_path_factory.mktemp(request.param)
-    done = subprocess.run(
+    done = run_reporting_stacks(  # a hang fails with where each process was
         [console_script('uwr_closed_loop'), '--out', str(out), '--quiet', '--no-plot',
          '--duration', str(duration), '--control-period', str(period), '--domain-id',
-         str(next_domain_id())], capture_output=True, text=True, timeout=300,
-        env=_env(0))
+         str(next_domain_id())], 300, _env(0))
     assert done.returncode == 0, done.stderr
     run = json.loads((out / 'run.json').read_text())
     assert run['bag_complete'] and set(run['exit_codes'].values()) == {0}

@@ -10,7 +10,7 @@ import xml.etree.ElementTree as ElementTree
 from conftest import REPO, wait_for
 import pytest
 from rclpy.duration import Duration
-from ros_helpers import RosContext
+from ros_helpers import RosContext, interrupt
 
 pytestmark = pytest.mark.ros
 
@@ -77,5 +77,4 @@ def test_a_stopping_writer_learns_its_reader_has_everything_well_within_the_defa
         if node is not None:
             node.destroy_node()
         ros.close()
-        reader.kill()
-        reader.wait()
+        interrupt(reader)

@@ -18,7 +18,14 @@ import pytest
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from ros_helpers import LoopProbe, SpinningExecutor, armed, bring_up, next_domain_id
+from ros_helpers import (
+    LoopProbe,
+    SpinningExecutor,
+    armed,
+    bring_up,
+    interrupt,
+    next_domain_id,
+)
 from rosgraph_msgs.msg import Clock
 from test_ros_safety import Injector
 
@@ -780,8 +787,7 @@ def test_a_signal_mid_write_leaves_every_file_of_the_bag_whole(tmp_path, signum)
             recorder.send_signal(signum)
             output = recorder.communicate(timeout=30)[0]
         finally:
-            publisher.kill()
-            publisher.wait()
+            interrupt(publisher)
             if recorder.poll() is None:  # failed before the signal: no orphan on the domain
                 recorder.kill()
                 recorder.communicate()
