@@ -537,6 +537,8 @@ class FaultProbe(Node):
 FAULTED = {contract.STATE.name: 'state', contract.REFERENCE.name: 'reference',
            contract.COMMAND.name: 'command'}
 RATES = {'drop': 0.05, 'duplicate': 0.05, 'reorder': 0.05, 'delay': 0.05}
+#: What each relay counts of what it did (its diagnostics).
+FAULT_KINDS = ('dropped', 'duplicated', 'reordered', 'delayed', 'sent_late')
 
 
 @pytest.mark.slow
@@ -579,7 +581,13 @@ def test_dropped_duplicated_reordered_delayed_messages_are_refused_and_counted(r
         assert spinner.wait_for(lambda: len(probe.commands) > 100, 30), 'no loop'
         assert all(client.wait_for_services(5.0) for client in clients.values())
         set_rates({**RATES, 'delay_s': 0.1})
-        time.sleep(8.0)
+        # faults on until every relay reports each kind at least 10 times (their own counts:
+        # a loop starved by the host sends fewer messages in a fixed time; seen with two
+        # suites at once, 4 duplicated and 6 delayed states in 8 s)
+        assert spinner.wait_for(lambda: all(
+            probe.count(f'uwr_fault_relay: {topic}', kind) >= 10 for topic in FAULTED
+            for kind in FAULT_KINDS), 120), {topic: probe.diagnostics.get(
+                f'uwr_fault_relay: {topic}') for topic in FAULTED}
         set_rates({key: 0.0 for key in RATES})
         time.sleep(0.5)  # every held and delayed message is out
         for source in ('uwr_sim_node', 'uwr_trajectory_node'):  # then nothing more comes
@@ -603,9 +611,9 @@ def test_dropped_duplicated_reordered_delayed_messages_are_refused_and_counted(r
     relay = {short: probe.diagnostics[f'uwr_fault_relay: {topic}']
              for topic, short in FAULTED.items()}
     faults = {short: {key: int(value) for key, value in values.items()
-                      if key in ('dropped', 'duplicated', 'reordered', 'delayed',
-                                 'sent_late')}
+                      if key in FAULT_KINDS}
               for short, values in relay.items()}
+    assert all(set(counts) == set(FAULT_KINDS) for counts in faults.values()), faults
     print(f'faults injected: {faults}')
     for short, counts in faults.items():
         assert all(count >= 10 for count in counts.values()), (short, counts)
