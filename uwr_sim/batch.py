@@ -210,14 +210,15 @@ def run_batches(batch: PlantBatch, settings: Sequence[ControllerSettings],
     runs = batch.runs
     plant = _Plant(batch.repeated(len(settings)))
     laws = [make_controller(chosen, model).batch_law(runs) for chosen in settings]
+    parts = [slice(index * runs, (index + 1) * runs) for index in range(len(settings))]
     totals = _Totals(runs * len(settings))
     started = time.perf_counter()
     with np.errstate(over='ignore', invalid='ignore'):  # divergence is caught below
-        _loop(plant, laws, rngs, path, steps, period_ns, period_ns * 1e-9, noise_std, totals)
+        _loop(plant, laws, rngs, parts, path, steps, period_ns, period_ns * 1e-9, noise_std,
+              totals)
     share = (time.perf_counter() - started) / len(settings)
-    return [totals.result(chosen.controller, slice(index * runs, (index + 1) * runs), steps,
-                          share)
-            for index, chosen in enumerate(settings)]
+    return [totals.result(chosen.controller, part, steps, share)
+            for chosen, part in zip(settings, parts)]
 
 
 class _Totals:
@@ -239,9 +240,9 @@ class _Totals:
                            self.saturated_count[runs] / steps * nan, failed, steps, wall)
 
 
-def _loop(plant, laws, rngs, path, steps, period_ns, period, noise_std, totals) -> None:
-    runs = len(totals.failed) // len(laws)
-    parts = [slice(index * runs, (index + 1) * runs) for index in range(len(laws))]
+def _loop(plant, laws, rngs, parts, path, steps, period_ns, period, noise_std,
+          totals) -> None:
+    runs = parts[0].stop - parts[0].start
     noisy = any(noise_std)
     omega_ref = np.empty(len(totals.failed))
     saturated = np.empty(len(totals.failed))
