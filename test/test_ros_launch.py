@@ -9,7 +9,16 @@ from ros_helpers import run_closed_loop as closed_loop
 
 from uwr_control.controllers import ControllerSettings
 from uwr_msgs_json import contract
+from uwr_msgs_json.errors import ParameterError
+from uwr_msgs_json.ros.lifecycle import LifecycleError
+from uwr_msgs_json.time_base import check_origin_move
 from uwr_sim.closed_loop import ExperimentConfig, run_experiment
+from uwr_sim.launch.launcher import (
+    PATH_START_ATTEMPTS,
+    PATH_START_LEAD_ANSWERS,
+    PATH_START_LEAD_S,
+    set_path_origin,
+)
 
 # one pytest-xdist worker runs the module: its fixtures are made once
 pytestmark = [pytest.mark.ros, pytest.mark.xdist_group('ros_launch')]
@@ -167,3 +176,74 @@ def test_a_bad_namespace_is_one_line_and_exit_2(tmp_path):
     done, _, _ = closed_loop(tmp_path, '--namespace', '2robots')
     assert done.returncode == 2 and 'not a ROS namespace' in done.stderr
     assert len(done.stderr.strip().splitlines()) == 1
+
+
+class _WaitingNode:
+    """A node's time_origin as the sim and trajectory nodes take it (check_origin_move),
+    on a clock it shares with the launcher; each answer takes `answer_s` of that clock."""
+
+    def __init__(self, clock: list, origin_s: float, answer_s: float):
+        self.clock, self.origin_ns, self.answer_s, self.asked = clock, round(origin_s * 1e9), \
+            answer_s, []
+
+    def set_origin(self, origin_s: float) -> None:
+        self.clock[0] += self.answer_s
+        self.asked.append(origin_s)
+        try:
+            check_origin_move(self.origin_ns, round(origin_s * 1e9), round(self.clock[0] * 1e9))
+        except ParameterError as error:
+            raise LifecycleError(f'refused time_origin: {error}') from None
+        self.origin_ns = round(origin_s * 1e9)
+
+
+def _origin_handshake(answers_s, waiting_s=1000.0):
+    clock = [100.0]
+    nodes = [_WaitingNode(clock, waiting_s, answer) for answer in answers_s]
+    origin = set_path_origin([node.set_origin for node in nodes], waiting_s,
+                             clock=lambda: clock[0])
+    return origin, nodes
+
+
+def test_the_path_origin_is_ahead_of_the_slowest_answer_and_the_same_on_every_node():
+    origin, nodes = _origin_handshake([0.01, 0.02])
+    assert all(node.origin_ns == round(origin * 1e9) for node in nodes)
+    assert [node.asked[0] for node in nodes] == [1000.0, 1000.0]  # moves nothing
+    assert origin == pytest.approx(100.03 + PATH_START_LEAD_S)
+    # a host so slow that one answer takes 0.7 s: the lead is 4 answers, not 1 s
+    origin, nodes = _origin_handshake([0.7, 0.2])
+    assert origin == pytest.approx(100.9 + PATH_START_LEAD_ANSWERS * 0.7)
+    assert all(node.origin_ns == round(origin * 1e9) for node in nodes)
+
+
+def test_an_origin_the_plant_got_too_late_is_asked_again_further_ahead():
+    clock = [100.0]
+    plant, trajectory = _WaitingNode(clock, 1000.0, 0.0), _WaitingNode(clock, 1000.0, 0.0)
+    stalls = iter([0.0, 1.5, 2.5, 0.0])  # the warm-up, then two answers late past their lead
+
+    def stalled_plant(origin_s):
+        clock[0] += next(stalls)
+        plant.set_origin(origin_s)
+
+    origin = set_path_origin([stalled_plant, trajectory.set_origin], 1000.0,
+                             clock=lambda: clock[0])
+    assert plant.asked[1:] == pytest.approx([100.0 + 1.0, 101.5 + 2.0, 104.0 + 4.0])
+    assert plant.origin_ns == trajectory.origin_ns == round(origin * 1e9)
+    assert trajectory.asked == [1000.0, origin]  # only the origin the plant took
+
+
+def test_a_path_origin_refused_for_another_reason_or_too_often_stops_the_start():
+    clock = [100.0]
+    started = _WaitingNode(clock, 50.0, 0.0)  # its origin has come: the path started
+    with pytest.raises(LifecycleError, match='has started already'):
+        set_path_origin([started.set_origin], 50.0, clock=lambda: clock[0])
+    assert started.asked == [50.0, 101.0]  # refused in time: not asked again
+    late = _WaitingNode(clock, 1000.0, 0.0)
+
+    def always_late(origin_s):
+        if origin_s != 1000.0:
+            clock[0] = origin_s
+        late.set_origin(origin_s)
+
+    with pytest.raises(LifecycleError, match='has passed already'):
+        set_path_origin([always_late], 1000.0, clock=lambda: clock[0])
+    assert len(late.asked) == 1 + PATH_START_ATTEMPTS

@@ -112,7 +112,12 @@ def test_realtime_through_the_bridge_is_within_20_percent(tmp_path):
     assert run['metrics']['rms_error_m'] == pytest.approx(lockstep['rms_error_m'], rel=0.2)
     # the path started once the loop was closed through the bridge, however long that took
     assert run['loop_closed_ns'] < run['path_origin_ns']
-    assert run['station']['counts']['control'] == 1
+    # asked the origin it waited at (which moves nothing), then the path's
+    assert run['station']['counts']['control'] == 2
+    moves = [line.split()[-2] for line in
+             (tmp_path / 'logs' / 'uwr_station_emulator.log').read_text().splitlines()
+             if line.startswith('uwr_station_emulator: time origin moved to ')]
+    assert len(moves) == 2 and moves[1] == f"{run['path_origin_ns'] * 1e-9:.9f}"
 
 
 class CommandProbe(Node):

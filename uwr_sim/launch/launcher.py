@@ -18,7 +18,7 @@ import subprocess
 import sys
 import threading
 import time
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
@@ -80,9 +80,14 @@ RECORDED_PUBLISHERS = {**{topic.name: 1 for topic in contract.TOPICS.values()},
                        contract.DIAGNOSTICS.name: len(NODES) + 1}
 SIM_DIAGNOSTIC = contract.DIAGNOSTIC_NAMES[SIM]
 EMULATOR = 'uwr_station_emulator'
-#: Realtime: the path's origin, set once the loop is closed, is this far ahead [s]: time for
-#: the plant and the trajectory to take it (each refuses an origin that has passed).
+#: Realtime: the path's origin, set once the loop is closed, is at least this far ahead [s]:
+#: time for the plant and the trajectory to take it (each refuses an origin that has passed).
 PATH_START_LEAD_S = 1.0
+#: ... and at least this many times the slowest answer of theirs to asking it before [s].
+PATH_START_LEAD_ANSWERS = 4.0
+#: Times the path's origin is asked for again, each twice as far ahead, when the first node
+#: refused it as passed (nothing has started then).
+PATH_START_ATTEMPTS = 4
 DONE_DIAGNOSTIC = {'sim': SIM_DIAGNOSTIC, 'bridge': contract.DIAGNOSTIC_NAMES[BRIDGE]}
 
 
@@ -626,18 +631,52 @@ def _start_path(plan: RunPlan, monitor: 'Monitor',
                        f'{plan.args.timeout} s (no state answered); see {plan.logs}')
         time.sleep(0.01)
     plan.loop_closed_ns = min(monitor.log.answered())
-    origin_s = time.time() + PATH_START_LEAD_S  # a double, as the nodes take it
-    try:
-        if plan.args.plant == 'bridge':
-            _move_emulator_origin(plan, processes[EMULATOR], origin_s)
-        else:
-            monitor.lifecycle.set_parameters(SIM, {'time_origin': origin_s})
+
+    def set_trajectory(origin_s: float) -> None:
         monitor.lifecycle.set_parameters(TRAJECTORY, {'time_origin': origin_s})
+
+    if plan.args.plant == 'bridge':
+        setters = (lambda origin_s: _move_emulator_origin(plan, processes[EMULATOR], origin_s),
+                   set_trajectory)
+    else:
+        setters = (lambda origin_s: monitor.lifecycle.set_parameters(
+            SIM, {'time_origin': origin_s}), set_trajectory)
+    try:
+        origin_s = set_path_origin(setters, plan.origin_ns * 1e-9)
     except LifecycleInterrupted:
         raise KeyboardInterrupt from None
     except LifecycleError as error:
         raise RuntimeError(f'the path could not start: {error}') from None
     plan.start_clock(round(origin_s * 1e9))
+
+
+def set_path_origin(setters: Sequence[Callable[[float], None]], waiting_origin_s: float,
+                    clock: Callable[[], float] = time.time) -> float:
+    """Give every node, through its setter (in order; LifecycleError when it refuses), one
+    path origin still to come, and return it [s]. Each is first asked the origin it waits
+    at (which moves nothing, and matches the launcher with its parameter service: the slow
+    part of a first answer); the origin is then at least PATH_START_LEAD_S and
+    PATH_START_LEAD_ANSWERS times their slowest answer ahead, and asked again further ahead
+    when the first node refused it as passed, up to PATH_START_ATTEMPTS times."""
+    slowest = 0.0
+    for set_origin in setters:
+        asked = clock()
+        set_origin(waiting_origin_s)
+        slowest = max(slowest, clock() - asked)
+    lead = max(PATH_START_LEAD_S, PATH_START_LEAD_ANSWERS * slowest)
+    for attempt in range(PATH_START_ATTEMPTS):
+        origin_s = clock() + lead  # a double, as the nodes take it
+        try:
+            setters[0](origin_s)
+        except LifecycleError:
+            if clock() < origin_s or attempt == PATH_START_ATTEMPTS - 1:
+                raise
+            lead *= 2
+            continue
+        for set_origin in setters[1:]:
+            set_origin(origin_s)
+        return origin_s
+    raise AssertionError('unreachable')
 
 
 def _move_emulator_origin(plan: RunPlan, emulator: subprocess.Popen, origin_s: float,
