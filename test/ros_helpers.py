@@ -58,13 +58,26 @@ def interrupt(process, timeout: float = 30.0) -> None:
     """SIGINT a DDS process and wait for it; SIGKILL only one that does not end. A process
     killed while it holds a Fast DDS shared-memory port can hang processes of any domain
     (docs/reliability.md): no test kills one it does not mean to."""
-    if process.poll() is None:
-        process.send_signal(signal.SIGINT)
-    try:
-        process.wait(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        process.kill()
-        process.wait()
+    stop_processes({'process': process}, timeout)
+
+
+def stop_processes(processes: dict, timeout: float = 30.0) -> dict:
+    """SIGINT every process of {name: Popen} still running, wait up to timeout for them all;
+    their exit codes by name. One that did not end is SIGKILLed (so no test leaves a node
+    running) and its code says so, failing a test that asserts every code is 0."""
+    for process in processes.values():
+        if process.poll() is None:
+            process.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + timeout
+    codes = {}
+    for name, process in processes.items():
+        try:
+            codes[name] = process.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+            codes[name] = f'SIGKILLed: still running {timeout:g} s after SIGINT'
+    return codes
 
 
 def next_domain_id() -> int:

@@ -7,7 +7,6 @@ import importlib.util
 import inspect
 import json
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -15,7 +14,7 @@ import types
 
 from conftest import REPO, console_script, wait_for
 import pytest
-from ros_helpers import next_domain_id, run_closed_loop
+from ros_helpers import next_domain_id, run_closed_loop, stop_processes
 from test_package import declared_console_scripts
 from test_ros_params import _required
 import yaml
@@ -371,9 +370,7 @@ def test_the_lockstep_loop_runs_to_its_end_as_ros2_launch_starts_it(launch_file,
         assert wait_for(lambda: 'steps done' in logs['uwr_sim_node'].read_text(), 120), \
             logs['uwr_sim_node'].read_text()[-2000:]
     finally:
-        for process in processes.values():
-            process.send_signal(signal.SIGINT)
-        codes = {name: process.wait(timeout=30) for name, process in processes.items()}
+        codes = stop_processes(processes, 30)
     assert codes == {name: 0 for name in processes}, codes
     analyzed = subprocess.run([console_script('uwr_analyze'), str(tmp_path / 'bag')],
                               capture_output=True, text=True, timeout=120)

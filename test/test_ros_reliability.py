@@ -25,6 +25,7 @@ from ros_helpers import (
     bring_up,
     interrupt,
     next_domain_id,
+    stop_processes,
 )
 from rosgraph_msgs.msg import Clock
 from test_ros_safety import Injector
@@ -354,10 +355,7 @@ def test_each_node_killed_and_restarted_the_loop_resumes(ros, tmp_path):
     finally:
         spinner.stop()
         probe.destroy_node()
-        for process in processes.values():
-            if process.poll() is None:
-                process.send_signal(signal.SIGINT)
-        codes = {name: process.wait(timeout=20) for name, process in processes.items()}
+        codes = stop_processes(processes, 20)
     print(f'time to a safe command after a kill: {safe_after}; back in the loop after a '
           f'restart: {rejoined}; lifecycle calls asked '
           f'again: {lifecycle.retries}')
@@ -598,10 +596,7 @@ def test_dropped_duplicated_reordered_delayed_messages_are_refused_and_counted(r
         # as the relays' and its own reports say once both are final:
         arrived = probe.arrivals(spinner, since=time.monotonic() + 0.1)
     finally:
-        for process in processes.values():
-            if process.poll() is None:
-                process.send_signal(signal.SIGINT)
-        codes = {name: process.wait(timeout=20) for name, process in processes.items()}
+        codes = stop_processes(processes, 20)
         spinner.stop()
         probe.destroy_node()
     assert codes == {name: 0 for name in processes}

@@ -19,6 +19,7 @@ from ros_helpers import (
     next_domain_id,
     run_reporting_stacks,
     serve_emulator,
+    stop_processes,
 )
 
 from uwr_bag.analysis import load_loop
@@ -216,14 +217,11 @@ def test_link_loss_trips_the_watchdog_and_the_loop_resumes(tmp_path):
 
 
 def _stop(processes: dict, logs: dict) -> None:
-    """SIGINT every process still running, wait for all, close their logs."""
-    for process in processes.values():
-        if process.poll() is None:
-            process.send_signal(signal.SIGINT)
-    for process in processes.values():
-        process.wait(timeout=20)
+    """SIGINT every process still running, wait for all, close their logs; each must end."""
+    codes = stop_processes(processes, 20)
     for stream in logs.values():
         stream.close()
+    assert not any(isinstance(code, str) for code in codes.values()), codes
 
 
 @pytest.mark.slow
