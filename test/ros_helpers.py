@@ -106,6 +106,18 @@ class SpinningExecutor(BackgroundSpinner):
         """Wait until predicate() holds or timeout [s] passes; return whether it holds."""
         return wait_for(predicate, timeout)
 
+    def stop(self, timeout: float = 5.0) -> None:
+        """As BackgroundSpinner.stop; a MultiThreadedExecutor's callbacks in flight end first.
+        rclpy 7.1.6's shutdown neither waits for them nor for its thread pool (ros2/rclpy#1309
+        came after): one running later triggers the guard condition shutdown destroyed, and
+        its task prints "exception was never retrieved"."""
+        from rclpy.executors import MultiThreadedExecutor
+        if isinstance(self.executor, MultiThreadedExecutor):
+            self._stop.set()
+            self._thread.join(timeout=timeout)
+            self.executor._executor.shutdown(wait=True)
+        super().stop(timeout)
+
 
 def armed(node):
     """node (a managed node built in the test) configured and activated, as a lifecycle
