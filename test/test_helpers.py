@@ -5,7 +5,11 @@ import sys
 
 from ros_helpers import stop_processes
 
-ENDS_ON_SIGINT = 'import sys, time\ntry:\n    print(flush=True)\n    time.sleep(60)\n' \
+# Its own handler, as every node installs one: a process started in the background by a
+# shell without job control (a CI runner's, `nohup ... &`) inherits SIGINT ignored.
+ENDS_ON_SIGINT = 'import signal, sys, time\n' \
+                 'signal.signal(signal.SIGINT, signal.default_int_handler)\n' \
+                 'try:\n    print(flush=True)\n    time.sleep(60)\n' \
                  'except KeyboardInterrupt:\n    sys.exit(0)'
 DEAF_TO_SIGINT = 'import signal, time\nsignal.signal(signal.SIGINT, signal.SIG_IGN)\n' \
                  'print(flush=True)\ntime.sleep(60)'
