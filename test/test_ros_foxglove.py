@@ -14,7 +14,7 @@ from typing import NamedTuple
 from conftest import console_script, wait_for
 from foxglove_client import SUBPROTOCOL, FoxgloveClient
 import pytest
-from ros_helpers import next_domain_id, run_closed_loop
+from ros_helpers import next_domain_id, run_closed_loop, stop_processes
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 import websocket
 
@@ -71,10 +71,9 @@ class Server:
                                             env=_env(domain_id))
         self.port = _port_in(self.log, self.process)
 
-    def stop(self) -> int:
-        """SIGINT; its exit code."""
-        self.process.send_signal(signal.SIGINT)
-        return self.process.wait(timeout=20)
+    def stop(self):
+        """SIGINT; its exit code (stop_processes': SIGKILLed and said so if it did not end)."""
+        return stop_processes({'uwr_foxglove': self.process}, 20)['uwr_foxglove']
 
 
 def _holds(client: FoxgloveClient, topic: str, count: int):
