@@ -1,5 +1,6 @@
 """early_signals.STOP: the flag SIGINT and SIGTERM set, waited on by the console scripts."""
 
+import json
 import os
 import random
 import selectors
@@ -88,3 +89,32 @@ def test_set_never_blocks_even_once_the_wake_up_pipe_is_full(sets):
     assert flag.wait(0) is True
     flag.clear()
     assert flag.wait(0) is False
+
+
+# A module a console script could enter: what the process holds once numpy is imported.
+BLAS_PROBE = """
+import json, os
+import numpy
+print(json.dumps({'threads': len(os.listdir('/proc/self/task')),
+                  'setting': os.environ.get('OPENBLAS_NUM_THREADS')}))
+def main():
+    return 0
+"""
+
+
+@pytest.mark.skipif(os.cpu_count() < 2, reason='OpenBLAS starts no thread on one core')
+@pytest.mark.parametrize('given, threads', [(None, 1), ('2', 2)])
+def test_a_node_entry_starts_no_blas_threads_unless_told(tmp_path, given, threads):
+    """run_entry holds numpy's OpenBLAS to the process's own thread (it starts one per core,
+    which spin at load: ~80 ms of CPU every node start); an explicit setting is kept."""
+    (tmp_path / 'blas_probe.py').write_text(BLAS_PROBE)
+    env = {key: value for key, value in os.environ.items() if key != 'OPENBLAS_NUM_THREADS'}
+    if given is not None:
+        env['OPENBLAS_NUM_THREADS'] = given
+    env['PYTHONPATH'] = os.pathsep.join(filter(None, [str(tmp_path), env.get('PYTHONPATH')]))
+    done = subprocess.run([sys.executable, '-c', 'import sys\n'
+                           'from uwr_msgs_json import early_signals\n'
+                           'sys.exit(early_signals.run_entry("blas_probe"))'],
+                          env=env, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout) == {'threads': threads, 'setting': given or '1'}

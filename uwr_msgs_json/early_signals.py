@@ -5,8 +5,9 @@ before the slow imports (rclpy, numpy, the node module), so a signal while a nod
 starting ends it with exit code 0 rather than a KeyboardInterrupt traceback or a death by
 SIGTERM. run_node spins until STOP is set: a StopFlag, since a handler that sets a
 threading.Event can deadlock the very wait it interrupted. (Only the interpreter's own
-start-up, before this module runs, is left.) The offline tools enter through run_tool (Ctrl-C
-stays a KeyboardInterrupt there).
+start-up, before this module runs, is left.) Their numpy's OpenBLAS starts no threads
+(one_blas_thread). The offline tools enter through run_tool (Ctrl-C stays a KeyboardInterrupt
+there; their BLAS is as numpy sets it).
 Either way a module that is not installed ends the program with one line naming what to
 install, and exit code 2.
 """
@@ -23,10 +24,11 @@ from typing import Optional
 
 from uwr_msgs_json.dependencies import missing_module_message
 
-__all__ = ['StopFlag', 'STOP', 'install', 'run_entry', 'sim_node', 'trajectory_node',
-           'controller_node', 'recorder', 'station_bridge', 'fault_relay', 'station_emulator',
-           'player', 'closed_loop', 'run_tool', 'experiment', 'reproduce_paper', 'analyze',
-           'regress', 'identify', 'bag', 'lifecycle', 'estop', 'foxglove']
+__all__ = ['StopFlag', 'STOP', 'install', 'one_blas_thread', 'run_entry', 'sim_node',
+           'trajectory_node', 'controller_node', 'recorder', 'station_bridge', 'fault_relay',
+           'station_emulator', 'player', 'closed_loop', 'run_tool', 'experiment',
+           'reproduce_paper', 'analyze', 'regress', 'identify', 'bag', 'lifecycle', 'estop',
+           'foxglove']
 
 
 class StopFlag:
@@ -107,6 +109,7 @@ def run_entry(module: str) -> int:
     """
     install()
     PROCESS_ENTRY.set()
+    one_blas_thread()
     try:
         loaded = _load(module)
         if loaded is None:
@@ -117,6 +120,16 @@ def run_entry(module: str) -> int:
     finally:
         for signum in (signal.SIGINT, signal.SIGTERM):
             signal.signal(signum, signal.SIG_IGN)
+
+
+def one_blas_thread() -> None:
+    """Have numpy's OpenBLAS start no threads of its own, unless OPENBLAS_NUM_THREADS says.
+
+    At import it starts one per core, which spin a while: on 2 cores 80-90 ms of CPU a node
+    start (165 against 85 ms for numpy's import), paid by every node, for numpy work that is
+    element-wise (no BLAS call) in all of them. Must run before numpy is first imported.
+    """
+    os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 
 
 def _load(module: str):
