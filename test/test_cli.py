@@ -2,7 +2,9 @@
 
 import csv
 import json
+import os
 import subprocess
+import sys
 
 from conftest import console_script
 import pytest
@@ -78,3 +80,31 @@ def test_installed_console_scripts_run(tmp_path):
                             '2'],
                            capture_output=True, text=True, timeout=120, check=True)
     assert '| RNPC paper bound, eq. 29 (Fig. 7) |' in study.stdout
+
+
+def test_a_node_loads_every_module_from_bytecode():
+    """What a node imports (its module, rclpy, and rosidl_generator_py at its first publisher,
+    which imports empy's em: the copy beside the console scripts, first on their sys.path)
+    comes from bytecode setup_venv wrote, not compiled again at every start (65-100 ms of
+    CPU for em.py alone)."""
+    probe = (
+        'import importlib._bootstrap_external as external, sys\n'
+        f'sys.path.insert(0, {os.path.dirname(console_script("uwr_sim_node"))!r})\n'
+        'compiled = []\n'
+        'original = external.SourceLoader.source_to_code\n'
+        'def source_to_code(self, data, path, *args, **kwargs):\n'
+        '    compiled.append(path)\n'
+        '    return original(self, data, path, *args, **kwargs)\n'
+        'external.SourceLoader.source_to_code = source_to_code\n'
+        'import uwr_control.nodes.controller_node, uwr_control.nodes.trajectory_node\n'
+        'import uwr_sim.nodes.sim_node, uwr_bag.nodes.recorder_node, uwr_sim.launch.launcher\n'
+        'from rosidl_generator_py import import_type_support\n'
+        'import em\n'
+        'print(em.__file__)\n'
+        'print(compiled)\n')
+    done = subprocess.run([sys.executable, '-c', probe], capture_output=True, text=True,
+                          timeout=60, env={**os.environ, 'PYTHONDONTWRITEBYTECODE': '1'})
+    assert done.returncode == 0, done.stderr
+    em_file, compiled = done.stdout.splitlines()
+    assert os.path.dirname(em_file) == os.path.dirname(console_script('uwr_sim_node'))
+    assert compiled == '[]', compiled
