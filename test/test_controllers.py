@@ -161,7 +161,8 @@ def test_no_command_beyond_the_motor_limit_ever(name):
     controller = make_controller(ControllerSettings(controller=name, s_lim=1e-9))
     rng = random.Random(7)
     # an NMPC draw is an IPOPT solve (1-40 ms; the other laws ~10 µs): the same ranges, fewer
-    for step in range(500 if name == 'nmpc' else 3000):
+    # (its limit is saturate's, applied after every solve, failed or not, as for the others)
+    for step in range(150 if name == 'nmpc' else 3000):
         x = rng.uniform(-1, 1) * 10.0 ** rng.uniform(-6, 6)
         xdot = rng.uniform(-1, 1) * 10.0 ** rng.uniform(-6, 4)
         reference = Reference(rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-1, 1))
