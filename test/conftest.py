@@ -24,6 +24,15 @@ def pytest_sessionstart(session) -> None:
         remove_zombie_segments()
 
 
+def pytest_collection_modifyitems(config, items) -> None:
+    """The long tests first (marked slow, or of an xdist_group, whose module fixture is a
+    live loop), the rest after in their order: the workers end together, short tests filling
+    in, instead of one worker ending the run alone on a test of 10 s it got last."""
+    def short(item) -> bool:
+        return not (item.get_closest_marker('slow') or item.get_closest_marker('xdist_group'))
+    items.sort(key=short)
+
+
 @pytest.fixture
 def repo_root() -> str:
     """The repository root."""

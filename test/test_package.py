@@ -154,6 +154,7 @@ def declared_console_scripts():
     raise AssertionError('setup.py has no CONSOLE_SCRIPTS')
 
 
+@pytest.mark.slow
 def test_colcon_build_installs_every_executable_under_lib_uwr(tmp_path):
     colcon = console_script('colcon')
     subprocess.run([colcon, '--log-base', str(tmp_path / 'log'), 'build', '--base-paths', REPO,
