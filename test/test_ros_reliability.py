@@ -124,8 +124,11 @@ def test_a_lost_trajectory_gives_zero_commands_then_control_resumes(ros):
         lost_at = time.monotonic()
         run(0.6, False)  # states keep coming, references do not
         assert control.tripped and 'no reference' in control.trip_reason
-        zeros = [t for t, _ in probe.watchdog_commands if t > lost_at]
-        assert zeros and zeros[0] - lost_at <= 0.2 + 0.1
+        assert any(t > lost_at for t, _ in probe.watchdog_commands)
+        # on the controller's own clock (the probe's would add any stall of the executor): it
+        # tripped at its first check past state_timeout after its last answer
+        check_before, tripped_at, last_answer = control.trip_checks[-1]
+        assert check_before - last_answer <= 0.2 < tripped_at - last_answer
         back_from = k
         run(0.5, True)
         assert not control.tripped
@@ -161,8 +164,8 @@ def _env(domain_id: int) -> dict:
 
 
 class Commands(Node):
-    """Commands as they arrive (wall time, watchdog or not), every state's stamp, and the
-    nodes' own reports."""
+    """Commands as they arrive (when, zero or not, when published), every state's stamp, and
+    the nodes' own reports."""
 
     def __init__(self, context) -> None:
         """Subscribe to the command, the state and /diagnostics."""
@@ -174,10 +177,8 @@ class Commands(Node):
         from nav_msgs.msg import Odometry
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import JointState
-        self.create_subscription(
-            JointState, contract.COMMAND.name, lambda m: self.received.append(
-                (time.monotonic(), m.header.frame_id in contract.ZERO_FRAME_IDS)),
-            qos_profile(contract.COMMAND, 'consumer'))
+        self.create_subscription(JointState, contract.COMMAND.name, self._take_command,
+                                 qos_profile(contract.COMMAND, 'consumer'))
         self.create_subscription(  # all of them: the bag is compared with this
             Odometry, contract.STATE.name, lambda m: self.states.append(
                 (time.monotonic(), m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)),
@@ -187,13 +188,21 @@ class Commands(Node):
                                  {pair.key: pair.value for pair in status.values}))
             for status in m.status], qos_profile(contract.DIAGNOSTICS, 'consumer'))
 
+    def _take_command(self, message, info) -> None:
+        # (arrival [s, monotonic], zero or not, publication [s, time.time()]: its DDS source
+        # timestamp): under load this executor takes a command well after it was sent
+        self.received.append((time.monotonic(), message.header.frame_id in
+                              contract.ZERO_FRAME_IDS, info['source_timestamp'] * 1e-9))
+
     def answers_since(self, since: float) -> int:
-        """Commands answering a state since since."""
-        return sum(1 for t, zero in self.received if t > since and not zero)
+        """Commands answering a state published after since [s, time.time()]: one sent
+        before and still queued here is not counted (one run took two of a controller
+        SIGKILLed before `since` after it: its restart seemed to answer unconfigured)."""
+        return sum(1 for _, zero, published in self.received if published > since and not zero)
 
     def zeros_since(self, since: float) -> int:
-        """Watchdog zero commands since since."""
-        return sum(1 for t, zero in self.received if t > since and zero)
+        """Zero commands published after since [s, time.time()]."""
+        return sum(1 for _, zero, published in self.received if published > since and zero)
 
     def newest_report(self, name: str) -> dict:
         """The values of the newest report of name."""
@@ -303,10 +312,10 @@ def test_each_node_killed_and_restarted_the_loop_resumes(ros, tmp_path):
                 # command only (one run killed it 0.8 s into watchdog zeros: the restarted
                 # trajectory's references had stopped again)
                 assert spinner.wait_for(lambda: bool(probe.received) and not probe.received[-1][1]
-                                        and time.monotonic() - probe.received[-1][0] < 0.02,
+                                        and time.time() - probe.received[-1][2] < 0.02,
                                         REJOIN_S), 'the controller is not controlling'
             processes[victim].send_signal(signal.SIGKILL)
-            killed = time.monotonic()
+            killed, killed_at = time.monotonic(), time.time()
             processes[victim].wait(timeout=10)
             if victim == 'uwr_recorder':
                 recorder_killed = killed
@@ -314,8 +323,9 @@ def test_each_node_killed_and_restarted_the_loop_resumes(ros, tmp_path):
             if victim in ('uwr_sim_node', 'uwr_trajectory_node'):
                 # the controller goes to zero: at its first watchdog check past state_timeout
                 # (0.2 s) since it last answered a state, as its own report says
-                assert spinner.wait_for(lambda k=killed: probe.zeros_since(k) > 0, 5), victim
-                first = next(t for t, zero in probe.received if t > killed and zero)
+                assert spinner.wait_for(lambda k=killed_at: probe.zeros_since(k) > 0, 5), victim
+                first = next(t for t, zero, published in probe.received
+                             if published > killed_at and zero)
                 safe_after[victim] = first - killed  # docs/reliability.md's figure
                 assert spinner.wait_for(lambda k=killed, n=trips: probe.reported_since(
                     *controller_trips, k) > n, 5), (victim, trips, [
@@ -330,20 +340,20 @@ def test_each_node_killed_and_restarted_the_loop_resumes(ros, tmp_path):
                     lambda path=sim_log: 'thrust command 0' in path.read_text(), 5)
             assert all(processes[n].poll() is None for n in others), victim
             processes[victim] = start(victim, restarted=True)
-            back = time.monotonic()
+            back, back_at = time.monotonic(), time.time()
             if victim == 'uwr_sim_node':
                 sim_started = back
             if victim == 'uwr_controller_node':  # back unconfigured: never armed by itself
                 try:
                     assert lifecycle.wait_for_services(victim, REJOIN_S)
                     assert lifecycle.state(victim, REJOIN_S) == 'unconfigured'
-                    assert probe.answers_since(back) == 0
+                    assert probe.answers_since(back_at) == 0
                     bring_up(lifecycle, victim, timeout=REJOIN_S)
                 except (AssertionError, LifecycleError):
                     _skip_on_a_fast_dds_limitation(probe, processes, victim, back)
                     raise
             # the loop resumes: commands answer states, and reach the plant again
-            if not spinner.wait_for(lambda b=back: probe.answers_since(b) > 50, REJOIN_S):
+            if not spinner.wait_for(lambda b=back_at: probe.answers_since(b) > 50, REJOIN_S):
                 _skip_on_a_fast_dds_limitation(probe, processes, victim, back)
                 raise AssertionError(f'{victim}: the loop did not resume')
             applied = max(0, probe.reported_since(*commands_at_sim, sim_started))  # so far
