@@ -128,8 +128,11 @@ class CommandProbe(Node):
         """Subscribe to commands and /diagnostics."""
         super().__init__('station_probe', context=context)
         self.commands, self.link, self.bridge_values = [], [], []
+        # (publication [s, time.time()]: its DDS source timestamp; under load this executor
+        # takes a command well after it was sent, message)
         self.create_subscription(type(encode_command(0, 0.0)), contract.COMMAND.name,
-                                 lambda m: self.commands.append((time.monotonic(), m)),
+                                 lambda m, info: self.commands.append(
+                                     (info['source_timestamp'] * 1e-9, m)),
                                  qos_profile(contract.COMMAND, 'consumer'))
         from diagnostic_msgs.msg import DiagnosticArray
         self.create_subscription(DiagnosticArray, contract.DIAGNOSTICS.name, self._on_status,
@@ -143,12 +146,13 @@ class CommandProbe(Node):
                                                               for item in status.values}))
 
     def answered_since(self, since: float) -> int:
-        """Non-watchdog commands received after since."""
+        """Non-watchdog commands published after since [s, time.time()] (one sent before and
+        still queued here is not counted)."""
         return sum(1 for t, m in self.commands if t > since
                    and m.header.frame_id != contract.WATCHDOG_FRAME_ID)
 
     def zeros_since(self, since: float) -> int:
-        """Watchdog zero commands received after since."""
+        """Watchdog zero commands published after since [s, time.time()]."""
         return sum(1 for t, m in self.commands if t > since and m.velocity[0] == 0.0
                    and m.header.frame_id == contract.WATCHDOG_FRAME_ID)
 
@@ -191,16 +195,16 @@ def test_link_loss_trips_the_watchdog_and_the_loop_resumes(tmp_path):
         bring_up(lifecycle, 'uwr_controller_node', 'uwr_station_bridge')
         assert spinner.wait_for(lambda: probe.answered_since(0) > 100, 30), 'no loop'
         processes['uwr_station_emulator'].send_signal(signal.SIGKILL)
-        killed = time.monotonic()
+        killed, killed_at = time.monotonic(), time.time()
         processes['uwr_station_emulator'].wait(timeout=10)
         # no state any more: the controller's watchdog commands 0 (state_timeout 0.1 s)
-        assert spinner.wait_for(lambda: probe.zeros_since(killed) > 5, 5)
+        assert spinner.wait_for(lambda: probe.zeros_since(killed_at) > 5, 5)
         assert spinner.wait_for(lambda: any(t > killed and m.startswith('link down')
                                             for t, m in probe.link), 5)
-        assert probe.answered_since(killed + 0.2) == 0
+        assert probe.answered_since(killed_at + 0.2) == 0
         processes['uwr_station_emulator'] = start('uwr_station_emulator', *emulator_args)
-        back = time.monotonic()
-        assert spinner.wait_for(lambda: probe.answered_since(back) > 50, 20), 'no resume'
+        back_at = time.time()
+        assert spinner.wait_for(lambda: probe.answered_since(back_at) > 50, 20), 'no resume'
         # and the robot side's own fail-safe: the bridge dies, the emulator zeroes the thrust
         processes['uwr_station_bridge'].send_signal(signal.SIGKILL)
         processes['uwr_station_bridge'].wait(timeout=10)
