@@ -1,8 +1,9 @@
 """Benchmark: what watching the loop in Foxglove costs it.
 
 The realtime loop at 100 Hz and at 1 kHz through uwr_closed_loop, each twice in the same
-run: alone, then with uwr_foxglove beside it (--foxglove-port) and one WebSocket client
-subscribed to every topic (the tests' client, test/foxglove_client.py) reading all the run.
+run: alone, then with uwr_foxglove beside it and one WebSocket client subscribed to every
+topic (the tests' client, test/foxglove_client.py) reading all the run: both up, and the
+client's subscriptions live, before the loop starts.
 Figure: the sim's state->command p99 with the client over the p99 without it (target
 <= 1.2x); the loop nodes run under SCHED_FIFO where the OS permits (the Foxglove server
 never does), as on the robot. Also what the client received.
@@ -14,65 +15,79 @@ import json
 import os
 import platform
 import re
+import signal
+import subprocess
 import sys
 import tempfile
-import threading
 import time
+from typing import Tuple
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(os.path.dirname(HERE), 'test'))
 from bench_ros import closed_loop, fifo_refusal, markdown_row  # noqa: E402
 from foxglove_client import FoxgloveClient  # noqa: E402 (the tests' protocol client)
 
-from uwr_msgs_json.contract import ALL_TOPICS  # noqa: E402
+from uwr_msgs_json.contract import ALL_TOPICS, DIAGNOSTICS  # noqa: E402
 
 SERVING = re.compile(r'serving \d+ topics on ws://[\d.]+:(\d+)')
 
 
-def _watch(log_path: str, stop: threading.Event, found: dict) -> None:
-    """Once uwr_foxglove logs its port: connect, subscribe to every topic, read till stop."""
-    while not stop.is_set():
-        try:
-            match = SERVING.search(open(log_path).read())
-        except FileNotFoundError:
-            match = None
-        if match:
-            break
-        time.sleep(0.01)
-    else:
-        return
-    client = FoxgloveClient(int(match.group(1)))
+def _serve(domain_id: int, log_path: str) -> Tuple[subprocess.Popen, FoxgloveClient]:
+    """uwr_foxglove on the domain, and a client on it subscribed to every topic, its
+    subscriptions live (it has received the server's own report on /diagnostics)."""
+    with open(log_path, 'w') as log:
+        server = subprocess.Popen(
+            [os.path.join(os.path.dirname(sys.executable), 'uwr_foxglove'), '--ros-args', '-p',
+             'port:=0'], stdout=log, stderr=subprocess.STDOUT,
+            env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id)))
+    client = None
     try:
-        client.wait(lambda: len(client.channels) >= len(ALL_TOPICS), 30.0)
+        deadline = time.monotonic() + 60.0
+        while not (match := SERVING.search(open(log_path).read())):
+            if server.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f'uwr_foxglove did not start: {open(log_path).read()[-2000:]}')
+            time.sleep(0.01)
+        client = FoxgloveClient(int(match.group(1)))
+        if not client.wait(lambda: len(client.channels) >= len(ALL_TOPICS), 60.0):
+            raise RuntimeError(f'uwr_foxglove advertised {sorted(client.topics())} only')
         client.subscribe(sorted(client.topics()))
-        stop.wait()
-        found['received'] = sum(len(kept) for kept in client.messages.values())
-        found['topics'] = sum(1 for kept in client.messages.values() if kept)
-    finally:
-        client.close()
+        if not client.wait(lambda: client.count(DIAGNOSTICS.name) > 0, 60.0):
+            raise RuntimeError('the client got no report of uwr_foxglove in 60 s')
+        return server, client
+    except BaseException:
+        if client is not None:
+            client.close()
+        _stop(server)
+        raise
+
+
+def _stop(server: subprocess.Popen) -> None:
+    """SIGINT, as a user stops it; SIGKILL if it is still running 20 s later."""
+    server.send_signal(signal.SIGINT)
+    try:
+        server.wait(timeout=20.0)
+    except subprocess.TimeoutExpired:
+        server.kill()
+        server.wait()
 
 
 def loop(domain_id: int, period: float, duration: float, priority: int, folder: str,
          watched: bool) -> dict:
-    """One realtime run; the sim's latency figures (and the client's counts when watched)."""
+    """One realtime run; the sim's latency figures (and the client's counts when watched:
+    uwr_foxglove and the client are up and subscribed before the loop starts)."""
     out = os.path.join(folder, f'{period}-{watched}')
-    stop, found = threading.Event(), {}
-    watcher = threading.Thread(target=_watch, args=(
-        os.path.join(out, 'logs', 'uwr_foxglove.log'), stop, found), daemon=True)
-    if watched:
-        watcher.start()
+    if not watched:
+        return closed_loop(domain_id, 'realtime', duration, period, priority, (), out)
+    server, client = _serve(domain_id, os.path.join(folder, f'{period}-uwr_foxglove.log'))
     try:
-        figures = closed_loop(domain_id, 'realtime', duration, period, priority,
-                              ('--foxglove-port', '0') if watched else (), out)
+        before = sum(len(kept) for kept in client.messages.values())
+        figures = closed_loop(domain_id, 'realtime', duration, period, priority, (), out)
+        received = sum(len(kept) for kept in client.messages.values()) - before
+        topics = sum(1 for kept in client.messages.values() if kept)
     finally:
-        stop.set()
-        if watched:
-            watcher.join(30.0)
-    if watched:
-        if 'received' not in found:
-            raise RuntimeError('the client never connected to uwr_foxglove')
-        figures |= found
-    return figures
+        client.close()
+        _stop(server)
+    return figures | {'received': received, 'topics': topics}
 
 
 def measure(quick: bool, domain_id: int) -> dict:
