@@ -14,22 +14,18 @@ import argparse
 import json
 import os
 import platform
-import re
 import signal
 import subprocess
 import sys
 import tempfile
-import time
 from typing import Tuple
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(os.path.dirname(HERE), 'test'))
 from bench_ros import closed_loop, fifo_refusal, markdown_row  # noqa: E402
-from foxglove_client import FoxgloveClient  # noqa: E402 (the tests' protocol client)
+from foxglove_client import FoxgloveClient, served_port  # noqa: E402 (the tests' client)
 
 from uwr_msgs_json.contract import ALL_TOPICS, DIAGNOSTICS  # noqa: E402
-
-SERVING = re.compile(r'serving \d+ topics on ws://[\d.]+:(\d+)')
 
 
 def _serve(domain_id: int, log_path: str) -> Tuple[subprocess.Popen, FoxgloveClient]:
@@ -42,12 +38,7 @@ def _serve(domain_id: int, log_path: str) -> Tuple[subprocess.Popen, FoxgloveCli
             env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id)))
     client = None
     try:
-        deadline = time.monotonic() + 60.0
-        while not (match := SERVING.search(open(log_path).read())):
-            if server.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError(f'uwr_foxglove did not start: {open(log_path).read()[-2000:]}')
-            time.sleep(0.01)
-        client = FoxgloveClient(int(match.group(1)))
+        client = FoxgloveClient(served_port(log_path, server, 60.0))
         if not client.wait(lambda: len(client.channels) >= len(ALL_TOPICS), 60.0):
             raise RuntimeError(f'uwr_foxglove advertised {sorted(client.topics())} only')
         client.subscribe(sorted(client.topics()))

@@ -4,6 +4,7 @@ way the Foxglove app does, and keeps what it receives."""
 
 import collections
 import json
+import re
 import socket
 import struct
 import threading
@@ -14,6 +15,27 @@ import websocket
 
 SUBPROTOCOL = 'foxglove.sdk.v1'
 MESSAGE_DATA = 0x01  # binary opcode: subscription id (u32), log time (u64), payload
+#: What uwr_foxglove logs once serving, with its port.
+SERVING = re.compile(r'serving \d+ topics on ws://[\d.]+:(\d+)')
+
+
+def served_port(log_path, process=None, timeout: float = 30.0) -> int:
+    """The port a uwr_foxglove logs once serving (its log file, as it is written);
+    RuntimeError if the process exits first or timeout [s] passes."""
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            match = SERVING.search(open(log_path).read())
+        except FileNotFoundError:
+            match = None
+        if match:
+            return int(match.group(1))
+        if process is not None and process.poll() is not None:
+            raise RuntimeError(f'uwr_foxglove exited {process.returncode}: '
+                               f'{open(log_path).read()[-2000:]}')
+        if time.monotonic() > deadline:
+            raise RuntimeError(f'uwr_foxglove did not log its port in {timeout:g} s')
+        time.sleep(0.01)
 
 
 class FoxgloveClient:

@@ -12,7 +12,7 @@ import time
 from typing import NamedTuple
 
 from conftest import console_script, wait_for
-from foxglove_client import SUBPROTOCOL, FoxgloveClient
+from foxglove_client import SUBPROTOCOL, FoxgloveClient, served_port
 import pytest
 from ros_helpers import next_domain_id, run_closed_loop, stop_processes
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
@@ -28,32 +28,12 @@ from uwr_sim.closed_loop import ExperimentConfig, run_experiment
 # one worker runs the module: the live loop below is started once
 pytestmark = [pytest.mark.ros, pytest.mark.xdist_group('ros_foxglove')]
 
-SERVING = re.compile(r'serving \d+ topics on ws://[\d.]+:(\d+)')
 LOOP_TOPICS = [name for name in contract.TOPICS if name != contract.DIAGNOSTICS.name]
 
 
 def _env(domain_id: int) -> dict:
     return {**os.environ, 'ROS_DOMAIN_ID': str(domain_id),
             'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
-
-
-def _port_in(log_path, process=None, timeout: float = 30.0) -> int:
-    """The port a uwr_foxglove logs once serving (its log file, as it is written)."""
-    found = {}
-
-    def serving() -> bool:
-        if process is not None and process.poll() is not None:
-            raise AssertionError(f'uwr_foxglove exited {process.returncode}: '
-                                 f'{open(log_path).read()}')
-        try:
-            match = SERVING.search(open(log_path).read())
-        except FileNotFoundError:
-            return False
-        if match:
-            found['port'] = int(match.group(1))
-        return bool(match)
-    assert wait_for(serving, timeout), f'uwr_foxglove did not log its port in {timeout} s'
-    return found['port']
 
 
 class Server:
@@ -69,7 +49,7 @@ class Server:
             self.process = subprocess.Popen([console_script('uwr_foxglove'), *arguments],
                                             stdout=stream, stderr=subprocess.STDOUT,
                                             env=_env(domain_id))
-        self.port = _port_in(self.log, self.process)
+        self.port = served_port(self.log, self.process)
 
     def stop(self):
         """SIGINT; its exit code (stop_processes': SIGKILLed and said so if it did not end)."""
@@ -318,7 +298,7 @@ def live_loop(tmp_path_factory):
         env={**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
     log = out / 'logs' / 'uwr_foxglove.log'
     try:
-        yield LiveLoop(process, out, _port_in(log, process, 60.0))
+        yield LiveLoop(process, out, served_port(log, process, 60.0))
         assert process.poll() is None, process.communicate()
         process.send_signal(signal.SIGINT)
         _, errors = process.communicate(timeout=60)
