@@ -14,7 +14,6 @@ import argparse
 import json
 import os
 import platform
-import signal
 import subprocess
 import sys
 import tempfile
@@ -26,6 +25,7 @@ from bench_ros import closed_loop, fifo_refusal, markdown_row  # noqa: E402
 from foxglove_client import FoxgloveClient, served_port  # noqa: E402 (the tests' client)
 
 from uwr_msgs_json.contract import ALL_TOPICS, DIAGNOSTICS  # noqa: E402
+from uwr_msgs_json.processes import stop_processes  # noqa: E402
 
 
 def _serve(domain_id: int, log_path: str) -> Tuple[subprocess.Popen, FoxgloveClient]:
@@ -48,18 +48,8 @@ def _serve(domain_id: int, log_path: str) -> Tuple[subprocess.Popen, FoxgloveCli
     except BaseException:
         if client is not None:
             client.close()
-        _stop(server)
+        stop_processes({'uwr_foxglove': server}, timeout=20.0)
         raise
-
-
-def _stop(server: subprocess.Popen) -> None:
-    """SIGINT, as a user stops it; SIGKILL if it is still running 20 s later."""
-    server.send_signal(signal.SIGINT)
-    try:
-        server.wait(timeout=20.0)
-    except subprocess.TimeoutExpired:
-        server.kill()
-        server.wait()
 
 
 def loop(domain_id: int, period: float, duration: float, priority: int, folder: str,
@@ -77,7 +67,7 @@ def loop(domain_id: int, period: float, duration: float, priority: int, folder: 
         topics = sum(1 for kept in client.messages.values() if kept)
     finally:
         client.close()
-        _stop(server)
+        stop_processes({'uwr_foxglove': server}, timeout=20.0)
     return figures | {'received': received, 'topics': topics}
 
 

@@ -18,6 +18,7 @@ from sensor_msgs.msg import JointState
 
 from uwr_msgs_json import contract
 from uwr_msgs_json.errors import ContractError
+from uwr_msgs_json.processes import stop_processes as stop_all
 from uwr_msgs_json.ros.messages import decode_command, decode_state
 from uwr_msgs_json.ros.support import BackgroundSpinner, qos_profile
 
@@ -62,22 +63,12 @@ def interrupt(process, timeout: float = 30.0) -> None:
 
 
 def stop_processes(processes: dict, timeout: float = 30.0) -> dict:
-    """SIGINT every process of {name: Popen} still running, wait up to timeout for them all;
-    their exit codes by name. One that did not end is SIGKILLed (so no test leaves a node
-    running) and its code says so, failing a test that asserts every code is 0."""
-    for process in processes.values():
-        if process.poll() is None:
-            process.send_signal(signal.SIGINT)
-    deadline = time.monotonic() + timeout
-    codes = {}
-    for name, process in processes.items():
-        try:
-            codes[name] = process.wait(timeout=max(0.0, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
-            codes[name] = f'SIGKILLed: still running {timeout:g} s after SIGINT'
-    return codes
+    """Stop every process of {name: Popen} as uwr_closed_loop stops its nodes
+    (uwr_msgs_json.processes); their exit codes by name, where one it had to kill (so no
+    test leaves a node running) says so, failing a test that asserts every code is 0."""
+    stopped = stop_all(processes, timeout)
+    return {**stopped.codes, **{name: f'killed: still running {timeout:g} s after SIGINT'
+                                for name in stopped.killed}}
 
 
 def next_domain_id() -> int:

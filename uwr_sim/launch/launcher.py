@@ -35,6 +35,7 @@ from uwr_msgs_json import cdr, contract, early_signals
 from uwr_msgs_json.codec import CommandSample, StateSample
 from uwr_msgs_json.contract import MODES
 from uwr_msgs_json.errors import ContractError
+from uwr_msgs_json.processes import stop_processes
 from uwr_msgs_json.ros.lifecycle import LifecycleClient, LifecycleError, LifecycleInterrupted
 from uwr_msgs_json.ros.shm import remove_unfinished_segments
 from uwr_msgs_json.ros.support import (
@@ -319,7 +320,7 @@ def _die_with_parent() -> None:
     """In the child: get SIGTERM when the launcher dies, however it dies (Linux).
 
     SIGINT starts ignored, so one that lands while the child is still importing (before
-    its handlers exist) is not a KeyboardInterrupt traceback; _stop sends it again.
+    its handlers exist) is not a KeyboardInterrupt traceback; stop_processes sends it again.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
@@ -327,35 +328,6 @@ def _die_with_parent() -> None:
         libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
     except OSError:
         pass
-
-
-def _stop(processes: Dict[str, subprocess.Popen], timeout: float = 10.0) -> Dict[str, int]:
-    """SIGINT every process (again every 0.5 s: one still starting ignores it) until it exits."""
-    codes = {}
-    deadline = time.monotonic() + timeout
-    while len(codes) < len(processes) and time.monotonic() < deadline:
-        for name, process in processes.items():
-            if name not in codes and process.poll() is None:
-                process.send_signal(signal.SIGINT)
-        resend = time.monotonic() + 0.5
-        for name, process in processes.items():
-            if name in codes:
-                continue
-            try:
-                codes[name] = process.wait(timeout=max(0.0, resend - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                pass
-    for name, process in processes.items():
-        if name in codes:
-            continue
-        process.send_signal(signal.SIGABRT)  # with PYTHONFAULTHANDLER: a traceback
-        try:
-            process.wait(timeout=2.0)
-        except subprocess.TimeoutExpired:
-            pass
-        process.kill()
-        codes[name] = process.wait()
-    return codes
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -766,9 +738,9 @@ def _stop_all(processes: Dict[str, subprocess.Popen]) -> Dict[str, int]:
     """Stop the loop's nodes, then the station, and the recorder last (it records the
     nodes' final reports); their exit codes."""
     later = [{name: processes.pop(name)} for name in (EMULATOR, RECORDER) if name in processes]
-    codes = _stop(processes)
+    codes = stop_processes(processes).codes
     for group in later:
-        codes.update(_stop(group))
+        codes.update(stop_processes(group).codes)
     return codes
 
 
