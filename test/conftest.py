@@ -6,6 +6,7 @@ import time
 
 import domains
 import pytest
+import slots
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BIN = os.path.dirname(sys.executable)
@@ -31,6 +32,14 @@ def pytest_collection_modifyitems(config, items) -> None:
     def short(item) -> bool:
         return not (item.get_closest_marker('slow') or item.get_closest_marker('xdist_group'))
     items.sort(key=short)
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    """Each test (setup to teardown) holds one of the machine's test slots (slots.py), so
+    two runs at once load the cores no more than one does; the wait is in no test's time."""
+    with slots.held():
+        return (yield)
 
 
 @pytest.fixture
