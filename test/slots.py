@@ -23,7 +23,7 @@ __all__ = ['SLOTS', 'SLOT_DIR', 'held', 'holders', 'try_acquire', 'acquire', 'cu
 SLOTS = int(os.environ.get('UWR_TEST_SLOTS') or max(3, (os.cpu_count() or 1) + 1))
 SLOT_DIR = os.path.join(tempfile.gettempdir(), 'uwr-test-slots')
 POLL_S = 0.02
-WAIT_REPORT_S = 60.0
+WAIT_REPORT_S = 600.0
 
 _current: Optional[int] = None  # the slot this process holds, while it holds one
 
@@ -67,7 +67,7 @@ def acquire(slots: int = SLOTS, folder: str = SLOT_DIR) -> tuple:
             descriptor = try_acquire(index, folder)
             if descriptor is not None:
                 return index, descriptor
-        if time.monotonic() > report_at:  # once a minute: who a stuck wait waits for
+        if time.monotonic() > report_at:  # every 10 min: who a stuck wait waits for
             print(f'uwr tests: pid {os.getpid()} waits for a test slot of {folder}, held by '
                   f'pids {holders(slots, folder)}', file=sys.stderr, flush=True)
             report_at = time.monotonic() + WAIT_REPORT_S
