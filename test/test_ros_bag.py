@@ -13,7 +13,7 @@ import pytest
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from ros_helpers import RosContext, next_domain_id, run_reporting_stacks
+from ros_helpers import RosContext, interrupt, next_domain_id, run_reporting_stacks
 
 from uwr_bag.analysis import load_loop, loop_metrics, published_and_recorded
 from uwr_bag.decode import decode_columns
@@ -166,6 +166,8 @@ def test_sigkill_loses_at_most_the_open_chunk(tmp_path):
         killed = time.monotonic()
         recorder.wait(timeout=10)
     finally:
+        if recorder.poll() is None:  # failed before the kill: no recorder left on the domain
+            interrupt(recorder)
         executor.shutdown()
         node.destroy_node()
         ros.close()
