@@ -18,7 +18,7 @@ from typing import Dict, Set
 
 from uwr_msgs_json.ros.shm import remove_unfinished_segments
 
-__all__ = ['DOMAIN_IDS', 'in_use', 'reserve', 'release_all']
+__all__ = ['DOMAIN_IDS', 'in_use', 'lock_file', 'reserve', 'release_all']
 
 # Fast DDS puts domain d on UDP ports 7400 + 250 d + ...: ids up to 101 stay below Linux's
 # ephemeral port range (32768-60999), ids from 215 above it, so no client socket takes them.
@@ -31,10 +31,11 @@ _order = list(DOMAIN_IDS)
 random.Random(os.getpid()).shuffle(_order)  # runs started together try different ids first
 
 
-def _lock(domain_id: int):
-    """The descriptor of domain_id's lock file, locked by us; None when someone holds it."""
-    os.makedirs(LOCK_DIR, mode=0o1777, exist_ok=True)
-    descriptor = os.open(os.path.join(LOCK_DIR, f'{domain_id}.lock'),
+def lock_file(folder: str, name: str):
+    """The descriptor of folder/name (created), flocked exclusively by us; None when another
+    open file holds the lock. The lock goes with the descriptor, or with the process."""
+    os.makedirs(folder, mode=0o1777, exist_ok=True)
+    descriptor = os.open(os.path.join(folder, name),
                          os.O_RDWR | os.O_CREAT | getattr(os, 'O_CLOEXEC', 0), 0o666)
     try:
         fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -42,6 +43,11 @@ def _lock(domain_id: int):
         os.close(descriptor)
         return None
     return descriptor
+
+
+def _lock(domain_id: int):
+    """The descriptor of domain_id's lock file, locked by us; None when someone holds it."""
+    return lock_file(LOCK_DIR, f'{domain_id}.lock')
 
 
 def _domain_of(environ: bytes, cmdline: bytes) -> Set[int]:

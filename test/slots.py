@@ -9,13 +9,14 @@ dies). No rclpy here: conftest imports it.
 """
 
 import contextlib
-import fcntl
 import os
 import random
 import sys
 import tempfile
 import time
 from typing import Iterator, Optional
+
+from domains import lock_file
 
 __all__ = ['SLOTS', 'SLOT_DIR', 'held', 'holders', 'try_acquire', 'acquire', 'current']
 
@@ -30,13 +31,8 @@ _current: Optional[int] = None  # the slot this process holds, while it holds on
 
 def try_acquire(index: int, folder: str = SLOT_DIR) -> Optional[int]:
     """The descriptor holding slot index, or None when another holds it."""
-    os.makedirs(folder, mode=0o1777, exist_ok=True)
-    descriptor = os.open(os.path.join(folder, f'{index}.lock'),
-                         os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666)
-    try:
-        fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        os.close(descriptor)
+    descriptor = lock_file(folder, f'{index}.lock')
+    if descriptor is None:
         return None
     os.ftruncate(descriptor, 0)
     os.write(descriptor, f'{os.getpid()}\n'.encode())  # who holds it, for a waiter to name

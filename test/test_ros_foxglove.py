@@ -52,7 +52,7 @@ class Server:
         self.port = served_port(self.log, self.process)
 
     def stop(self):
-        """SIGINT; its exit code (stop_processes': SIGKILLed and said so if it did not end)."""
+        """SIGINT; its exit code (stop_processes': killed and said so if it did not end)."""
         return stop_processes({'uwr_foxglove': self.process}, 20)['uwr_foxglove']
 
 
