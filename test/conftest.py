@@ -37,8 +37,9 @@ def pytest_collection_modifyitems(config, items) -> None:
 @pytest.hookimpl(wrapper=True)
 def pytest_runtest_protocol(item, nextitem):
     """Each test (setup to teardown) holds one of the machine's test slots (slots.py), so
-    two runs at once load the cores no more than one does; the wait is in no test's time."""
-    with slots.held():
+    two runs at once load the cores no more than one does; the wait is in no test's time.
+    A run a test starts (colcon test) runs in that test's slot."""
+    with slots.held_by_test():
         return (yield)
 
 

@@ -5,7 +5,9 @@ jobs, a developer's run beside one) then share the slots instead of putting twic
 processes on the cores: in a pair of suites without them every process start took 20-26 s
 and tests waiting 20 s for a recorder to subscribe failed (docs/tests.md). A slot is the
 exclusive flock on its file, released with the descriptor (or by the kernel when the worker
-dies). No rclpy here: conftest imports it.
+dies). A run a test starts (colcon test running part of this suite) takes no slot of its own:
+its tests are that test's load, and it would wait for slots the outer run's workers hold
+(held_by_test). No rclpy here: conftest imports it.
 """
 
 import contextlib
@@ -18,11 +20,15 @@ from typing import Iterator, Optional
 
 from domains import lock_file
 
-__all__ = ['SLOTS', 'SLOT_DIR', 'held', 'holders', 'try_acquire', 'acquire', 'current']
+__all__ = ['SLOTS', 'SLOT_DIR', 'HELD_ENV', 'held', 'held_by_test', 'holders', 'try_acquire',
+           'acquire', 'current']
 
 #: Tests at once on the machine: one run's three workers on two cores, or one per core + 1.
 SLOTS = int(os.environ.get('UWR_TEST_SLOTS') or max(3, (os.cpu_count() or 1) + 1))
-SLOT_DIR = os.path.join(tempfile.gettempdir(), 'uwr-test-slots')
+SLOT_DIR = os.environ.get('UWR_TEST_SLOT_DIR') or os.path.join(tempfile.gettempdir(),
+                                                               'uwr-test-slots')
+#: Set while a test holds a slot, to its index: what the test starts inherits it.
+HELD_ENV = 'UWR_TEST_SLOT_HELD'
 POLL_S = 0.02
 WAIT_REPORT_S = 600.0
 
@@ -81,6 +87,27 @@ def held(slots: int = SLOTS, folder: str = SLOT_DIR) -> Iterator[int]:
     finally:
         _current = None
         os.close(descriptor)
+
+
+@contextlib.contextmanager
+def held_by_test() -> Iterator[int]:
+    """A test's slot for the block: the one of the test that started this run (HELD_ENV
+    says which), else one waited for and named in HELD_ENV meanwhile."""
+    global _current
+    inherited = os.environ.get(HELD_ENV)
+    if inherited is not None:
+        _current = int(inherited)
+        try:
+            yield _current
+        finally:
+            _current = None
+        return
+    with held() as index:
+        os.environ[HELD_ENV] = str(index)
+        try:
+            yield index
+        finally:
+            del os.environ[HELD_ENV]
 
 
 def current() -> Optional[int]:

@@ -82,3 +82,25 @@ def test_a_long_wait_names_the_holders(tmp_path, monkeypatch, capsys):
         waiter.join(timeout=60)
     assert not waiter.is_alive()
     os.close(got[0][1])
+
+
+def test_a_run_a_test_starts_runs_in_that_tests_slot(tmp_path):
+    """As colcon test runs part of the suite from test_package: with its own wait it would
+    queue behind the outer run's workers (83 s for 3 quick tests in a fresh-clone run) or,
+    every slot held, for ever. Here the nested run's only slot is held: it must not wait."""
+    folder = tmp_path / 'slots'
+    index, descriptor = slots.acquire(1, str(folder))
+    (tmp_path / 'test_nested.py').write_text(
+        'import os\nimport slots\n\n\ndef test_nested():\n'
+        f'    assert slots.current() == int(os.environ[{slots.HELD_ENV!r}])\n')
+    try:
+        done = subprocess.run(
+            [sys.executable, '-m', 'pytest', '-p', 'conftest', '-p', 'no:xdist', '-p',
+             'no:cacheprovider', '-q', str(tmp_path / 'test_nested.py')],
+            capture_output=True, text=True, timeout=60, cwd=tmp_path,
+            env={**os.environ, 'UWR_TEST_SLOTS': '1', 'UWR_TEST_SLOT_DIR': str(folder),
+                 'PYTHONPATH': os.path.dirname(os.path.abspath(__file__))})
+    finally:
+        os.close(descriptor)
+    assert os.environ[slots.HELD_ENV] == str(slots.current())  # what the nested run got
+    assert done.returncode == 0 and '1 passed' in done.stdout, done.stdout + done.stderr
