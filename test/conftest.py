@@ -14,6 +14,9 @@ BIN = os.path.dirname(sys.executable)
 # every process a test starts: Fast DDS announcing every 0.5 s (config/fastdds.xml says why)
 os.environ.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', os.path.join(REPO, 'config',
                                                                       'fastdds.xml'))
+# and, as the launcher gives its nodes, stacks on SIGABRT: a process the suite stops after a
+# hang (stop_processes' SIGABRT) says where it hung instead of dying silent with -6
+os.environ.setdefault('PYTHONFAULTHANDLER', '1')
 
 
 def pytest_sessionstart(session) -> None:
