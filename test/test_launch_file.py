@@ -341,34 +341,49 @@ def _as_launch_ros_runs(action, folder) -> list:
 
 
 @pytest.mark.slow
-def test_the_lockstep_loop_runs_to_its_end_as_ros2_launch_starts_it(launch_file, tmp_path):
+@pytest.mark.parametrize('first', ['the_controller_active', 'the_sim_started'])
+def test_the_lockstep_loop_runs_to_its_end_as_ros2_launch_starts_it(launch_file, tmp_path,
+                                                                     first):
     """Every node started as launch_ros starts it, the controller configured and then
     activated as its event handler asks, on a domain of its own: the run starts without
     uwr_closed_loop's monitor, ends, and its bag equals uwr_experiment to the last bit.
     (Until 2026-12-21 the sim waited for one /uwr/state subscriber more than ros2 launch
-    starts, uwr_closed_loop's monitor: the run never began.)"""
+    starts, uwr_closed_loop's monitor: the run never began.) Either may come first under
+    ros2 launch: the controller active before the sim starts, or the sim started (its gate
+    needs only the controller's endpoints) before configure; until 2026-12-24 the second hung
+    for ever (the reference of step 0 came while unconfigured and was dropped, and a resent
+    step repeats only the state), in one run of a pair of suites."""
     env = {**os.environ, 'ROS_DOMAIN_ID': str(next_domain_id()),
            'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
     entities = _entities(launch_file, duration='1.0', bag=str(tmp_path / 'bag'))
     logs = {}
     processes = {}
-    for action in (entity for entity in entities if isinstance(entity, Node)):
-        name = action.arguments['executable']
+    nodes = {entity.arguments['executable']: entity for entity in entities
+             if isinstance(entity, Node)}
+
+    def start(name: str) -> None:
         logs[name] = tmp_path / f'{name}.log'
         with open(logs[name], 'w') as log:
-            processes[name] = subprocess.Popen(_as_launch_ros_runs(action, tmp_path), env=env,
-                                               stdout=log, stderr=subprocess.STDOUT)
+            processes[name] = subprocess.Popen(_as_launch_ros_runs(nodes[name], tmp_path),
+                                               env=env, stdout=log, stderr=subprocess.STDOUT)
+    for name in nodes:
+        if name != 'uwr_sim_node' or first == 'the_sim_started':
+            start(name)
     activated = [handler.arguments['event_handler'].arguments['target_lifecycle_node']
                  .arguments['executable'] for handler in entities
                  if isinstance(handler, RegisterEventHandler)]
     try:
+        if first == 'the_sim_started':
+            assert wait_for(lambda: 'starting' in logs['uwr_sim_node'].read_text(), 60)
         for transition in ('configure', 'activate'):
             for name in activated:
                 done = subprocess.run([console_script('uwr_lifecycle'), 'set', name, transition],
                                       env=env, capture_output=True, text=True, timeout=60)
                 assert done.returncode == 0, done.stderr
+        if first == 'the_controller_active':
+            start('uwr_sim_node')
         assert wait_for(lambda: 'steps done' in logs['uwr_sim_node'].read_text(), 120), \
-            logs['uwr_sim_node'].read_text()[-2000:]
+            '\n'.join(f'--- {name}:\n{log.read_text()[-1500:]}' for name, log in logs.items())
     finally:
         codes = stop_processes(processes, 30)
     assert codes == {name: 0 for name in processes}, codes

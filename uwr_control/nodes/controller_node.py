@@ -62,6 +62,12 @@ class ControllerNode(ManagedNode):
             declare_settings(self, settings_type)
         declare_realtime_priority(self)
         self.loop: Optional[ControlLoop] = None  # built by configure
+        # References that came before configure, kept as the reader keeps them (the newest
+        # consumer_depth) for the loop configure builds: the trajectory publishes a lockstep
+        # step's reference once, and a sim that starts before configure (ros2 launch may
+        # start it so) resends only the state, which then waited for it for ever.
+        self._early_references: collections.deque = collections.deque(
+            maxlen=contract.REFERENCE.qos.consumer_depth)
         self.configure_error = ''
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -116,6 +122,8 @@ class ControllerNode(ManagedNode):
             return TransitionCallbackReturn.FAILURE
         self.configure_error = ''
         self.loop = ControlLoop(controller, self.get_parameter('state_timeout').value)
+        while self._early_references:
+            self.loop.add_reference(self._early_references.popleft())
         self.get_logger().info(f'configured: {controller.name}')
         return TransitionCallbackReturn.SUCCESS
 
@@ -197,6 +205,7 @@ class ControllerNode(ManagedNode):
             self._refuse('rejected_references', f'reference refused: {error}')
             return
         if self.loop is None:
+            self._early_references.append(window)
             return
         kind, answer = self.loop.add_reference(window)  # kept while disarmed: armed, at once
         if kind != NEW:  # a copy, or older than one already here (delayed, reordered)
@@ -268,6 +277,7 @@ class ControllerNode(ManagedNode):
         self.counts['clock_jumps_back'] += 1
         if self.loop is not None:
             self.loop.reset()
+        self._early_references.clear()
         self._last_command = None
         self.get_logger().warning(f'time went back {-jump.delta.nanoseconds * 1e-9:.3f} s: '
                                   'references dropped, controller reset')
