@@ -156,9 +156,11 @@ def ping_pong(domain_id: int, round_trips: int, period_s: float = 0.0) -> dict:
 
 def closed_loop(domain_id: int, mode: str, duration: float, period: float,
                 priority: int = 0, extra: tuple = (), out: Optional[str] = None) -> dict:
-    """Run uwr_closed_loop (with extra arguments, into out) and return its sim's
-    diagnostics and metrics."""
-    out = out or tempfile.mkdtemp(prefix='uwr_bench_')
+    """Run uwr_closed_loop (with extra arguments, into out, or a temporary folder removed
+    after) and return its sim's diagnostics and metrics."""
+    if out is None:
+        with tempfile.TemporaryDirectory(prefix='uwr_bench_') as folder:
+            return closed_loop(domain_id, mode, duration, period, priority, extra, folder)
     command = [os.path.join(os.path.dirname(sys.executable), 'uwr_closed_loop'), '--quiet',
                '--mode', mode, '--duration', str(duration), '--control-period', str(period),
                '--out', out, '--domain-id', str(domain_id), '--no-record',

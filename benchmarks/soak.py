@@ -4,8 +4,9 @@ Runs uwr_closed_loop (sim, trajectory, controller and recorder processes) for --
 of simulated time (3600 s = 360 000 steps at 100 Hz for the full soak), samples the RSS of
 every node every --sample s, then checks: RSS growth after warm-up (the first fifth of the
 samples) below 5 % for every node; every message the nodes published is in the bag; the
-metrics equal the offline run. Prints the figures (or JSON); exit code 1 if one fails.
-Usage: python benchmarks/soak.py [--duration S] [--json] [--domain-id N]
+metrics equal the offline run. Prints the figures (or JSON) with the run's folder (its bag and
+logs, kept: --out, or a new temporary folder); exit code 1 if one fails.
+Usage: python benchmarks/soak.py [--duration S] [--json] [--domain-id N] [--out DIR]
 """
 
 import argparse
@@ -16,7 +17,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from typing import Dict, List
+from typing import Dict, List, Optional
 
 NODES = ('uwr_sim_node', 'uwr_trajectory_node', 'uwr_controller_node', 'uwr_recorder')
 GROWTH_LIMIT = 0.05
@@ -62,11 +63,11 @@ def growth(samples: List[int]) -> float:
     return last / first - 1.0
 
 
-def soak(duration: float, domain_id: int, sample_s: float) -> dict:
-    """Run and measure."""
+def soak(duration: float, domain_id: int, sample_s: float, out: Optional[str] = None) -> dict:
+    """Run into out (a new temporary folder if None) and measure."""
     from uwr_bag.analysis import published_and_recorded
     from uwr_sim.closed_loop import ExperimentConfig, run_experiment
-    out = tempfile.mkdtemp(prefix='uwr_soak_')
+    out = out or tempfile.mkdtemp(prefix='uwr_soak_')
     launcher = os.path.join(os.path.dirname(sys.executable), 'uwr_closed_loop')
     started = time.monotonic()
     process = subprocess.Popen([launcher, '--duration', str(duration), '--out', out,
@@ -102,7 +103,7 @@ def soak(duration: float, domain_id: int, sample_s: float) -> dict:
                           'samples': len(samples)} for name, samples in rss.items()},
         'rss_growth': growths, 'lost': lost, 'messages': {t: c[1] for t, c in counts.items()},
         'metrics': run['metrics'], 'metrics_equal_offline': equal,
-        'bag': run['bag'],
+        'bag': run['bag'], 'out': out,
     }
     figures['passed'] = (equal and not any(lost.values())
                          and all(value < GROWTH_LIMIT for value in growths.values()))
@@ -117,8 +118,10 @@ def main() -> int:
     parser.add_argument('--sample', type=float, default=2.0, help='RSS sampling period [s]')
     parser.add_argument('--json', action='store_true', help='print JSON')
     parser.add_argument('--domain-id', type=int, default=90)
+    parser.add_argument('--out', metavar='DIR',
+                        help='folder for the run (bag, logs); default: a new temporary one')
     args = parser.parse_args()
-    figures = soak(args.duration, args.domain_id, args.sample)
+    figures = soak(args.duration, args.domain_id, args.sample, args.out)
     if args.json:
         print(json.dumps(figures, indent=2, sort_keys=True))
     else:
@@ -130,6 +133,7 @@ def main() -> int:
             row = figures['rss_mb'][name]
             print(f'  {name}: RSS {row["first"]:.1f} -> {row["last"]:.1f} MB after warm-up, '
                   f'growth {growth_value:+.1%} ({row["samples"]} samples)')
+        print(f'bag and logs: {figures["out"]}')
         print('passed' if figures['passed'] else 'FAILED')
     return 0 if figures['passed'] else 1
 

@@ -442,13 +442,15 @@ def test_signals_at_random_moments_stop_the_launcher_cleanly(tmp_path, signum):
 
 
 @pytest.mark.slow
-def test_soak_short_version_loses_nothing_and_equals_offline():
+def test_soak_short_version_loses_nothing_and_equals_offline(tmp_path):
     # RSS every 50 ms: a node lives through the whole run, and 2000 lockstep steps can take
     # well under 3 s (at 0.5 s, one CI run got 5 samples of a node or fewer)
     done = subprocess.run([sys.executable, os.path.join(REPO, 'benchmarks', 'soak.py'),
                            '--duration', '20', '--sample', '0.05', '--json', '--domain-id',
-                           str(next_domain_id())], capture_output=True, text=True, timeout=600)
+                           str(next_domain_id()), '--out', str(tmp_path / 'soak')],
+                          capture_output=True, text=True, timeout=600)
     figures = json.loads(done.stdout)
+    assert figures['out'] == str(tmp_path / 'soak') and figures['bag'].startswith(figures['out'])
     assert figures['metrics_equal_offline'] and figures['steps'] == 2000
     assert sum(figures['lost'].values()) == 0 and sum(figures['messages'].values()) > 12_000
     assert all(row['samples'] > 5 for row in figures['rss_mb'].values()), figures['rss_mb']
