@@ -101,7 +101,8 @@ def test_failsafe_zeroes_the_thrust_within_its_timeout():
     sock = socket.create_connection(('127.0.0.1', running.port))
     try:
         endpoint = _open(sock, 'realtime')
-        sock.sendall(endpoint.frame('command', 0, {'stamp_ns': 0, 'omega_ref': 60.0}))
+        sock.sendall(endpoint.frame('command', 0, {'stamp_ns': time.time_ns(),
+                                                   'omega_ref': 60.0}))
         assert wait_for(lambda: running.emulator.command == 60.0)
         assert wait_for(lambda: running.emulator.command == 0.0, 2.0)
         assert running.emulator.failsafe_trips == 1
@@ -369,7 +370,7 @@ def test_a_replayed_hello_neither_takes_over_nor_keeps_the_thrust(capfd):
         hello = Endpoint(KEY, 'bridge', 'realtime').hello(0)  # a hello as captured on the wire
         assert wait_for(lambda: running.emulator.active is not None)
         legitimate = running.emulator.active
-        client.link.send('command', {'stamp_ns': 0, 'omega_ref': 60.0})
+        client.link.send('command', {'stamp_ns': time.time_ns(), 'omega_ref': 60.0})
         assert wait_for(lambda: running.emulator.command == 60.0)
         deadline = time.monotonic() + 1.0
         while time.monotonic() < deadline:  # replayed every 0.15 s from new connections
@@ -534,3 +535,75 @@ def test_the_control_input_moves_the_origin_before_it_came_and_survives_garbage(
     assert answers[2] == ('uwr_station_emulator: time origin moved to '
                           f'{round(new_s * 1e9) * 1e-9:.9f} s')
     assert 'has passed already' in answers[3] and len(answers) == 4
+
+
+class DelayingRelay(AttackingStation):
+    """Passes the handshake and every byte, but holds the bridge->station bytes delay_s back
+    (an on-path relay): the station gets each command delay_s late, the link stays up."""
+
+    def __init__(self, port: int, delay_s: float) -> None:
+        """Forward to the emulator at port."""
+        self.delay_s = delay_s
+        super().__init__(port, attack=None, attacks=0)
+
+    def _forward(self, sock) -> None:
+        upstream = socket.create_connection(('127.0.0.1', self.target))
+
+        def pump(source, sink, delay_s):
+            try:
+                while data := source.recv(65536):
+                    if delay_s:
+                        threading.Timer(delay_s, self._send, (sink, data)).start()
+                    else:
+                        sink.sendall(data)
+            except OSError:
+                pass
+        threading.Thread(target=pump, args=(upstream, sock, 0.0), daemon=True).start()
+        pump(sock, upstream, self.delay_s)
+
+    @staticmethod
+    def _send(sink, data) -> None:
+        try:
+            sink.sendall(data)
+        except OSError:
+            pass
+
+
+def test_a_command_held_back_on_the_way_is_refused_and_the_round_trip_drops_the_link():
+    """The station refuses a non-zero command answering a state it sent longer ago than
+    max_command_age (its own clock, no sync); the bridge's link drops on a heartbeat round
+    trip over max_round_trip. Zero is always taken."""
+    running = Running('realtime', failsafe_timeout=5.0, max_command_age=0.1)
+    sock = socket.create_connection(('127.0.0.1', running.port))
+    try:
+        endpoint = _open(sock, 'realtime')
+        old = time.time_ns() - 2_000_000_000  # the state it answers went out 2 s ago
+        sock.sendall(endpoint.frame('command', 1, {'stamp_ns': old, 'omega_ref': 150.0}))
+        future = time.time_ns() + 2_000_000_000  # a stamp this station never sent
+        sock.sendall(endpoint.frame('command', 2, {'stamp_ns': future, 'omega_ref': 150.0}))
+        assert wait_for(lambda: running.emulator.counts.get('stale_commands') == 2)
+        assert running.emulator.command == 0.0
+        sock.sendall(endpoint.frame('command', 3, {'stamp_ns': time.time_ns(),
+                                                   'omega_ref': 40.0}))
+        assert wait_for(lambda: running.emulator.command == 40.0)
+        sock.sendall(endpoint.frame('command', 4, {'stamp_ns': old, 'omega_ref': 0.0}))
+        assert wait_for(lambda: running.emulator.command == 0.0)  # a zero: always taken
+    finally:
+        sock.close()
+        running.close()
+    running = Running('realtime', failsafe_timeout=5.0)
+    relay = DelayingRelay(running.port, delay_s=0.35)
+    events = []
+    link = StationLink(KEY, LinkConfig(station_port=relay.port, mode='realtime',
+                                       max_round_trip=0.25, link_timeout=5.0),
+                       lambda kind, body: None, lambda up, why: events.append((up, why)))
+    link.start()
+    try:
+        # (here already the session's confirming heartbeat: the link never comes up)
+        assert wait_for(lambda: link.counts['slow_round_trips'] >= 2, 10.0), link.last_reason
+        assert 'heartbeat round trip' in link.last_reason and not link.up
+        assert not any(up for up, _ in events)
+    finally:
+        link.stop()
+        relay.close()
+        running.close()

@@ -38,6 +38,9 @@ class LinkConfig:
     heartbeat_period: float = setting(0.1, 'heartbeat period [s]', 1e-3, 60.0)
     link_timeout: float = setting(0.5, 'nothing from the station for this long [s]: link '
                                   'down', 1e-3, 60.0)
+    max_round_trip: float = setting(0.25, 'a heartbeat round trip over this [s] drops the link '
+                                    '(a relay holding bytes back: the station refuses old '
+                                    'commands too)', 1e-3, 60.0)
     connect_timeout: float = setting(1.0, 'TCP connect timeout [s]', 1e-3, 60.0)
     reconnect_min: float = setting(0.1, 'first reconnect delay [s] (doubles)', 1e-3, 60.0)
     reconnect_max: float = setting(2.0, 'longest reconnect delay [s]', 1e-3, 600.0)
@@ -213,7 +216,12 @@ class StationLink:
     def _dispatch(self, frame_type: str, body: dict) -> None:
         if frame_type == 'heartbeat':
             if body['echo_ns'] is not None:
-                self.round_trips.append(max(0, time.time_ns() - body['echo_ns']) * 1e-9)
+                round_trip = max(0, time.time_ns() - body['echo_ns']) * 1e-9
+                self.round_trips.append(round_trip)
+                if round_trip > self.config.max_round_trip:
+                    self.counts['slow_round_trips'] += 1
+                    raise _LinkDown(f'heartbeat round trip {round_trip:.3f} s over '
+                                    f'max_round_trip {self.config.max_round_trip:g} s')
             else:
                 self.send('heartbeat', {'sent_ns': time.time_ns(), 'echo_ns': body['sent_ns']})
         else:

@@ -72,6 +72,9 @@ class EmulatorConfig:
     failsafe_timeout: float = setting(0.25, 'no command for this long [s]: thrust command 0 '
                                       '(heartbeats do not count)', 1e-3, 60.0)
     heartbeat_period: float = setting(0.1, 'heartbeat period [s]', 1e-3, 60.0)
+    max_command_age: float = setting(0.1, 'realtime: a non-zero command answering a state '
+                                     'sent longer ago than this [s] (on this clock) is '
+                                     'refused', 1e-3, 60.0)
     frame_timeout: float = setting(1.0, 'a frame (and the hello) must arrive complete '
                                    'within this [s]', 1e-3, 60.0)
 
@@ -346,10 +349,16 @@ class StationEmulator:
             self._send_state(client, self.step * self.period_ns)
 
     def _on_command(self, client: _Client, body: dict, now: float) -> None:
-        self.latency.answered(body['stamp_ns'], now)
         if self.config.mode == 'realtime':
+            # each state is stamped with this clock when sent: a command answers one of them
+            age_s = (time.time_ns() - body['stamp_ns']) * 1e-9
+            if body['omega_ref'] != 0.0 and not 0.0 <= age_s <= self.config.max_command_age:
+                self._count('stale_commands')  # held back on the way: not applied
+                return
+            self.latency.answered(body['stamp_ns'], now)
             self._hold(body['omega_ref'], now)
             return
+        self.latency.answered(body['stamp_ns'], now)
         if body['stamp_ns'] != self.step * self.period_ns:
             self._count('unexpected_commands')
             return
