@@ -218,3 +218,20 @@ def test_the_control_loop_orders_states_against_the_newest_admitted_fresh_or_sta
     assert loop.admit(30) == DUPLICATE and loop.pending.stamp_ns == 30
     loop.reset()  # time went back: what came before is forgotten
     assert loop.admit(5) == NEW
+
+
+def test_an_nmpc_solve_over_its_budget_commands_zero():
+    """A law's work per step is bounded: the heaviest NMPC the ranges allow, with a 1 ms
+    budget, gives the safe command 0 for the step whose solve ran out (and says so)."""
+    from uwr_control.nmpc import NMPC, NMPCConfig
+    from uwr_control.trajectory import Reference
+    law = NMPC(NMPCConfig(steps=200, max_iterations=500, max_solve_time=1e-3))
+    output = law.compute(0.0, 0.0, 0.0, Reference(2.0, 0.0, 0.0))
+    assert output.omega_ref == 0.0 and law.budget_exceeded == 1
+    assert 'Maximum_WallTime_Exceeded' in law.solver_status
+    unbounded = NMPC(NMPCConfig(steps=20))
+    assert unbounded.compute(0.0, 0.0, 0.0, Reference(2.0, 0.0, 0.0)).omega_ref > 0.0
+    with pytest.raises(ConfigError, match='nmpc_steps'):
+        ControllerSettings(controller='nmpc', nmpc_steps=201)
+    with pytest.raises(ConfigError, match='nmpc_max_iterations'):
+        ControllerSettings(controller='nmpc', nmpc_max_iterations=501)

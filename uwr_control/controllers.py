@@ -64,12 +64,15 @@ class ControllerSettings:
     thrust_backward_max: float = setting(0.00343, 'upper bound of the backward C_T (rnpc_ct)',
                                          1e-9, 1.0)
     nmpc_horizon: float = setting(1.0, 'prediction horizon [s] (nmpc)', 1e-3, 100.0)
-    nmpc_steps: int = setting(20, 'shooting intervals over the horizon (nmpc)', 1, 1000)
+    nmpc_steps: int = setting(20, 'shooting intervals over the horizon (nmpc)', 1, 200)
     nmpc_weight_x: float = setting(1e6, 'position error weight [1/m^2] (nmpc)', 1e-9, 1e15)
     nmpc_weight_v: float = setting(1e3, 'velocity error weight [s^2/m^2] (nmpc)', 0.0, 1e15)
     nmpc_weight_a: float = setting(1.0, 'thrust acceleration weight [s^4/m^2] (nmpc)', 0.0,
                                    1e15)
-    nmpc_max_iterations: int = setting(50, 'IPOPT iteration cap per solve (nmpc)', 1, 10_000)
+    nmpc_max_iterations: int = setting(50, 'IPOPT iteration cap per solve (nmpc)', 1, 500)
+    nmpc_max_solve_time: float = setting(0.1, 'wall-time budget of one solve [s] (nmpc): a '
+                                         'solve that runs out commands 0 for its step',
+                                         1e-3, 1.0)
 
     def __post_init__(self) -> None:
         """Reject an unknown controller or bound name and any value outside its range."""
@@ -142,7 +145,7 @@ def _nmpc(settings: 'ControllerSettings', model: NominalModel) -> Controller:
     from uwr_control.nmpc import NMPC, NMPCConfig  # CasADi is imported only for NMPC
     return NMPC(NMPCConfig(settings.nmpc_horizon, settings.nmpc_steps, settings.nmpc_weight_x,
                            settings.nmpc_weight_v, settings.nmpc_weight_a,
-                           settings.nmpc_max_iterations), model)
+                           settings.nmpc_max_iterations, settings.nmpc_max_solve_time), model)
 
 
 #: Every controller, in the order CLIs list them.

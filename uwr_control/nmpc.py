@@ -24,7 +24,9 @@ __all__ = ['NMPCConfig', 'NMPC']
 
 @dataclass(frozen=True)
 class NMPCConfig:
-    """Horizon [s] and intervals, weights (SI: 1/m^2, s^2/m^2, s^4/m^2), IPOPT iteration cap."""
+    """Horizon [s] and intervals, weights (SI: 1/m^2, s^2/m^2, s^4/m^2), IPOPT iteration cap,
+    and the wall-time budget of one solve [s] (0: none): a solve that runs out of it gives
+    the safe command, 0, for its step."""
 
     horizon: float = 1.0
     steps: int = 20
@@ -32,6 +34,7 @@ class NMPCConfig:
     weight_v: float = 1e3
     weight_a: float = 1.0
     max_iterations: int = 50
+    max_solve_time: float = 0.0
 
     def __post_init__(self) -> None:
         """Reject non-positive horizon, steps, position weight, iteration cap."""
@@ -44,6 +47,8 @@ class NMPCConfig:
                 raise ConfigError(f'{name} must be >= 0, got {getattr(self, name)!r}')
         if self.max_iterations < 1:
             raise ConfigError(f'max_iterations must be >= 1, got {self.max_iterations!r}')
+        if self.max_solve_time < 0.0:
+            raise ConfigError(f'max_solve_time must be >= 0, got {self.max_solve_time!r}')
 
 
 class NMPC:
@@ -88,6 +93,8 @@ class NMPC:
         options = {'ipopt.print_level': 0, 'print_time': False, 'ipopt.sb': 'yes',
                    'ipopt.max_iter': config.max_iterations, 'ipopt.tol': 1e-8,
                    'ipopt.warm_start_init_point': 'yes'}
+        if config.max_solve_time > 0.0:
+            options['ipopt.max_wall_time'] = config.max_solve_time
         self._solver = casadi.nlpsol('uwr_nmpc', 'ipopt', problem, options)
         limit = model.input_limit
         n_states = 2 * (steps + 1)
@@ -97,6 +104,7 @@ class NMPC:
         self._n_constraints = 2 * (steps + 1)
         self._steps = steps
         self.solver_failures = 0
+        self.budget_exceeded = 0  # solves that ran out of max_solve_time: 0 commanded
         self.solver_status = 'ok'
         self.last_solve_time_s = 0.0
         self.reset()
@@ -126,6 +134,10 @@ class NMPC:
         else:
             self.solver_failures += 1
             self.solver_status = f'failed: {stats.get("return_status", "unknown")}'
+            if stats.get('return_status') == 'Maximum_WallTime_Exceeded':
+                self.budget_exceeded += 1
+                self.reset()  # the iterate is no warm start
+                return ControlOutput(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False)
         values = solution['x'].full().ravel().tolist()
         a = values[2 * (steps + 1)]
         # warm start: shift by one interval, repeat the last
