@@ -13,6 +13,7 @@ from uwr_control.base import Controller, ControlOutput
 from uwr_control.controllers import ControllerSettings, make_controller
 from uwr_control.model import NominalModel
 from uwr_control.reference_buffer import DUPLICATE, LATE, NEW, ReferenceBuffer
+from uwr_control.rejoin import Rejoin
 from uwr_control.trajectory import Reference
 from uwr_msgs_json.codec import ReferenceWindow, StateSample
 from uwr_msgs_json.parameters import INPUT_LIMIT, NOMINAL_PARAMETERS, VehicleParameters, setting
@@ -55,6 +56,9 @@ class TimingSettings:
                                    'none for this long, gives 0', 1e-3, 3600.0)
     watchdog_period: float = setting(0.01, 'watchdog check period [s]', 1e-3, 10.0,
                                      read_only=True)
+    rejoin_time: float = setting(5.0, 'after a re-arm, the time [s] the tracked reference '
+                                 'takes to blend from where the robot is back into the path',
+                                 0.01, 600.0)
 
 
 #: The parameters that define the controller (a change of any builds it anew).
@@ -85,9 +89,12 @@ class ControlLoop:
     """One pending state sample, the reference buffer, and the controller that answers."""
 
     def __init__(self, controller: Controller,
-                 state_timeout: float = DEFAULT_STATE_TIMEOUT) -> None:
-        """Answer with controller; a gap over state_timeout [s] between samples resets it."""
+                 state_timeout: float = DEFAULT_STATE_TIMEOUT,
+                 rejoin_time: float = 5.0) -> None:
+        """Answer with controller; a gap over state_timeout [s] between samples resets it;
+        after rearm() the reference blends back into the path over rejoin_time [s]."""
         self.controller = controller
+        self.rejoin = Rejoin(rejoin_time)
         self.state_timeout = state_timeout
         self.references = ReferenceBuffer()
         self.pending: Optional[StateSample] = None
@@ -103,6 +110,12 @@ class ControlLoop:
         self.last_stamp_ns = None
         self.newest_stamp_ns = None
         self.controller.reset()
+
+    def rearm(self) -> None:
+        """Armed again after a disarm: the controller starts afresh and the next sample
+        anchors the way back to the path (no step toward a path that ran on)."""
+        self.controller.reset()
+        self.rejoin.start()
 
     def admit(self, stamp_ns: int) -> str:
         """Order a state sample against the newest admitted: NEW (now the newest), DUPLICATE
@@ -145,9 +158,11 @@ class ControlLoop:
                 and sample.stamp_ns - self.last_stamp_ns > self.state_timeout * 1e9):
             self.controller.reset()  # a gap in the data: integrators start afresh
             self.gap_resets += 1
+        t = sample.stamp_ns * 1e-9
+        if self.rejoin.active:
+            reference = self.rejoin.apply(t, sample.x, sample.xdot, reference)
         started = time.perf_counter()
-        output = self.controller.compute(sample.stamp_ns * 1e-9, sample.x, sample.xdot,
-                                         reference)
+        output = self.controller.compute(t, sample.x, sample.xdot, reference)
         elapsed = time.perf_counter() - started
         self.last_stamp_ns = sample.stamp_ns
         return Answer(sample, reference, output, elapsed)
