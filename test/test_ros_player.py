@@ -136,3 +136,32 @@ def test_unknown_topic_is_refused(bag):
                           capture_output=True, text=True, timeout=30)
     assert done.returncode == 2
     assert done.stderr.strip() == 'uwr_player: error: --topics: not in the bag: /nope'
+
+
+def test_an_estop_under_any_namespace_is_played_only_when_named(tmp_path):
+    """A bag of robot1's loop holds /robot1/uwr/estop: replayed, its true and false reached
+    the live loop's e-stop (only the exact /uwr/estop was left out)."""
+    from std_msgs.msg import Bool
+
+    from uwr_bag.nodes.player_node import Player, _check, build_parser
+    path = tmp_path / 'bag'
+    estops = ('/uwr/estop', '/robot1/uwr/estop', '/robot1/robot2/uwr/estop')
+    with BagWriter(str(path)) as writer:
+        writer.add_topic(contract.STATE.name, contract.STATE.type_name, [])
+        for name in estops:
+            writer.add_topic(name, contract.ESTOP.type_name, [])
+            writer.write(name, START_NS, serialize(Bool(data=True), contract.ESTOP.type_name))
+        writer.write(contract.STATE.name, START_NS, serialize(
+            encode_state(0, 0.0, 0.0), contract.STATE.type_name))
+    ros = RosContext()
+    node = Node('uwr_test_player', context=ros.context)
+    try:
+        for argv, topics in (([], [contract.STATE.name]),
+                             (['--topics', '/robot1/uwr/estop'], ['/robot1/uwr/estop'])):
+            args = build_parser().parse_args([str(path), *argv])
+            assert Player(node, _check(args), args).topics == topics
+    finally:
+        node.destroy_node()
+        ros.close()
+    assert [name for name in (*estops, '/uwr/estop_log', '/uwr/state')
+            if contract.is_operator_topic(name)] == list(estops)

@@ -13,7 +13,8 @@ __all__ = ['MODES', 'QosSpec', 'TopicSpec', 'TOPICS', 'STATE', 'THRUSTER_STATE',
            'REFERENCE',
            'COMMAND', 'CONTROLLER_STATUS', 'DIAGNOSTICS', 'CLOCK', 'THRUSTER_JOINT',
            'REFERENCE_JOINT', 'STATE_FRAME_ID', 'BODY_FRAME_ID', 'WATCHDOG_FRAME_ID',
-           'DISARMED_FRAME_ID', 'ZERO_FRAME_IDS', 'ESTOP', 'OPERATOR_TOPICS', 'ALL_TOPICS',
+           'DISARMED_FRAME_ID', 'ZERO_FRAME_IDS', 'ESTOP', 'OPERATOR_TOPICS', 'is_operator_topic',
+           'ALL_TOPICS',
            'LIMITS',
            'TRACE_COLUMNS', 'DIAGNOSTIC_NAMES']
 
@@ -108,6 +109,14 @@ ESTOP = TopicSpec(
     'Transient-local: a node started later still gets the last one')
 #: Topics an operator publishes (the loop's nodes only read them): in bags, not in the loop.
 OPERATOR_TOPICS: Dict[str, TopicSpec] = {ESTOP.name: ESTOP}
+
+
+def is_operator_topic(name: str) -> bool:
+    """True for an operator's topic under any namespace (/uwr/estop, /robot1/uwr/estop): what a
+    player never replays unless it is asked for by name."""
+    return any(name.endswith(spec.name) for spec in OPERATOR_TOPICS.values())
+
+
 #: Every contract topic: the loop's and the operator's.
 ALL_TOPICS: Dict[str, TopicSpec] = {**TOPICS, **OPERATOR_TOPICS}
 

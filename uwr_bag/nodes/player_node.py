@@ -75,10 +75,10 @@ class Player:
         self.node = node
         self.reader = reader
         self.args = args
-        # an operator's topic (the e-stop) is played only when asked for: a replayed stop
-        # would latch the live loop's, a replayed release would clear it
+        # an operator's topic (the e-stop, under any namespace) is played only when named in
+        # --topics: a replayed stop would latch the live loop's, a replayed release clear it
         self.topics = list(args.topics or [name for name in reader.topics
-                                           if name not in contract.OPERATOR_TOPICS])
+                                           if not contract.is_operator_topic(name)])
         has_clock = contract.CLOCK.name in reader.topics
         mode = args.clock if args.clock != 'auto' else ('bag' if has_clock else 'generate')
         if mode != 'bag' and contract.CLOCK.name in self.topics:
