@@ -294,7 +294,8 @@ def live_loop(tmp_path_factory):
     process = subprocess.Popen(
         [console_script('uwr_closed_loop'), '--out', str(out), '--quiet', '--domain-id',
          str(next_domain_id()), '--mode', 'realtime', '--duration', '600', '--no-record',
-         '--foxglove-port', '0'], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+         '--foxglove-port', '0', '--foxglove-tuning'], stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True,
         env={**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
     log = out / 'logs' / 'uwr_foxglove.log'
     try:
@@ -369,6 +370,9 @@ def test_the_parameter_panel_sets_the_running_controller_through_its_own_validat
             assert client.wait(_more_statuses(client, errors))
             assert 'refused' in client.statuses[-1]['message']
         assert latest() == 'pi'
+        log = (live_loop.out / 'logs' / 'uwr_foxglove.log').read_text()
+        assert re.search(r"parameter change from client \d+ \(127\.0\.0\.1:\d+\): "
+                         r"uwr_controller_node\.controller='pi'", log), log[-2000:]
         # unsubscribed: nothing more for it once two later reports are in
         client.unsubscribe([status_id])
         had = client.count(contract.CONTROLLER_STATUS.name)
@@ -476,3 +480,79 @@ def test_a_port_taken_or_a_bad_address_is_one_line_and_exit_2(tmp_path):
     assert done.stderr.strip().splitlines() == [
         'closed_loop: error: --foxglove-port must be within [0, 65535], got 70000']
     assert not out.exists()
+
+
+def _refused(port: int, **handshake) -> str:
+    """The handshake's refusal (the gate's 403)."""
+    with pytest.raises(websocket.WebSocketBadStatusException) as refusal:
+        FoxgloveClient(port, **handshake)
+    return str(refusal.value)
+
+
+def test_another_origin_or_host_is_refused_and_tuning_is_off_unless_asked(tmp_path):
+    """A web page in the operator's browser reached 127.0.0.1 (Origin: http://evil.example,
+    or DNS rebinding: Host: attacker.example) and set h = 0.001 on the armed controller."""
+    domain = next_domain_id()
+    server = Server(tmp_path, domain)
+    clients = []
+    try:
+        for handshake in ({'origin': 'http://evil.example'},
+                          {'host': 'attacker.example', 'origin': 'http://attacker.example'},
+                          {'host': f'attacker.example:{server.port}'},
+                          {'origin': 'https://app.foxglove.dev.evil.example'}):
+            assert '403' in _refused(server.port, **handshake), handshake
+        for handshake in ({}, {'origin': 'https://app.foxglove.dev'},
+                          {'origin': 'http://localhost:3000', 'host': 'localhost'}):
+            client = FoxgloveClient(server.port, **handshake)  # let in, served
+            clients.append(client)
+            assert client.wait(lambda c=client: c.server_info, 10.0), handshake
+        errors = len(client.statuses)
+        assert client.set_parameters({'uwr_controller_node.h': 0.001}) == []
+        assert client.wait(_more_statuses(client, errors))
+        assert 'parameter setting is off' in client.statuses[-1]['message']
+    finally:
+        for client in clients:
+            client.close()
+        assert server.stop() == 0
+    log = server.log.read_text()
+    # (the first refusal; the gate logs at most one a second, counting the rest)
+    assert re.search(r"connection from 127\.0\.0\.1:\d+ refused: Origin 'http://evil\.example' "
+                     r'is not allowed', log), log
+    assert re.search(r'refused client \d+ \(127\.0\.0\.1:\d+\): uwr_controller_node\.h=0\.001',
+                     log), log
+
+
+@pytest.mark.parametrize('real_robot', [False, True])
+def test_tuning_is_never_on_with_the_real_robot_unless_a_second_flag_says_so(tmp_path, real_robot):
+    """allow_tuning alone: refused while uwr_station_bridge is on the graph; with
+    allow_tuning_real_robot the request goes on to the controller (none runs here: its
+    service is not found, which is another refusal)."""
+    import rclpy
+    from rclpy.context import Context
+    domain = next_domain_id()
+    context = Context()
+    rclpy.init(context=context, domain_id=domain)
+    bridge = rclpy.create_node('uwr_station_bridge', context=context)
+    server = Server(tmp_path, domain, 'allow_tuning:=true', 'service_timeout:=0.5',
+                    *(['allow_tuning_real_robot:=true'] if real_robot else []))
+    client = FoxgloveClient(server.port)
+    try:
+        assert client.wait(lambda: client.server_info, 10.0)
+        deadline = time.monotonic() + 20.0
+        while True:  # until the server has discovered the bridge
+            errors = len(client.statuses)
+            client.set_parameters({'uwr_controller_node.h': 0.5})
+            assert client.wait(_more_statuses(client, errors))
+            message = client.statuses[-1]['message']
+            if 'the real robot' in message or real_robot and 'no parameter service' in message:
+                break
+            assert time.monotonic() < deadline, message
+        if real_robot:
+            assert 'no parameter service' in message and 'real robot' not in message
+        else:
+            assert 'parameter setting is off while uwr_station_bridge' in message
+    finally:
+        client.close()
+        server.stop()
+        bridge.destroy_node()
+        rclpy.try_shutdown(context=context)

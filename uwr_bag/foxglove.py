@@ -5,6 +5,7 @@ from dataclasses import dataclass
 import ipaddress
 from typing import List, NamedTuple, Tuple
 
+from uwr_bag.foxglove_gate import DEFAULT_ORIGINS
 from uwr_bag.msgdefs import message_definition
 from uwr_control.controllers import ControllerSettings
 from uwr_msgs_json import contract
@@ -38,6 +39,18 @@ class FoxgloveSettings:
     message_backlog: int = setting(1024, 'messages queued per client before its oldest are '
                                    'dropped (a client that stops reading loses those, '
                                    'nothing else slows)', 1, 1_000_000, read_only=True)
+    allowed_origins: Tuple[str, ...] = setting(
+        DEFAULT_ORIGINS, 'Origins a browser connection may come from (scheme://host, any '
+        'port; a connection without Origin, from a program, is let in)', read_only=True)
+    allowed_hosts: Tuple[str, ...] = setting(
+        ('',), "Host names a connection may ask for besides loopback ones (the 'Host' header; "
+        "DNS rebinding gives a web page any other); '': none", read_only=True)
+    allow_tuning: bool = setting(False, "let clients set the controller's parameters from "
+                                 'the parameter panel (off: they are only shown)',
+                                 read_only=True)
+    allow_tuning_real_robot: bool = setting(
+        False, 'with allow_tuning: also while the plant is the bridge to the real robot '
+        '(uwr_station_bridge on the graph)', read_only=True)
     service_timeout: float = setting(2.0, "how long to wait for the controller node's "
                                      'parameter services [s]', 0.01, 60.0, read_only=True)
 

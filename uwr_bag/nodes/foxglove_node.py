@@ -22,6 +22,7 @@ from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.parameter import parameter_value_to_python
 
 from uwr_bag.foxglove import FoxgloveSettings, channel_specs, node_parameter, panel_name
+from uwr_bag.foxglove_gate import Gate
 from uwr_bag.nodes.recorder_node import message_class
 from uwr_msgs_json import contract
 from uwr_msgs_json.errors import ParameterError
@@ -38,6 +39,8 @@ __all__ = ['FoxgloveNode', 'to_parameter_value', 'main']
 
 DIAGNOSTIC_NAME = contract.DIAGNOSTIC_NAMES['uwr_foxglove']
 STATUS_CHARACTERS = 500  # a refusal shown and logged is cut here
+#: The plant node that is the real robot (uwr_sim.node_set.BRIDGE; uwr_bag imports no uwr_sim).
+BRIDGE_NODE = 'uwr_station_bridge'
 
 
 def to_parameter_value(value, like: int) -> ParameterValue:
@@ -94,11 +97,11 @@ class _Listener(ServerListener):
         return self._refusing(self.node.get_panel_parameters, param_names)
 
     def on_set_parameters(self, client, parameters, request_id=None) -> list:
-        return self._refusing(self.node.set_panel_parameters, parameters)
+        return self._refusing(self.node.set_panel_parameters, parameters, client.id)
 
-    def _refusing(self, handle, request) -> list:
+    def _refusing(self, handle, *request) -> list:
         try:
-            return handle(request)
+            return handle(*request)
         except Exception as error:  # a request nothing above foresaw: refused, server up
             self.node.refuse(f'refused: {error.__class__.__name__}: {error}')
             return []
@@ -125,15 +128,22 @@ class FoxgloveNode(SerializedNode):
         self.forwarded = collections.Counter()  # topic -> messages given to the server
         self.refused = 0  # parameter changes the controller refused
         self._types: Dict[str, int] = {}  # controller parameter -> its ROS ParameterType
-        try:
+        self.server = self.gate = None
+        try:  # the SDK's server on a loopback port of its own, behind the gate
             self.server = foxglove.start_server(
-                name='uwr', host=settings.address, port=settings.port,
+                name='uwr', host='127.0.0.1', port=0,
                 capabilities=[Capability.Parameters], server_listener=_Listener(self),
                 supported_encodings=['cdr'], message_backlog_size=settings.message_backlog)
-        except RuntimeError as error:  # the SDK's FoxgloveError: the port taken, say
+            self.gate = Gate(settings.address, settings.port, self.server.port,
+                             settings.allowed_origins,
+                             [host for host in settings.allowed_hosts if host]
+                             + [settings.address], self._gate_event)
+        except (RuntimeError, OSError) as error:  # the port taken, say
+            if self.server is not None:
+                self.server.stop()
             raise ParameterError(f'cannot listen on {settings.address}:{settings.port}: '
                                  f'{error}') from None
-        self.port = self.server.port
+        self.port = self.gate.port
         self.channels = {}
         for spec in channel_specs(settings.topics):
             topic = contract.ALL_TOPICS[spec.topic]
@@ -149,6 +159,13 @@ class FoxgloveNode(SerializedNode):
         self.get_logger().info(
             f'serving {len(self.channels)} topics on ws://{settings.address}:{self.port} '
             f'(Foxglove: open connection, Foxglove WebSocket; layout: config/foxglove/)')
+
+    def _gate_event(self, text: str) -> None:
+        """A connection let in or refused (the gate's thread)."""
+        if 'refused' in text:
+            self.warn_throttled('gate', text)
+        else:
+            self.get_logger().info(text)
 
     def _forwarder(self, topic: str, channel):
         def forward(data: bytes, info: dict) -> None:
@@ -210,8 +227,32 @@ class FoxgloveNode(SerializedNode):
             self._status(str(error), StatusLevel.Warning)
             return []
 
-    def set_panel_parameters(self, parameters: list) -> list:
-        """Set through the controller's service; what it holds afterwards, refusals shown."""
+    def tuning_refusal(self) -> str:
+        """Why clients may not set parameters now, or ''."""
+        if not self.settings.allow_tuning:
+            return 'parameter setting is off (start uwr_foxglove with allow_tuning:=true)'
+        if not self.settings.allow_tuning_real_robot and any(
+                name == BRIDGE_NODE for name, _ in self.get_node_names_and_namespaces()):
+            return (f'parameter setting is off while {BRIDGE_NODE} (the real robot) runs '
+                    '(allow_tuning_real_robot:=true to allow it)')
+        return ''
+
+    def client_address(self, client: int) -> str:
+        """The address of client (the gate lets connections in in the server's id order)."""
+        addresses = self.gate.addresses
+        return addresses[client - 1] if 0 < client <= len(addresses) else 'unknown address'
+
+    def set_panel_parameters(self, parameters: list, client: int = 0) -> list:
+        """Set through the controller's service; what it holds afterwards, refusals shown;
+        every request logged with the client's address."""
+        asked = ', '.join(f'{parameter.name}={parameter.get_value()!r}'
+                          for parameter in parameters)
+        who = f'client {client} ({self.client_address(client)})'
+        refusal = self.tuning_refusal()
+        if refusal:
+            self.refuse(f'refused {who}: {asked}: {refusal}', len(parameters))
+            return []
+        self.get_logger().warning(f'parameter change from {who}: {asked}'[:STATUS_CHARACTERS])
         names, changes, reasons = [], [], []
         for parameter in parameters:
             try:
@@ -261,7 +302,10 @@ class FoxgloveNode(SerializedNode):
             values = {'address': self.settings.address, 'port': self.port,
                       'clients subscribed': sum(1 for topics in self.subscribers.values()
                                                 if topics),
-                      'parameter changes refused': self.refused}
+                      'parameter changes refused': self.refused,
+                      'tuning': self.tuning_refusal() or 'allowed',
+                      'connections let in': self.gate.counts['let_in'],
+                      'connections refused': self.gate.counts['refused']}
             values.update({f'forwarded {topic}': count
                            for topic, count in sorted(self.forwarded.items())})
             values.update({f'client {client} sent {topic}': count
@@ -273,6 +317,8 @@ class FoxgloveNode(SerializedNode):
 
     def destroy_node(self) -> None:
         """Stop the server, then the node."""
+        if getattr(self, 'gate', None) is not None:
+            self.gate.stop()
         if getattr(self, 'server', None) is not None:
             self.server.stop()
         super().destroy_node()
