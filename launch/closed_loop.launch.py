@@ -57,7 +57,8 @@ def _nodes(context):
                       bag=value('bag'), key_file=value('key_file'),
                       path=value('path') or None,
                       foxglove_port=int(value('foxglove_port')) if value('foxglove_port')
-                      else None)
+                      else None,
+                      foxglove_tuning=value('foxglove_tuning').lower() == 'true')
     namespace = check_namespace(value('namespace'))
     transitions = dict(lifecycle_plan(value('plant'), value('arm').lower() == 'true'))
     files = [params_file, *([value('extra_params_file')] if value('extra_params_file') else [])]
@@ -65,7 +66,8 @@ def _nodes(context):
     for node in plan:
         common = dict(package='uwr', executable=node.executable, namespace=namespace,
                       parameters=[*files, dict(node.parameters)],
-                      remappings=list(namespace_remaps(namespace)), output='screen')
+                      remappings=list(namespace_remaps(namespace)),
+                      ros_arguments=['--enclave', node.enclave], output='screen')
         if node.executable not in MANAGED:
             entities.append(Node(**common))
             continue

@@ -23,6 +23,8 @@ from uwr_bag.nodes.foxglove_node import FoxgloveNode
 from uwr_bag.nodes.recorder_node import RecorderNode
 from uwr_control.nodes.controller_node import ControllerNode
 from uwr_control.nodes.trajectory_node import TrajectoryNode
+from uwr_msgs_json.contract import ENCLAVES
+from uwr_msgs_json.security import GRANTS
 from uwr_sim.closed_loop import ExperimentConfig, run_experiment
 from uwr_sim.launch.launcher import MONITOR
 from uwr_sim.node_set import LAUNCH_ARGUMENTS
@@ -217,7 +219,10 @@ def test_every_node_is_an_installed_executable_with_parameters_it_declares(
         if executable == 'uwr_trajectory_node' and 'path' in given:
             assert overrides['path'] == given['path']
         if executable == 'uwr_foxglove':
-            assert overrides == {'port': int(given['foxglove_port'])}
+            assert overrides == {'port': int(given['foxglove_port'])}  # tuning off
+        # its SROS2 enclave, one the policy grants (test_security holds what each may do)
+        assert node.arguments['ros_arguments'] == ['--enclave', ENCLAVES[executable]]
+        assert ENCLAVES[executable] in GRANTS
         if executable == 'uwr_sim_node' and given.get('mode', 'lockstep') == 'lockstep':
             watchers = (given.get('record', 'true') == 'true') + ('foxglove_port' in given)
             assert (overrides['min_state_subscribers'],
@@ -321,9 +326,12 @@ def test_managed_nodes_are_configured_and_activated_only_after_configure(
 def _as_launch_ros_runs(action, folder) -> list:
     """The command line launch_ros's Node action runs for action (Jazzy): the executable,
     then --ros-args with its node name, namespace, each params file in order (a dict written
-    to a `/**` file first, as its _create_params_file_from_dict does) and its remappings."""
+    to a `/**` file first, as its _create_params_file_from_dict does) and its remappings,
+    after its ros_arguments in a --ros-args of their own."""
     given = action.arguments
-    command = [console_script(given['executable']), '--ros-args']
+    ros_arguments = list(given.get('ros_arguments') or [])  # its own --ros-args, first
+    command = [console_script(given['executable']),
+               *(['--ros-args', *ros_arguments] if ros_arguments else []), '--ros-args']
     if given.get('name'):
         command += ['-r', f'__node:={given["name"]}']
     if given.get('namespace'):

@@ -16,7 +16,8 @@ __all__ = ['MODES', 'QosSpec', 'TopicSpec', 'TOPICS', 'STATE', 'THRUSTER_STATE',
            'DISARMED_FRAME_ID', 'ZERO_FRAME_IDS', 'ESTOP', 'OPERATOR_TOPICS', 'is_operator_topic',
            'ALL_TOPICS',
            'LIMITS',
-           'TRACE_COLUMNS', 'DIAGNOSTIC_NAMES']
+           'TRACE_COLUMNS', 'DIAGNOSTIC_NAMES', 'ENCLAVES', 'OPERATOR_ENCLAVE',
+           'OPERATOR_ARGUMENTS']
 
 
 @dataclass(frozen=True)
@@ -160,3 +161,20 @@ DIAGNOSTIC_NAMES = {
     'uwr_recorder': 'uwr_recorder: bag',
     'uwr_foxglove': 'uwr_foxglove: server',
 }
+
+#: The SROS2 enclave of each node process (config/sros2/policy.xml grants each what it may
+#: do: only the controller's may publish thruster commands, only the operator's the e-stop's
+#: release and the lifecycle calls). Used only where ROS_SECURITY_ENABLE=true (docs/ros.md).
+ENCLAVES = {
+    'uwr_sim_node': '/uwr/sim',
+    'uwr_trajectory_node': '/uwr/trajectory',
+    'uwr_controller_node': '/uwr/controller',
+    'uwr_recorder': '/uwr/recorder',
+    'uwr_station_bridge': '/uwr/bridge',
+    'uwr_foxglove': '/uwr/foxglove',
+}
+#: The enclave of the operator's tools (uwr_estop, uwr_lifecycle, uwr_closed_loop's monitor,
+#: `ros2 lifecycle set` in an operator's shell): the one that arms, stops and releases.
+OPERATOR_ENCLAVE = '/uwr/operator'
+#: --ros-args that put an operator's tool in its enclave.
+OPERATOR_ARGUMENTS = ('--ros-args', '--enclave', OPERATOR_ENCLAVE)

@@ -55,6 +55,10 @@ LAUNCH_ARGUMENTS = (
     LaunchArgument('key_file', '', "plant bridge: the station's pre-shared key file"),
     LaunchArgument('foxglove_port', '', "serve the loop to Foxglove with uwr_foxglove on "
                    "this port (127.0.0.1 only); '': not at all"),
+    LaunchArgument('foxglove_tuning', 'false', "let Foxglove's parameter panel set the "
+                   "controller's parameters (never while the plant is the bridge, unless the "
+                   "params file sets uwr_foxglove's allow_tuning_real_robot)",
+                   ('true', 'false')),
     LaunchArgument('arm', 'false', 'plant bridge: activate the controller and the bridge once '
                    'configured (plant sim: always)', ('true', 'false')),
 )
@@ -66,6 +70,11 @@ class NodeLaunch:
 
     executable: str
     parameters: Dict[str, object] = field(default_factory=dict)
+
+    @property
+    def enclave(self) -> str:
+        """Its SROS2 enclave (`--ros-args --enclave`)."""
+        return contract.ENCLAVES[self.executable]
 
 
 def lifecycle_plan(plant: str, arm: bool) -> Tuple[Tuple[str, Tuple[str, ...]], ...]:
@@ -134,7 +143,7 @@ def loop_nodes(*, controller: str, mode: str, plant: str, record: bool, duration
                control_period: float, origin_s: Optional[float] = None, bag: str = '',
                key_file: str = '', realtime_priority: Optional[int] = None,
                path: Optional[str] = None, foxglove_port: Optional[int] = None,
-               start_gate: str = '') -> Tuple[NodeLaunch, ...]:
+               start_gate: str = '', foxglove_tuning: bool = False) -> Tuple[NodeLaunch, ...]:
     """The loop's nodes in start order (recorder, Foxglove server, plant, trajectory,
     controller); the Foxglove server only with a foxglove_port.
 
@@ -181,7 +190,8 @@ def loop_nodes(*, controller: str, mode: str, plant: str, record: bool, duration
             {'key_file': key_file} if key_file else {})})
     recorder = (NodeLaunch(RECORDER, {'discovery_period': 0.1, **(
         {'output': bag} if bag else {})}),) if record else ()
-    viewer = ((NodeLaunch(FOXGLOVE, {'port': foxglove_port}),) if foxglove_port is not None
+    viewer = ((NodeLaunch(FOXGLOVE, {'port': foxglove_port, **(
+        {'allow_tuning': True} if foxglove_tuning else {})}),) if foxglove_port is not None
               else ())
     return (*recorder, *viewer, plant_node, NodeLaunch(TRAJECTORY, trajectory),
             NodeLaunch(CONTROLLER, control))

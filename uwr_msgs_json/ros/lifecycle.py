@@ -16,6 +16,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
+from uwr_msgs_json import contract
 from uwr_msgs_json.ros.support import BackgroundSpinner, make_executor
 
 __all__ = ['TRANSITIONS', 'LifecycleError', 'LifecycleInterrupted', 'LifecycleClient', 'main']
@@ -163,7 +164,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser.add_argument('--timeout', type=float, default=10.0, help='seconds to wait [s]')
     args = parser.parse_args(argv)
     context = Context()
-    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    rclpy.init(context=context, args=list(contract.OPERATOR_ARGUMENTS),
+               signal_handler_options=SignalHandlerOptions.NO)
     node = Node('uwr_lifecycle', context=context, start_parameter_services=False)
     client = LifecycleClient(node, [args.node])
     executor = make_executor(context, 'single')

@@ -253,20 +253,23 @@ def _ros_arguments(namespace: str) -> List[str]:
 
 
 def node_arguments(params_files: Sequence[str], overrides: Dict[str, object],
-                   namespace: str = '') -> List[str]:
+                   namespace: str = '', enclave: str = '') -> List[str]:
     """A node's command line after its executable: the namespace, every params file in
-    order (later ones win), then the overrides."""
+    order (later ones win), then the overrides and its SROS2 enclave."""
     arguments = [*_ros_arguments(namespace), '--ros-args',
                  *(item for path in params_files for item in ('--params-file', path))]
     for key, value in overrides.items():
         text = ('true' if value else 'false') if isinstance(value, bool) else str(value)
         arguments += ['-p', f'{key}:={text}']
+    if enclave:
+        arguments += ['--enclave', enclave]
     return arguments
 
 
 def _start_node(node: str, params_files: Sequence[str], overrides: Dict[str, object],
                 logs: str, env: dict, namespace: str = '') -> subprocess.Popen:
-    return _start_process(node, node_arguments(params_files, overrides, namespace), logs, env)
+    return _start_process(node, node_arguments(params_files, overrides, namespace,
+                                               contract.ENCLAVES[node]), logs, env)
 
 
 def _start_process(name: str, arguments: List[str], logs: str, env: dict,
@@ -375,7 +378,11 @@ def build_parser() -> argparse.ArgumentParser:
                         '(DIR/closed_loop.png; matplotlib takes ~1 s of CPU)')
     parser.add_argument('--foxglove-port', type=int, default=None, metavar='P',
                         help='also run uwr_foxglove on port P (127.0.0.1; 0: any free one, '
-                        'in its log): watch and tune the loop in Foxglove')
+                        'in its log): watch the loop in Foxglove')
+    parser.add_argument('--foxglove-tuning', action='store_true',
+                        help="with --foxglove-port: let Foxglove's parameter panel set the "
+                        "controller's parameters (off: shown only; never with --plant bridge "
+                        "unless the params file sets uwr_foxglove's allow_tuning_real_robot)")
     parser.add_argument('--realtime-priority', type=int, default=None, metavar='N',
                         help='override realtime_priority of the plant and controller nodes: '
                         'SCHED_FIFO priority 1-99 of their processes, 0 normal scheduling')
@@ -416,7 +423,7 @@ class RunPlan:
                            origin_s=None if self.lockstep else origin_ns * 1e-9, bag=self.bag,
                            key_file=self.key, realtime_priority=args.realtime_priority,
                            path=args.path, foxglove_port=args.foxglove_port,
-                           start_gate=MONITOR)
+                           start_gate=MONITOR, foxglove_tuning=args.foxglove_tuning)
         self.overrides = {node.executable: dict(node.parameters) for node in nodes}
         self.nodes = tuple(node.executable for node in nodes if node.executable != RECORDER)
         if args.plant == 'bridge':
@@ -505,7 +512,7 @@ def run(args: argparse.Namespace) -> dict:
             os.environ[name] = plan.env[name]
     remove_unfinished_segments()  # a node killed mid-start must not hang this run
     context = Context()
-    rclpy.init(context=context, domain_id=args.domain_id,
+    rclpy.init(context=context, domain_id=args.domain_id, args=list(contract.OPERATOR_ARGUMENTS),
                signal_handler_options=SignalHandlerOptions.NO)
     log = LoopLog(plan.path, plan.origin_ns, plan.end_ns)
     monitor = Monitor(log, context, wait_for_recorder=plan.record and plan.lockstep,
