@@ -179,9 +179,32 @@ def closed_loop(domain_id: int, mode: str, duration: float, period: float,
             | {'rms_error_m': run['metrics']['rms_error_m']})
 
 
-def estop_latency(domain_id: int, stops: int, period_s: float = 0.01) -> dict:
+#: How an e-stop is published, by who publishes it: uwr_estop's QoS (the contract's: reliable,
+#: transient-local), `ros2 topic pub`'s default (its 'default' profile: reliable, volatile),
+#: and a best-effort button.
+ESTOP_PUBLISHERS = ('uwr_estop', 'ros2_topic_pub', 'best_effort')
+#: The NMPC at the heaviest settings its parameter ranges allow.
+HEAVIEST_NMPC = ('controller:=nmpc', 'nmpc_steps:=200', 'nmpc_max_iterations:=500')
+
+
+def _estop_qos(publisher: str):
+    from rclpy.qos import QoSPresetProfiles, QoSProfile, ReliabilityPolicy
+
+    from uwr_msgs_json import contract
+    from uwr_msgs_json.ros.support import qos_profile
+    if publisher == 'uwr_estop':
+        return qos_profile(contract.ESTOP)
+    preset = QoSPresetProfiles.get_from_short_key('default')  # ros2 topic pub's (shared)
+    return QoSProfile(history=preset.history, depth=preset.depth, durability=preset.durability,
+                      reliability=ReliabilityPolicy.BEST_EFFORT if publisher == 'best_effort'
+                      else preset.reliability)
+
+
+def estop_latency(domain_id: int, stops: int, period_s: float = 0.01,
+                  publisher: str = 'uwr_estop', controller_parameters=()) -> dict:
     """Stop published -> first disarmed zero command, for stops activations of a controller
-    process fed states and references every period_s; its percentiles [s]."""
+    process fed states and references every period_s; its percentiles and maximum [s], and
+    the non-zero commands that arrived after a stop's first zero (there must be none)."""
     import threading
 
     from nav_msgs.msg import Odometry
@@ -196,18 +219,20 @@ def estop_latency(domain_id: int, stops: int, period_s: float = 0.01) -> dict:
     from uwr_msgs_json.ros.messages import encode_reference, encode_state
     from uwr_msgs_json.ros.support import BackgroundSpinner, qos_profile
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+    parameters = [argument for value in (f'watchdog_period:={period_s}',
+                                         *controller_parameters) for argument in ('-p', value)]
     controller = subprocess.Popen(
         [os.path.join(os.path.dirname(sys.executable), 'uwr_controller_node'), '--ros-args',
-         '-p', f'watchdog_period:={period_s}'], env=env,
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+         *parameters], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     node = rclpy.create_node('uwr_bench_operator', context=_ping_context(domain_id))
     state = node.create_publisher(Odometry, contract.STATE.name, qos_profile(contract.STATE))
     reference = node.create_publisher(JointTrajectory, contract.REFERENCE.name,
                                       qos_profile(contract.REFERENCE))
-    estop = node.create_publisher(Bool, contract.ESTOP.name, qos_profile(contract.ESTOP))
-    arrivals = []  # (perf_counter, frame_id)
+    estop = node.create_publisher(Bool, contract.ESTOP.name, _estop_qos(publisher))
+    arrivals = []  # (perf_counter, frame_id, omega_ref)
     node.create_subscription(JointState, contract.COMMAND.name, lambda m: arrivals.append(
-        (time.perf_counter(), m.header.frame_id)), qos_profile(contract.COMMAND, 'observer'))
+        (time.perf_counter(), m.header.frame_id, m.velocity[0])),
+        qos_profile(contract.COMMAND, 'observer'))
     lifecycle = LifecycleClient(node, ['uwr_controller_node'])
     executor = SingleThreadedExecutor(context=node.context)
     executor.add_node(node)
@@ -223,37 +248,46 @@ def estop_latency(domain_id: int, stops: int, period_s: float = 0.01) -> dict:
     feeder = threading.Thread(target=feed, daemon=True)
     feeder.start()
 
-    def first_after(t: float, answering: bool, timeout: float = 10.0) -> float:
+    def first_after(t: float, answering: bool, timeout: float = 30.0) -> float:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
-            for arrived, frame in list(arrivals):
+            for arrived, frame, _ in list(arrivals):
                 if arrived > t and (frame == '' if answering
                                     else frame == contract.DISARMED_FRAME_ID):
                     return arrived
             time.sleep(0.001)
         raise RuntimeError('no ' + ('answer' if answering else 'zero') + ' from the controller')
     latencies = []
+    after_zero = 0  # non-zero commands that arrived after a stop's first zero
     try:
         if not lifecycle.wait_for_services('uwr_controller_node', 30.0):
             raise RuntimeError('uwr_controller_node: no lifecycle services')
+        if publisher != 'uwr_estop':  # a volatile publisher: matched before it publishes
+            deadline = time.monotonic() + 30.0
+            while estop.get_subscription_count() < 1 and time.monotonic() < deadline:
+                time.sleep(0.01)
         lifecycle.change('uwr_controller_node', 'configure')
         for _ in range(stops):
-            for _attempt in range(50):  # the release (a topic) may trail the activation
+            for _attempt in range(100):  # the release (a topic) may trail the activation
                 try:
                     lifecycle.change('uwr_controller_node', 'activate')
                     break
                 except LifecycleError:
                     time.sleep(0.02)
             else:
-                raise RuntimeError('uwr_controller_node refused activate for 1 s after the '
+                raise RuntimeError('uwr_controller_node refused activate for 2 s after the '
                                    'e-stop was released')
             first_after(time.perf_counter(), answering=True)
             time.sleep(5 * period_s)
             stopped = time.perf_counter()
             estop.publish(Bool(data=True))
-            latencies.append(first_after(stopped, answering=False) - stopped)
+            zero = first_after(stopped, answering=False)
+            latencies.append(zero - stopped)
+            time.sleep(5 * period_s)  # what comes after the zero, before the release
+            after_zero += sum(1 for arrived, frame, omega in list(arrivals)
+                              if arrived > zero and (frame == '' or omega != 0.0))
             estop.publish(Bool(data=False))
-            del arrivals[:-100]
+            del arrivals[:]
     finally:
         feeding.set()
         feeder.join(timeout=5)
@@ -266,22 +300,31 @@ def estop_latency(domain_id: int, stops: int, period_s: float = 0.01) -> dict:
             controller.kill()
             controller.wait()
     latencies.sort()
-    return {'stops': len(latencies), 'control_period_s': period_s,
+    return {'stops': len(latencies), 'control_period_s': period_s, 'publisher': publisher,
+            'controller': ' '.join(controller_parameters) or 'rnpc',
             'latency_p50_s': latencies[len(latencies) // 2],
             'latency_p99_s': latencies[int(0.99 * len(latencies))],
-            'latency_max_s': latencies[-1]}
+            'latency_max_s': latencies[-1], 'non_zero_after_stop': after_zero}
 
 
-def estop_row(figures: dict) -> str:
-    """The e-stop latency row: p99 against one control period plus the ping-pong p99."""
-    stop, ping = figures['estop'], figures['ping_pong']
-    allowance = stop['control_period_s'] + ping['rtt_p99_s']
-    return markdown_row(
-        f'e-stop: /uwr/estop true → first zero command ({stop["stops"]} stops, 100 Hz loop)',
-        f'p50 {stop["latency_p50_s"] * 1e3:.2f} / p99 {stop["latency_p99_s"] * 1e3:.2f} ms',
-        f'period {stop["control_period_s"] * 1e3:.0f} ms + ping-pong p99 '
-        f'{ping["rtt_p99_s"] * 1e3:.2f} ms', stop['latency_p99_s'] / allowance, '{:.2f}×',
-        '≤ period + ping-pong p99', stop['latency_p99_s'] <= allowance)
+def estop_rows(figures: dict) -> List[str]:
+    """The e-stop latency rows, one per publisher (and the heaviest NMPC): the worst stop
+    against one control period plus the ping-pong p99, and no non-zero command after a
+    stop's first zero."""
+    ping = figures['ping_pong']
+    rows = []
+    for stop in figures['estop_cases']:
+        allowance = stop['control_period_s'] + ping['rtt_p99_s']
+        rows.append(markdown_row(
+            f'e-stop: {stop["publisher"]} true → first zero command ({stop["stops"]} stops, '
+            f'100 Hz loop, {stop["controller"]})',
+            f'p50 {stop["latency_p50_s"] * 1e3:.2f} / max {stop["latency_max_s"] * 1e3:.2f} '
+            f'ms, {stop["non_zero_after_stop"]} non-zero after',
+            f'period {stop["control_period_s"] * 1e3:.0f} ms + ping-pong p99 '
+            f'{ping["rtt_p99_s"] * 1e3:.2f} ms', stop['latency_max_s'] / allowance, '{:.2f}×',
+            '≤ period + ping-pong p99, 0 after',
+            stop['latency_max_s'] <= allowance and not stop['non_zero_after_stop']))
+    return rows
 
 
 @contextlib.contextmanager
@@ -334,7 +377,11 @@ def measure(quick: bool, domain_id: int, priority: int) -> dict:
     """Every figure, with its in-run baseline and ratio: normal scheduling, then SCHED_FIFO."""
     normal = realtime(quick, domain_id, 0)
     lockstep = closed_loop(domain_id + 1, 'lockstep', 1.0 if quick else 20.0, 0.01)
-    stop = estop_latency(domain_id + 1, 20 if quick else 200)
+    cases = [estop_latency(domain_id + 1, (20 if index == 0 else 10) if quick else 200,
+                           publisher=publisher)
+             for index, publisher in enumerate(ESTOP_PUBLISHERS)]
+    cases.append(estop_latency(domain_id + 1, 5 if quick else 20, publisher='ros2_topic_pub',
+                               controller_parameters=HEAVIEST_NMPC))
     refusal = fifo_refusal()
     if quick:  # (the same loops with --realtime-priority: bench_foxglove --quick runs those)
         fifo = {'priority': priority, 'skipped': 'not in the quick version'}
@@ -347,7 +394,7 @@ def measure(quick: bool, domain_id: int, priority: int) -> dict:
                    f'{platform.python_implementation()} {platform.python_version()}',
         'lockstep': lockstep | {'ratio_to_ping_pong': lockstep['steps_per_s']
                                 / normal['ping_pong']['round_trips_per_s']},
-        'estop': stop, 'fifo': fifo, 'quick': quick,
+        'estop': cases[0], 'estop_cases': cases, 'fifo': fifo, 'quick': quick,
     }
 
 
@@ -415,7 +462,7 @@ def table_text(figures: dict) -> str:
                      f'ping-pong {base["round_trips_per_s"]:.0f} round trips/s',
                      lock['ratio_to_ping_pong'], '{:.2f}', '≥ 0.5',
                      lock['ratio_to_ping_pong'] >= 0.5),
-        *both_realtime_sets(figures), estop_row(figures)])
+        *both_realtime_sets(figures), *estop_rows(figures)])
 
 
 def main() -> None:

@@ -19,7 +19,7 @@ import time
 from typing import List
 
 from bench_foxglove import rows as foxglove_rows
-from bench_ros import both_realtime_sets, estop_row
+from bench_ros import both_realtime_sets, estop_rows
 from bench_ros import markdown_row as _row
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -127,7 +127,7 @@ def table(f: dict) -> str:
              lock['steps_per_s'] >= 0.5 * ping['round_trips_per_s']),
     ]
     rows += both_realtime_sets(ros)
-    rows.append(estop_row(ros))
+    rows.extend(estop_rows(ros))
     rows += [
         _row('recorder, state-sized msg/s with zero loss',
              f'{rec["sustained_msgs_per_s"]:.0f}',

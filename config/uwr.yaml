@@ -27,6 +27,7 @@
     start_gate: ''            # lockstep: also wait for this node's /uwr/state subscription (uwr_closed_loop's); '' none
     step_timeout: 1.0         # s of wall time before an unanswered step is published again
     realtime_priority: 0      # SCHED_FIFO priority 1-99 of every thread; 0: normal scheduling
+    command_source: uwr_controller_node  # the one node whose commands are taken (others: all refused)
     command_timeout: 0.25     # s: realtime, no command for this long gives thrust command 0
     time_origin: -1.0         # realtime: ROS time [s] where eq. (29)'s time is 0; < 0: first tick; settable while to come
 
@@ -75,6 +76,7 @@
     nmpc_weight_v: 1000.0     # s^2/m^2, velocity error weight
     nmpc_weight_a: 1.0        # s^4/m^2, thrust acceleration weight
     nmpc_max_iterations: 50   # IPOPT iterations per solve
+    nmpc_max_solve_time: 0.1  # s, wall-time budget of one solve; one that runs out commands 0
     model_mass_kg: 70.0       # kg, M_hat
     model_drag_coefficient: 14.0   # N*s^2/m^2, C_D_hat
     model_thrust_forward: 0.00167  # N/(rad/s)^2, C_T_hat forward
@@ -82,6 +84,7 @@
     input_limit: 44100.0      # rad^2/s^2, |Omega|Omega|| limit
     state_timeout: 0.1        # s: a state older, or none for this long, gives command 0
     watchdog_period: 0.01     # s between watchdog checks
+    rejoin_time: 5.0          # s, after a re-arm: the blend from where the robot is back into the path
     realtime_priority: 0      # SCHED_FIFO priority 1-99 of every thread; 0: normal scheduling
 
 /**/uwr_recorder:
@@ -152,7 +155,16 @@
       - nmpc_weight_v
       - nmpc_weight_a
       - nmpc_max_iterations
+      - nmpc_max_solve_time
     message_backlog: 1024     # messages queued per client before its oldest are dropped
+    allowed_origins:          # browser Origins let in (scheme://host, any port); none sent: let in
+      - https://app.foxglove.dev
+      - http://localhost
+      - http://127.0.0.1
+      - http://[::1]
+    allowed_hosts: ['']       # Host names let in besides loopback ones; '': none
+    allow_tuning: false       # clients may set the controller's parameters (off: shown only)
+    allow_tuning_real_robot: false  # with allow_tuning: also while uwr_station_bridge runs
     service_timeout: 2.0      # s to wait for the controller's parameter services
 
 /**/uwr_station_bridge:
@@ -164,6 +176,7 @@
     min_clock_subscribers: 0  # lockstep: matched /clock subscribers needed to start
     start_gate: ''            # lockstep: also wait for this node's /uwr/state subscription (uwr_closed_loop's); '' none
     step_timeout: 1.0         # s of wall time before the station is asked for the step again
+    command_source: uwr_controller_node  # the one node whose commands are taken (others: all refused)
     command_timeout: 0.25     # s: realtime, no command for this long sends the station thrust 0
     realtime_priority: 0      # SCHED_FIFO priority 1-99 of every thread; 0: normal scheduling
     station_host: 127.0.0.1   # station address (loopback by default)
@@ -171,6 +184,7 @@
     key_file: ''              # pre-shared key file: 64-256 hex digits, yours, mode 600; required
     heartbeat_period: 0.1     # s between heartbeats
     link_timeout: 0.5         # s without any frame from the station: link down
+    max_round_trip: 0.25      # s: a heartbeat round trip over this drops the link
     connect_timeout: 1.0      # s, TCP connect timeout
     reconnect_min: 0.1        # s, first reconnect delay (doubles each failure)
     reconnect_max: 2.0        # s, longest reconnect delay

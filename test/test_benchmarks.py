@@ -38,6 +38,11 @@ def test_run_all_quick_measures_every_figure_and_renders_the_table(tmp_path):
     assert 'failed' in at_1k or at_1k['latency_p99_s'] >= at_1k['latency_p50_s'] > 0.0
     stop = ros['estop']
     assert stop['stops'] == 20 and stop['latency_max_s'] >= stop['latency_p50_s'] > 0.0
+    cases = ros['estop_cases']  # every publisher's stop, and the heaviest NMPC's
+    assert [case['publisher'] for case in cases] == ['uwr_estop', 'ros2_topic_pub',
+                                                     'best_effort', 'ros2_topic_pub']
+    assert 'nmpc_steps:=200' in cases[-1]['controller']
+    assert all(case['non_zero_after_stop'] == 0 for case in cases), cases
     bag = figures['bag']
     slowest = bag['recorder']['tried'][0]
     assert slowest['lost'] == 0 and slowest['received'] == slowest['sent'] > 1000
@@ -57,7 +62,8 @@ def test_run_all_quick_measures_every_figure_and_renders_the_table(tmp_path):
     assert tracking['nmpc'] > 0.0 and tracking['rnpc'] > 0.0
     table = done.stdout
     assert table.count('\n| ') >= 15 and '| RNPC compute per control step |' in table
-    assert '| e-stop: /uwr/estop true → first zero command (20 stops' in table
+    assert '| e-stop: uwr_estop true → first zero command (20 stops' in table
+    assert '| e-stop: best_effort true → first zero command (10 stops' in table
     assert '| uwr_identify, 20 s 100 Hz bag: read + fit |' in table
     assert '| Foxglove: realtime 100 Hz state→command p99 with uwr_foxglove' in table
     readme = tmp_path / 'performance.md'

@@ -18,6 +18,7 @@ from test_ros_safety import Injector
 
 from uwr_control.nodes.controller_node import ControllerNode
 from uwr_msgs_json import contract
+from uwr_msgs_json.parameters import MOTOR_SPEED_LIMIT
 from uwr_msgs_json.ros.lifecycle import LifecycleClient, LifecycleError
 from uwr_msgs_json.ros.messages import encode_command, encode_reference, encode_state
 from uwr_msgs_json.ros.support import qos_profile
@@ -39,6 +40,7 @@ class Operator(Injector):
         self.commands = []  # (arrival [monotonic s], frame_id, omega_ref)
         self.events = []  # (start label, goal label) of the controller's transitions
         self.reports = {}
+        self.reference_x = 0.1  # [m] where the fed path is; the robot stays at 0
         self.estop = self.create_publisher(Bool, contract.ESTOP.name,
                                            qos_profile(contract.ESTOP))
         self.create_subscription(JointState, contract.COMMAND.name, lambda m: self.commands.append(
@@ -58,7 +60,7 @@ class Operator(Injector):
 
     def _feed(self) -> None:
         stamp_ns = self.get_clock().now().nanoseconds
-        self.reference.publish(encode_reference(stamp_ns, [0], [(0.1, 0.0, 0.0)]))
+        self.reference.publish(encode_reference(stamp_ns, [0], [(self.reference_x, 0.0, 0.0)]))
         self.state.publish(encode_state(stamp_ns, 0.0, 0.0))
 
     def commands_matched(self) -> bool:
@@ -207,6 +209,30 @@ def test_the_estop_zeroes_within_a_period_and_holds_until_cleared_and_activated(
     assert control.estops == 1
 
 
+def test_rearming_after_an_estop_leads_back_from_where_the_robot_is(rig):
+    """The path ran 2 m away while disarmed: re-armed, the controller starts from the robot
+    (no step to the motor limit, as the first arming toward it makes) and blends back."""
+    control, operator, spinner = rig
+    operator.reference_x = 2.0
+    lifecycle = operator.lifecycle
+    lifecycle.change(CONTROLLER, 'configure')
+    lifecycle.change(CONTROLLER, 'activate')
+    armed = time.monotonic()
+    assert spinner.wait_for(lambda: len(_answering(operator.since(armed))) > 10, 5)
+    assert max(map(abs, _answering(operator.since(armed)))) == MOTOR_SPEED_LIMIT
+    operator.stop(True)
+    assert spinner.wait_for(lambda: lifecycle.state(CONTROLLER) == 'inactive', 5)
+    operator.stop(False)
+    assert spinner.wait_for(lambda: not control.estop, 5)
+    again = time.monotonic()  # (before: the first answer can come before the call returns)
+    lifecycle.change(CONTROLLER, 'activate')
+    assert spinner.wait_for(lambda: len(_answering(operator.since(again))) > 10, 5)
+    answers = _answering(operator.since(again))[:10]
+    # the first answers the robot where it is (0); then the blend's own pull, no step
+    assert abs(answers[0]) < 1.0 and max(map(abs, answers)) < 0.5 * MOTOR_SPEED_LIMIT, answers
+    assert control.counts['rejoins'] == 1
+
+
 def test_a_restarted_controller_finds_the_latched_estop_and_stays_disarmed(ros):
     """Transient-local: a stop published before the node existed still holds it."""
     operator = Operator(ros.context)
@@ -256,7 +282,8 @@ def test_the_bridge_streams_commands_to_the_station_only_while_active(ros, tmp_p
     emulator, stop_emulator = serve_emulator(key, mode='realtime', failsafe_timeout=30.0)
     bridge = StationBridge(context=ros.context, parameter_overrides=[
         Parameter('mode', value='realtime'), Parameter('station_port', value=emulator.port),
-        Parameter('key_file', value=str(key))])
+        Parameter('key_file', value=str(key)),
+        Parameter('command_source', value='uwr_test_injector')])  # the operator commands
     operator = Operator(ros.context, managed=('uwr_station_bridge',), feed=False)
     states = []
     operator.create_subscription(JointState, contract.THRUSTER_STATE.name,
@@ -316,7 +343,7 @@ def test_the_bridge_streams_commands_to_the_station_only_while_active(ros, tmp_p
 
 def test_uwr_estop_stops_and_releases_a_running_controller(rig, ros):
     """The operator's command: true disarms and deactivates; --release clears; --hold keeps
-    the stop published until SIGINT (exit 0 each time, the subscribers acknowledged)."""
+    the stop published until SIGINT (exit 0 each time, the controller confirmed)."""
     import os
     import signal
     import subprocess
@@ -328,17 +355,19 @@ def test_uwr_estop_stops_and_releases_a_running_controller(rig, ros):
     env = dict(os.environ, ROS_DOMAIN_ID=str(ros.domain_id))
     done = subprocess.run([console_script('uwr_estop')], env=env, capture_output=True,
                           text=True, timeout=60)
-    assert done.returncode == 0 and 'e-stop published to' in done.stderr, done.stderr
+    assert done.returncode == 0 and 'confirmed by uwr_controller_node' in done.stderr, \
+        done.stderr
     assert spinner.wait_for(lambda: operator.lifecycle.state(CONTROLLER) == 'inactive', 5)
     assert control.estop and not control.armed
     done = subprocess.run([console_script('uwr_estop'), '--release'], env=env,
                           capture_output=True, text=True, timeout=60)
-    assert done.returncode == 0 and 'released published to' in done.stderr, done.stderr
+    assert done.returncode == 0 and 'released published; confirmed by uwr_controller_node' \
+        in done.stderr, done.stderr
     assert spinner.wait_for(lambda: not control.estop, 5)
     held = subprocess.Popen([console_script('uwr_estop'), '--hold'], env=env,
                             stderr=subprocess.PIPE, text=True)
     try:
-        assert 'e-stop published to' in held.stderr.readline()
+        assert 'confirmed by uwr_controller_node' in held.stderr.readline()
         assert spinner.wait_for(lambda: control.estop, 5)
     finally:
         held.send_signal(signal.SIGINT)

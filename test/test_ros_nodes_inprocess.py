@@ -88,7 +88,7 @@ def test_a_start_gate_is_waited_for_by_name_not_stood_in_for_by_any_subscriber()
                                                                         value=bad)])
     sim = SimNode(context=ros.context, parameter_overrides=[
         Parameter('min_state_subscribers', value=1), Parameter('start_gate', value='gate')])
-    commander = Node('uwr_test_commander', context=ros.context)
+    commander = Node('uwr_controller_node', context=ros.context)  # the command source
     commander.create_publisher(JointState, contract.COMMAND.endpoint_name,
                                qos_profile(contract.COMMAND, 'publisher'))
     outsider = subscriber('uwr_test_outsider')

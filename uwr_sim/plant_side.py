@@ -46,6 +46,10 @@ class LoopSettings:
                               'matched counts alone', read_only=True)
     step_timeout: float = setting(1.0, 'lockstep: wall time [s] before the current step is '
                                   'sent again', 1e-3, 3600.0)
+    command_source: str = setting(
+        'uwr_controller_node', 'the one node (in this namespace) whose commands are taken: '
+        'while any other publishes on the command topic every command is refused and the '
+        'thrust held at 0', read_only=True)
     command_timeout: float = setting(0.25, 'realtime: no command for this long [s] of wall '
                                      'time: thrust command 0 (the plant-side fail-safe, as '
                                      'on the robot)', 1e-3, 60.0)
@@ -55,6 +59,9 @@ class LoopSettings:
         check_ranges(self)
         if self.mode not in MODES:
             raise ParameterError(f'mode must be one of {", ".join(MODES)}, got {self.mode!r}')
+        if not _NODE_NAME.fullmatch(self.command_source):
+            raise ParameterError(f'command_source must be a node name (letters, digits, _; '
+                                 f'not starting with a digit), got {self.command_source!r}')
         if self.start_gate and not _NODE_NAME.fullmatch(self.start_gate):
             raise ParameterError(f'start_gate must be a node name (letters, digits, _; not '
                                  f'starting with a digit) or empty, got {self.start_gate!r}')

@@ -6,6 +6,7 @@ activate arms it, deactivate disarms it. Not active (or e-stopped) it commands o
 """
 
 import collections
+import functools
 import time
 from typing import Optional
 
@@ -88,9 +89,9 @@ class ControllerNode(ManagedNode):
         self._diagnostics_pub = self.publisher(DiagnosticArray, contract.DIAGNOSTICS)
         self.subscribe(Odometry, contract.STATE, self._on_state, raw=True)
         self.subscribe(JointTrajectory, contract.REFERENCE, self._on_reference, raw=True)
-        self.watch_estop()
         self.every(self.get_parameter('watchdog_period').value, self._watchdog, steady=True)
         self.every(1.0, self.report, steady=True)
+        self.watch_estop(leave_active_timer=False)  # the watchdog leaves active
 
     # configuration -------------------------------------------------------------------
     def _build(self, changes=()):
@@ -108,6 +109,8 @@ class ControllerNode(ManagedNode):
         for change in changes:
             if change.name == 'state_timeout':
                 self.loop.state_timeout = change.value
+            if change.name == 'rejoin_time':
+                self.loop.rejoin.rejoin_time = change.value
         return SetParametersResult(successful=True)
 
     # lifecycle -----------------------------------------------------------------------
@@ -121,7 +124,8 @@ class ControllerNode(ManagedNode):
             self.get_logger().error(f'configure failed: {error}')
             return TransitionCallbackReturn.FAILURE
         self.configure_error = ''
-        self.loop = ControlLoop(controller, self.get_parameter('state_timeout').value)
+        self.loop = ControlLoop(controller, self.get_parameter('state_timeout').value,
+                                self.get_parameter('rejoin_time').value)
         while self._early_references:
             self.loop.add_reference(self._early_references.popleft())
         self.get_logger().info(f'configured: {controller.name}')
@@ -132,6 +136,9 @@ class ControllerNode(ManagedNode):
         """Arm, unless the e-stop holds."""
         if not self.arm():
             return TransitionCallbackReturn.FAILURE
+        if self.counts['activations'] or self.estops:  # armed again: back to the path
+            self.loop.rearm()
+            self.counts['rejoins'] += 1
         self.counts['activations'] += 1
         self.get_logger().info('active: armed')
         return TransitionCallbackReturn.SUCCESS
@@ -182,8 +189,9 @@ class ControllerNode(ManagedNode):
         order = self.loop.admit(sample.stamp_ns)
         if order == DUPLICATE:
             self.counts['duplicate_states'] += 1
-            if sample.stamp_ns == self.loop.last_stamp_ns and self._last_command is not None:
-                self._command_pub.publish(self._last_command)  # a lockstep resend: again
+            if sample.stamp_ns == self.loop.last_stamp_ns and self._last_command is not None \
+                    and self.send_if_armed(functools.partial(  # a lockstep resend: again
+                        self._command_pub.publish, self._last_command)):
                 self._last_answer_wall = time.monotonic()
             return
         if order == LATE:
@@ -225,7 +233,9 @@ class ControllerNode(ManagedNode):
             return
         sample, reference, output, elapsed = answer
         command = cdr.encode_command(sample.stamp_ns, output.omega_ref)
-        self._command_pub.publish(command)
+        if not self.send_if_armed(functools.partial(self._command_pub.publish, command)):
+            self.counts['answers_after_disarm'] += 1  # an e-stop came during the step
+            return
         self._last_command = command
         self._last_answer_wall = time.monotonic()
         self.counts['commands'] += 1

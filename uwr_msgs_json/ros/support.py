@@ -33,12 +33,12 @@ from rclpy.lifecycle import LifecycleNodeMixin, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
-from std_msgs.msg import Bool
 
 from uwr_msgs_json import contract, early_signals
 from uwr_msgs_json.contract import QosSpec, TopicSpec
 from uwr_msgs_json.dependencies import missing_module_message
 from uwr_msgs_json.errors import ParameterError
+from uwr_msgs_json.ros.estop_guard import EstopGuard
 from uwr_msgs_json.ros.shm import remove_unfinished_segments
 
 __all__ = ['serialized', 'SerializedNode', 'ManagedNode', 'TransitionCallbackReturn',
@@ -49,6 +49,9 @@ __all__ = ['serialized', 'SerializedNode', 'ManagedNode', 'TransitionCallbackRet
            'end_process_keeping_participant', 'config_file', 'discovery_environment',
            'SetParametersResult', 'time_origin_callback']
 
+#: How often an e-stopped managed node checks that it has left active [s] (its zero went out
+#: when the stop came, from the e-stop guard's thread).
+LEAVE_ACTIVE_PERIOD_S = 0.05
 #: How long a stopping node waits in all for its subscribers to acknowledge its messages [s].
 ACK_TIMEOUT_S = 5.0  # a recorder behind a 1 kHz lockstep loop needs more than 1 s
 RCLError = rclpy_implementation.RCLError
@@ -81,6 +84,9 @@ class SerializedNode(Node):
         self._warned: Dict[str, list] = {}  # site -> [next time to log, held back since]
         #: destroy_node leaves the DDS participant alone (run_node ends the process next)
         self.keep_participant = False
+        #: held for a publish that only an armed node may make, and by what disarms it
+        self.command_gate = threading.RLock()
+        self.estop_guard: Optional[EstopGuard] = None  # a node that acts on the e-stop
         super().__init__(*args, **kwargs)
 
     def warn_throttled(self, site: str, text: str, period_s: float = 1.0) -> None:
@@ -126,6 +132,8 @@ class SerializedNode(Node):
                 for publisher in self._counted:
                     left = max(0.0, deadline - time.monotonic())
                     publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
+        if self.estop_guard is not None:
+            self.estop_guard.stop(destroy_node=not self.keep_participant)
         if not self.keep_participant:
             super().destroy_node()
             return
@@ -160,9 +168,11 @@ class ManagedNode(LifecycleNodeMixin, SerializedNode):
     get_transition_graph under ~/, and publishes ~/transition_event, as rclcpp's do.
 
     It is armed only while active and not e-stopped: arm() from on_activate, disarm() from
-    on_deactivate; true on /uwr/estop (watch_estop) disarms it, deactivates it and refuses
-    activation until false comes. Subclasses override on_configure, ... (run under the
-    callback lock) and on_disarmed (what zero means for them)."""
+    on_deactivate; true on /uwr/estop (watch_estop: any QoS, in a thread of its own) disarms it
+    at once, deactivates it and refuses activation until false comes. Subclasses override
+    on_configure, ... (run under the callback lock) and on_disarmed (what zero means for
+    them), and publish what only an armed node may send through send_if_armed.
+    """
 
     def __init__(self, node_name: str, **kwargs) -> None:
         """Create the node, then its state machine and lifecycle services; disarmed."""
@@ -172,42 +182,68 @@ class ManagedNode(LifecycleNodeMixin, SerializedNode):
         service.callback = functools.partial(self._refusing_invalid, service.callback)
         self.armed = False  # active and not e-stopped: only then does it command
         self.estop = False  # latched by true on /uwr/estop, cleared by false
-        self.estops = 0  # e-stops taken
 
-    def watch_estop(self) -> None:
-        """Subscribe to /uwr/estop (transient-local: a stop published earlier holds too)."""
-        self.subscribe(Bool, contract.ESTOP, self._on_estop)
+    @property
+    def estops(self) -> int:
+        """E-stops taken (each that latched it)."""
+        return self.estop_guard.stops if self.estop_guard is not None else 0
+
+    def watch_estop(self, leave_active_timer: bool = True) -> None:
+        """Hear /uwr/estop from any publisher, in the guard's thread (call it last in
+        __init__: a stop published earlier is taken at once). The node leaves active on its
+        own executor: every LEAVE_ACTIVE_PERIOD_S, or (leave_active_timer False) from a timer
+        of the subclass's that calls leave_active_if_stopped (rclpy's EventsExecutor has no
+        guard conditions)."""
+        if leave_active_timer:
+            self.every(LEAVE_ACTIVE_PERIOD_S, self._leave_active_now, steady=True)
+        self.estop_guard = EstopGuard(self, self._on_estop, self._on_estop_release,
+                                      lambda: self.armed)
+
+    def send_if_armed(self, send: Callable[[], object]) -> bool:
+        """Call send() only while armed, under the command gate: once an e-stop or a disarm
+        has sent its zero, nothing this node sends after it is anything but zero."""
+        with self.command_gate:
+            if not self.armed:
+                return False
+            send()
+            return True
 
     def arm(self) -> bool:
         """Arm (from on_activate); False, logged, while the e-stop is latched."""
-        if self.estop:
-            self.get_logger().error('activate refused: the e-stop is latched (publish false '
-                                    f'on {contract.ESTOP.name} first)')
-            return False
-        self.armed = True
-        return True
+        with self.command_gate:
+            if self.estop:
+                self.get_logger().error('activate refused: the e-stop is latched (publish '
+                                        f'false on {contract.ESTOP.name} first)')
+                return False
+            self.armed = True
+            return True
 
     def disarm(self) -> None:
         """Disarm; on_disarmed() when it was armed."""
-        was_armed, self.armed = self.armed, False
-        if was_armed:
-            self.on_disarmed()
+        with self.command_gate:
+            was_armed, self.armed = self.armed, False
+            if was_armed:
+                self.on_disarmed()
 
     def on_disarmed(self) -> None:
         """What the node does the moment it is disarmed (send zero)."""
 
-    @serialized
-    def _on_estop(self, message) -> None:
-        if not message.data:
-            if self.estop:
-                self.estop = False
-                self.get_logger().warning('e-stop released: activate to arm again')
-            return
-        if not self.estop:
-            self.estops += 1
+    def _on_estop(self, first: bool) -> None:
+        """The guard's thread: latch, disarm (its zero goes out now), then leave active on
+        the node's own executor."""
+        with self.command_gate:
+            self.estop = True
+            self.disarm()
+        if first:
             self.get_logger().error('e-stop: disarmed')
-        self.estop = True
-        self.disarm()
+
+    def _on_estop_release(self) -> None:
+        with self.command_gate:
+            self.estop = False
+        self.get_logger().warning('e-stop released: activate to arm again')
+
+    @serialized
+    def _leave_active_now(self) -> None:
         self.leave_active_if_stopped()
 
     def leave_active_if_stopped(self) -> None:

@@ -4,6 +4,7 @@ import time
 
 from uwr_msgs_json import contract
 from uwr_msgs_json.errors import ParameterError
+from uwr_msgs_json.ros.estop_guard import EstopGuard
 from uwr_msgs_json.ros.support import (
     SerializedNode,
     declare_settings,
@@ -13,7 +14,7 @@ from uwr_msgs_json.ros.support import (
     time_origin_callback,
 )
 from uwr_sim.closed_loop import PlantConfig, make_plant, make_sensor
-from uwr_sim.nodes.loop_support import PlantTopics, decode_command, plant_side
+from uwr_sim.nodes.loop_support import PlantTopics, decode_command, plant_side, source_values
 from uwr_sim.plant_side import advance_in_periods
 
 __all__ = ['SimNode', 'main']
@@ -24,7 +25,9 @@ class SimNode(SerializedNode):
 
     lockstep: owns time (/clock); publishes step k, waits for the command stamped with it,
     then advances exactly one control period. realtime: integrates against the ROS clock at
-    the control rate, holding the newest command (zero before the first).
+    the control rate, holding the newest command (zero before the first). It takes the
+    e-stop itself, as the robot's station does: while it holds, the thrust command is 0 and
+    only zero commands are taken (in lockstep no step advances).
     """
 
     def __init__(self, **kwargs) -> None:
@@ -49,6 +52,21 @@ class SimNode(SerializedNode):
             self.every(self.period_ns * 1e-9, self._tick)
         self.every(1.0, self.report, steady=True)
         self.add_on_set_parameters_callback(time_origin_callback(self, self._move_origin))
+        self.estop = False
+        self.estop_guard = EstopGuard(self, self._on_estop, self._on_estop_release)
+
+    def _on_estop(self, first: bool) -> None:
+        """The guard's thread: hold zero thrust now."""
+        with self.command_gate:
+            self.estop = True
+            self.side.hold.received(0.0, time.monotonic())
+        if first:
+            self.get_logger().error('e-stop: thrust command 0 until it is released')
+
+    def _on_estop_release(self) -> None:
+        with self.command_gate:
+            self.estop = False
+        self.get_logger().warning('e-stop released: commands are taken again')
 
     @property
     def finished(self) -> bool:
@@ -95,8 +113,14 @@ class SimNode(SerializedNode):
 
     @serialized
     def _on_command(self, data: bytes) -> None:
+        with self.command_gate:  # the e-stop's zero is never overtaken by what it came after
+            self._apply_command(data)
+
+    def _apply_command(self, data: bytes) -> None:
         accepted = decode_command(self, data)
         if accepted is None:
+            if self.mode == 'realtime' and not self.topics.source.trusted():
+                self.side.hold.received(0.0, time.monotonic())  # a foreign publisher: hold 0
             return
         command, watchdog = accepted
         if self.mode == 'realtime':
@@ -156,8 +180,14 @@ class SimNode(SerializedNode):
             level, message = 'WARN', 'lockstep: waiting for participants'
         if self.counts['rejected_commands']:
             level = 'WARN'
+        if self.topics.source.foreign:
+            level, message = 'ERROR', (f'commands refused: publishers other than '
+                                       f'{self.topics.source.expected} on the command topic')
+        elif self.estop:
+            level, message = 'ERROR', 'e-stop latched: thrust command 0'
         values = {'command_publishers': self.topics.command.get_publisher_count(),
-                  **self.side.values()}
+                  'estop': str(self.estop).lower(), 'estops': self.estop_guard.stops,
+                  **source_values(self.topics.source), **self.side.values()}
         self.topics.publish_report(contract.DIAGNOSTIC_NAMES['uwr_sim_node'], level, message,
                                    values)
 

@@ -13,6 +13,7 @@ activate streams the commands to the station, deactivate sends it zero and keeps
 cleanup closes it. True on /uwr/estop sends zero at once and deactivates it.
 """
 
+import functools
 import time
 from typing import Dict, Optional
 
@@ -27,7 +28,7 @@ from uwr_msgs_json.ros.support import (
 )
 from uwr_msgs_json.station import is_loopback, load_key
 from uwr_msgs_json.station_link import LinkConfig, StationLink
-from uwr_sim.nodes.loop_support import PlantTopics, decode_command, plant_side
+from uwr_sim.nodes.loop_support import PlantTopics, decode_command, plant_side, source_values
 
 __all__ = ['StationBridge', 'main', 'DIAGNOSTIC_NAME']
 
@@ -54,7 +55,6 @@ class StationBridge(ManagedNode):
         self._stopping = False
 
         self.topics = PlantTopics(self, self.mode == 'lockstep', self._on_command)
-        self.watch_estop()
         if self.mode == 'lockstep':
             self._start_timer = self.every(0.01, self._try_start, steady=True)
             self.every(value('step_timeout'), self._resend, steady=True)
@@ -65,6 +65,7 @@ class StationBridge(ManagedNode):
         if not is_loopback(value('station_host')):
             self.get_logger().info(f'station at {value("station_host")}:'
                                    f'{value("station_port")} (not loopback)')
+        self.watch_estop()
 
     # lifecycle ---------------------------------------------------------------------------
     @serialized
@@ -184,16 +185,24 @@ class StationBridge(ManagedNode):
             return
         accepted = decode_command(self, data)
         if accepted is None:
+            if (self.mode == 'realtime' and self.side.hold.value != 0.0
+                    and not self.topics.source.trusted()):
+                self._forward(None, 0.0)  # a foreign publisher: the station holds zero
             return
         command, watchdog = accepted
         if self.mode == 'realtime':  # the station holds it; watchdog zeros go through too
-            self._forward(self._station_stamp.get(command.stamp_ns, None), command.omega_ref)
+            if not self.send_if_armed(functools.partial(
+                    self._forward, self._station_stamp.get(command.stamp_ns, None),
+                    command.omega_ref)):
+                self.counts['commands_while_disarmed'] += 1
             return
         if not self.side.answers_step(command, watchdog):
             return
         lockstep = self.side.lockstep
-        if not self.link.send('command', {'stamp_ns': command.stamp_ns,
-                                          'omega_ref': command.omega_ref}):
+        with self.command_gate:  # an e-stop in between: nothing but zero goes out
+            sent = self.armed and self.link.send('command', {'stamp_ns': command.stamp_ns,
+                                                             'omega_ref': command.omega_ref})
+        if not sent:
             return  # link down: the step is asked for again once it is back
         if lockstep.advance(time.monotonic()):
             self.get_logger().info(f'lockstep: {lockstep.step} steps done in '
@@ -228,6 +237,9 @@ class StationBridge(ManagedNode):
             level, message = 'OK', f'{self.mode}: stopped at step {self.side.step}'
         elif self.estop:
             level, message = 'ERROR', 'e-stop latched: zero sent, commands held back'
+        elif self.topics.source.foreign:
+            level, message = 'ERROR', (f'commands refused: publishers other than '
+                                       f'{self.topics.source.expected} on the command topic')
         elif link is None:
             level, message = 'OK', f'{self.lifecycle_state}: no link (configure opens it)'
         elif not link.up:
@@ -246,7 +258,8 @@ class StationBridge(ManagedNode):
         if rejected and level == 'OK':
             level = 'WARN'
         values = {'link': 'up' if link is not None and link.up else 'down',
-                  **self.side.values(), **link_counts, **self.arming_values()}
+                  **self.side.values(), **link_counts, **self.arming_values(),
+                  **source_values(self.topics.source)}
         if link is not None and link.round_trips:
             ordered = sorted(link.round_trips)
             values['heartbeat_rtt_p50_s'] = ordered[len(ordered) // 2]
