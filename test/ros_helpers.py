@@ -110,6 +110,23 @@ class SpinningExecutor(BackgroundSpinner):
         super().stop(timeout)
 
 
+@contextlib.contextmanager
+def spinning(context, *nodes):
+    """nodes spun in a thread while the block runs (its SpinningExecutor), destroyed after
+    the executor stopped."""
+    from rclpy.executors import SingleThreadedExecutor
+    executor = SingleThreadedExecutor(context=context)
+    for node in nodes:
+        executor.add_node(node)
+    spinner = SpinningExecutor(executor)
+    try:
+        yield spinner
+    finally:
+        spinner.stop()
+        for node in nodes:
+            node.destroy_node()
+
+
 def armed(node):
     """node (a managed node built in the test) configured and activated, as a lifecycle
     manager would leave it before a run."""

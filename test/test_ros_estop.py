@@ -2,7 +2,6 @@
 of any QoS (before a node starts too), confirmed by name, never held up by a control step;
 commands from anyone but the controller, or labelled zero but not zero, refused."""
 
-import contextlib
 import os
 import subprocess
 import sys
@@ -11,11 +10,10 @@ import time
 from conftest import REPO, console_script
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import pytest
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSPresetProfiles, ReliabilityPolicy
-from ros_helpers import SpinningExecutor, armed, serve_emulator
+from ros_helpers import armed, serve_emulator, spinning
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 
@@ -37,20 +35,6 @@ def _profile(kind: str):
     return bench_ros._estop_qos(kind)
 
 
-@contextlib.contextmanager
-def _spinning(context, *nodes):
-    executor = SingleThreadedExecutor(context=context)
-    for node in nodes:
-        executor.add_node(node)
-    spinner = SpinningExecutor(executor)
-    try:
-        yield spinner
-    finally:
-        spinner.stop()
-        for node in nodes:
-            node.destroy_node()
-
-
 @pytest.mark.parametrize('kind', bench_ros.ESTOP_PUBLISHERS)
 def test_an_estop_from_a_publisher_of_any_qos_disarms_the_controller_and_the_sim(ros, kind):
     """`ros2 topic pub /uwr/estop ...` (reliable, volatile) and a best-effort button were
@@ -59,7 +43,7 @@ def test_an_estop_from_a_publisher_of_any_qos_disarms_the_controller_and_the_sim
     sim = SimNode(context=ros.context, parameter_overrides=[Parameter('mode', value='realtime')])
     button = Node('uwr_test_button', context=ros.context)
     estop = button.create_publisher(Bool, contract.ESTOP.name, _profile(kind))
-    with _spinning(ros.context, control, sim, button) as spinner:
+    with spinning(ros.context, control, sim, button) as spinner:
         assert spinner.wait_for(lambda: estop.get_subscription_count() >= 2, 10)
         assert control.armed and not sim.estop
         estop.publish(Bool(data=True))
@@ -81,7 +65,7 @@ def test_a_stop_published_before_the_nodes_started_holds(ros):
     estop.publish(Bool(data=True))
     control = ControllerNode(context=ros.context)
     sim = SimNode(context=ros.context)
-    with _spinning(ros.context, control, sim, button) as spinner:
+    with spinning(ros.context, control, sim, button) as spinner:
         assert spinner.wait_for(lambda: control.estop and sim.estop, 10)
         from rclpy.lifecycle import TransitionCallbackReturn
         assert control.trigger_configure() == TransitionCallbackReturn.SUCCESS
@@ -125,13 +109,13 @@ def test_uwr_estop_names_who_confirmed_and_fails_when_the_controller_did_not(ros
     listener = Node('uwr_test_echo', context=ros.context)  # an echo: no acting node
     listener.create_subscription(Bool, contract.ESTOP.name, lambda message: None,
                                  qos_profile(contract.ESTOP, 'consumer'))
-    with _spinning(ros.context, listener):
+    with spinning(ros.context, listener):
         done = _uwr_estop(ros)
     assert done.returncode == 1, done.stderr
     assert 'confirmed by no node; not confirmed by uwr_controller_node' in done.stderr
     control = armed(ControllerNode(context=ros.context))
     sim = SimNode(context=ros.context)
-    with _spinning(ros.context, control, sim) as spinner:
+    with spinning(ros.context, control, sim) as spinner:
         done = _uwr_estop(ros)
         assert done.returncode == 0, done.stderr
         assert 'e-stop published; confirmed by uwr_controller_node, uwr_sim_node' \
@@ -172,12 +156,12 @@ def test_the_sim_takes_commands_from_the_controller_only(ros):
     watcher.create_subscription(DiagnosticArray, contract.DIAGNOSTICS.name,
                                 lambda m: reports.extend(m.status),
                                 qos_profile(contract.DIAGNOSTICS, 'observer'))
-    with _spinning(ros.context, sim, controller, watcher) as spinner:
+    with spinning(ros.context, sim, controller, watcher) as spinner:
         assert spinner.wait_for(lambda: sim.topics.command.get_publisher_count() >= 1, 10)
         controller.send(100.0)
         assert spinner.wait_for(lambda: sim.side.hold.value == 100.0, 5)
         # (spun apart: its executor stops before it is destroyed)
-        with _spinning(ros.context, Commander(ros.context, 'uwr_attacker')) as attacking:
+        with spinning(ros.context, Commander(ros.context, 'uwr_attacker')) as attacking:
             attacker = attacking.executor.get_nodes()[0]
             assert spinner.wait_for(lambda: sim.topics.command.get_publisher_count() >= 2, 10)
             def attacked() -> bool:  # (before the graph shows who sends: unidentified)
@@ -204,7 +188,7 @@ def test_a_labelled_zero_that_is_not_zero_is_refused(ros):
     """A command stamped 1 ns, labelled 'watchdog', at 150 rad/s passed every order check."""
     sim = SimNode(context=ros.context, parameter_overrides=[Parameter('mode', value='realtime')])
     controller = Commander(ros.context, 'uwr_controller_node')
-    with _spinning(ros.context, sim, controller) as spinner:
+    with spinning(ros.context, sim, controller) as spinner:
         assert spinner.wait_for(lambda: sim.topics.command.get_publisher_count() >= 1, 10)
         for frame in contract.ZERO_FRAME_IDS:
             controller.send(150.0, frame, stamp_ns=1)
@@ -225,7 +209,7 @@ def test_the_bridge_sends_the_station_zero_while_a_foreign_publisher_commands(ro
     controller = Commander(ros.context, 'uwr_controller_node')
     attacker = Commander(ros.context, 'uwr_attacker')
     try:
-        with _spinning(ros.context, bridge, controller, attacker) as spinner:
+        with spinning(ros.context, bridge, controller, attacker) as spinner:
             armed(bridge)
             assert spinner.wait_for(lambda: bridge.link.up, 10)
             assert spinner.wait_for(lambda: bridge.topics.command.get_publisher_count() >= 2
@@ -264,7 +248,7 @@ def test_no_control_step_holds_up_the_estop(ros):
         (time.perf_counter(), m.header.frame_id, m.velocity[0])),
         qos_profile(contract.COMMAND, 'observer'))
     # the controller spins alone: its steps hold its executor, not the probe's
-    with _spinning(ros.context, control) as _, _spinning(ros.context, probe) as spinner:
+    with spinning(ros.context, control) as _, spinning(ros.context, probe) as spinner:
         assert spinner.wait_for(lambda: estop.get_subscription_count() >= 1
                                 and state.get_subscription_count() >= 1, 10)
         stamp_ns = time.time_ns()
@@ -298,7 +282,7 @@ def test_a_step_that_never_ends_does_not_hold_up_the_estop(ros):
     probe.create_subscription(JointState, contract.COMMAND.name, lambda m: zeros.append(
         time.perf_counter()) if m.header.frame_id == 'disarmed' else None,
         qos_profile(contract.COMMAND, 'observer'))
-    with _spinning(ros.context, control) as _, _spinning(ros.context, probe) as spinner:
+    with spinning(ros.context, control) as _, spinning(ros.context, probe) as spinner:
         assert spinner.wait_for(lambda: estop.get_subscription_count() >= 2
                                 and probe.count_publishers(contract.COMMAND.name) >= 1, 10)
         with control.callback_lock:

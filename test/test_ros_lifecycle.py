@@ -1,7 +1,6 @@
 """Managed nodes over real DDS: nothing moves before activation, only zeros after deactivate,
 the e-stop or a failed configure; all through the standard lifecycle services."""
 
-import contextlib
 import threading
 import time
 
@@ -11,7 +10,7 @@ from lifecycle_msgs.srv import GetAvailableTransitions
 import pytest
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
-from ros_helpers import SpinningExecutor, serve_emulator
+from ros_helpers import SpinningExecutor, serve_emulator, spinning
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from test_ros_safety import Injector
@@ -96,28 +95,13 @@ def _only_disarmed_zeros(commands) -> bool:
                                   for frame, omega in commands)
 
 
-@contextlib.contextmanager
-def _spinning(context, *nodes):
-    """nodes spun in a thread while the block runs (its SpinningExecutor), destroyed after."""
-    executor = SingleThreadedExecutor(context=context)
-    for node in nodes:
-        executor.add_node(node)
-    spinner = SpinningExecutor(executor)
-    try:
-        yield spinner
-    finally:
-        spinner.stop()
-        for node in nodes:
-            node.destroy_node()
-
-
 @pytest.fixture
 def rig(ros):
     """An unconfigured controller (its own process's node, in-process) and an Operator."""
     control = ControllerNode(context=ros.context, parameter_overrides=[
         Parameter('watchdog_period', value=PERIOD_S)])
     operator = Operator(ros.context)
-    with _spinning(ros.context, control, operator) as spinner:
+    with spinning(ros.context, control, operator) as spinner:
         assert operator.lifecycle.wait_for_services(CONTROLLER, 10)
         assert spinner.wait_for(lambda: operator.state.get_subscription_count() >= 1
                                 and operator.commands_matched(), 10)
@@ -260,7 +244,7 @@ def test_a_bad_parameter_fails_configure_with_the_reason_and_stays_unconfigured(
     control = ControllerNode(context=ros.context, parameter_overrides=[
         Parameter('mass_min', value=500.0)])  # in range, above mass_max: inconsistent
     operator = Operator(ros.context)
-    with _spinning(ros.context, control, operator) as spinner:
+    with spinning(ros.context, control, operator) as spinner:
         with pytest.raises(LifecycleError, match='refused configure'):
             operator.lifecycle.change(CONTROLLER, 'configure')
         assert operator.lifecycle.state(CONTROLLER) == 'unconfigured'
