@@ -312,6 +312,24 @@ def test_every_stop_zeroes_within_a_period_plus_the_ping_pong_p99(ros):
 def test_the_default_qos_of_ros2_topic_pub_is_reliable_and_volatile():
     """What the tests above publish as `ros2 topic pub` does (ros2topic's 'default' profile)."""
     profile = QoSPresetProfiles.get_from_short_key('default')
+def test_a_release_before_the_node_left_active_still_leaves_it_inactive(ros):
+    """A stop and its release both taken while a step holds the node (the NMPC under load):
+    it must still leave active, or it stays active and disarmed, and an activate call (which
+    finds it active) re-arms nothing: the benchmark waited for ever for an answer."""
+    control = armed(ControllerNode(context=ros.context))
+    probe = Node('uwr_test_probe', context=ros.context)
+    estop = probe.create_publisher(Bool, contract.ESTOP.name, _profile('ros2_topic_pub'))
+    with spinning(ros.context, control) as spinner, spinning(ros.context, probe):
+        assert spinner.wait_for(lambda: estop.get_subscription_count() >= 2, 10)
+        with control.callback_lock:
+            estop.publish(Bool(data=True))
+            assert spinner.wait_for(lambda: control.estop, 5)
+            estop.publish(Bool(data=False))
+            assert spinner.wait_for(lambda: not control.estop, 5)
+        assert spinner.wait_for(lambda: control.lifecycle_state == 'inactive', 5)
+        assert not control.armed
+
+
     assert profile.reliability == ReliabilityPolicy.RELIABLE
     assert profile.durability.name == 'VOLATILE'
 

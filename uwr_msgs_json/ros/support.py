@@ -182,6 +182,8 @@ class ManagedNode(LifecycleNodeMixin, SerializedNode):
         service.callback = functools.partial(self._refusing_invalid, service.callback)
         self.armed = False  # active and not e-stopped: only then does it command
         self.estop = False  # latched by true on /uwr/estop, cleared by false
+        # disarmed by a stop while active: leave active even if a release comes first
+        self._stopped_while_armed = False
 
     @property
     def estops(self) -> int:
@@ -216,6 +218,7 @@ class ManagedNode(LifecycleNodeMixin, SerializedNode):
                                         f'false on {contract.ESTOP.name} first)')
                 return False
             self.armed = True
+            self._stopped_while_armed = False
             return True
 
     def disarm(self) -> None:
@@ -233,6 +236,8 @@ class ManagedNode(LifecycleNodeMixin, SerializedNode):
         the node's own executor."""
         with self.command_gate:
             self.estop = True
+            if self.armed:
+                self._stopped_while_armed = True
             self.disarm()
         if first:
             self.get_logger().error('e-stop: disarmed')
@@ -247,9 +252,13 @@ class ManagedNode(LifecycleNodeMixin, SerializedNode):
         self.leave_active_if_stopped()
 
     def leave_active_if_stopped(self) -> None:
-        """Deactivate while the e-stop holds (also when it came while activating)."""
-        if self.estop and self.lifecycle_state == 'active':
+        """Deactivate while the e-stop holds (also when it came while activating), or once
+        a stop disarmed it, even when the release came before this ran (a busy executor):
+        never active and disarmed, which a later activate would take for armed."""
+        if (self.estop or self._stopped_while_armed) and self.lifecycle_state == 'active':
             self.trigger_deactivate()
+        if self.lifecycle_state != 'active':
+            self._stopped_while_armed = False
 
     def arming_values(self) -> Dict[str, object]:
         """The diagnostics values of the lifecycle and the e-stop."""
