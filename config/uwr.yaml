@@ -6,6 +6,7 @@
     mode: lockstep            # lockstep (owns /clock, waits for each command) | realtime
     control_period: 0.01      # s, one plant step per command (lockstep) or timer period
     duration: 0.0             # s of simulated time to run; 0 runs for ever
+    exit_when_done: true      # with a duration: exit 0 once done (ros2 launch then ends the run)
     scenario: paper           # nominal | paper (eq. 29) | constant (the four values below)
     thruster_model: velocity  # velocity (eq. 3) | torque (eq. 2)
     thruster_tau: 0.05        # s, T_v of eq. (3a); 0 is an ideal servo
@@ -172,6 +173,7 @@
     mode: lockstep            # lockstep | realtime, as the station runs
     control_period: 0.01      # s
     duration: 0.0             # s of simulated time to run (lockstep); 0 runs for ever
+    exit_when_done: true      # with a duration: exit 0 once done (ros2 launch then ends the run)
     min_state_subscribers: 1  # lockstep: matched /uwr/state subscribers needed to start
     min_clock_subscribers: 0  # lockstep: matched /clock subscribers needed to start
     start_gate: ''            # lockstep: also wait for this node's /uwr/state subscription (uwr_closed_loop's); '' none

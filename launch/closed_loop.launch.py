@@ -12,6 +12,10 @@ uwr_sim.node_set.lifecycle_plan by ChangeState events, as uwr_closed_loop does o
 services: configured, and activated once configured (plant:=sim, or plant:=bridge arm:=true).
 Only the configure transition (configuring -> inactive) triggers the activation, so a node
 deactivated later (an e-stop) stays inactive.
+
+A bounded run (lockstep with a duration) ends by itself: the plant exits 0 once done
+(exit_when_done) and an OnProcessExit handler shuts the launch down, which stops every other
+node with SIGINT (the recorder closes the bag whole).
 """
 
 import os
@@ -19,7 +23,14 @@ import time
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
+from launch.actions import (
+    DeclareLaunchArgument,
+    EmitEvent,
+    OpaqueFunction,
+    RegisterEventHandler,
+    Shutdown,
+)
+from launch.event_handlers import OnProcessExit
 from launch.events import matches_action
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import LifecycleNode, Node
@@ -28,6 +39,7 @@ from launch_ros.events.lifecycle import ChangeState
 from lifecycle_msgs.msg import Transition
 
 from uwr_sim.node_set import (
+    BRIDGE,
     LAUNCH_ARGUMENTS,
     MANAGED,
     REALTIME_STARTUP_S,
@@ -68,17 +80,26 @@ def _nodes(context):
                       parameters=[*files, dict(node.parameters)],
                       remappings=list(namespace_remaps(namespace)),
                       ros_arguments=['--enclave', node.enclave], output='screen')
-        if node.executable not in MANAGED:
-            entities.append(Node(**common))
-            continue
-        action = LifecycleNode(name=node.executable, **common)
+        action = (LifecycleNode(name=node.executable, **common) if node.executable in MANAGED
+                  else Node(**common))
         entities.append(action)
+        if node.executable in (SIM, BRIDGE):
+            entities.append(_end_with(action))
+        if node.executable not in MANAGED:
+            continue
         if 'activate' in transitions[node.executable]:
             entities.append(RegisterEventHandler(OnStateTransition(
                 target_lifecycle_node=action, start_state='configuring', goal_state='inactive',
                 entities=[_change_state(action, Transition.TRANSITION_ACTIVATE)])))
         entities.append(_change_state(action, Transition.TRANSITION_CONFIGURE))
     return entities
+
+
+def _end_with(plant) -> RegisterEventHandler:
+    """The run ends when its plant does: a bounded run's plant exits 0 once done (and one
+    that fails ends the run too); Shutdown stops every other node with SIGINT."""
+    return RegisterEventHandler(OnProcessExit(target_action=plant, on_exit=[
+        Shutdown(reason='the plant ended (a bounded run is done)')]))
 
 
 def _change_state(action, transition_id: int) -> EmitEvent:

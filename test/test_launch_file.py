@@ -7,6 +7,7 @@ import importlib.util
 import inspect
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -105,6 +106,19 @@ class RegisterEventHandler(_Action):
     SIGNATURE = _signature('(event_handler)')
 
 
+class OnProcessExit(_Action):
+    """launch.event_handlers.OnProcessExit (Jazzy)."""
+
+    SIGNATURE = _signature('(*, target_action=None, on_exit, **kwargs)')
+
+
+class Shutdown(_Action):
+    """launch.actions.Shutdown (Jazzy): every process left is sent SIGINT, SIGTERM after
+    sigterm_timeout (5 s), SIGKILL after sigkill_timeout more (ExecuteLocal.__on_shutdown)."""
+
+    SIGNATURE = _signature("(*, reason='reason not given', **kwargs)")
+
+
 class OnStateTransition(_Action):
     """launch_ros.event_handlers.OnStateTransition (Jazzy): matches a StateTransition event,
     whose start_state and goal_state are the TransitionEvent's state labels."""
@@ -144,7 +158,9 @@ def launch_file(monkeypatch):
     modules = {'launch': {'LaunchDescription': LaunchDescription},
                'launch.actions': {'DeclareLaunchArgument': DeclareLaunchArgument,
                                   'OpaqueFunction': OpaqueFunction, 'EmitEvent': EmitEvent,
-                                  'RegisterEventHandler': RegisterEventHandler},
+                                  'RegisterEventHandler': RegisterEventHandler,
+                                  'Shutdown': Shutdown},
+               'launch.event_handlers': {'OnProcessExit': OnProcessExit},
                'launch.events': {'matches_action': matches_action},
                'launch.substitutions': {'LaunchConfiguration': LaunchConfiguration},
                'launch_ros': {}, 'launch_ros.actions': {'Node': Node,
@@ -243,11 +259,15 @@ def test_the_launch_file_starts_what_uwr_closed_loop_starts(launch_file, tmp_pat
     done, _, out = run_closed_loop(tmp_path, '--duration', '0.3', '--no-record')
     assert done.returncode == 0, done.stderr
     started = json.loads((out / 'run.json').read_text())['parameters']
-    # one difference: uwr_closed_loop's sim also waits for its monitor (ros2 launch has none)
+    # two differences: uwr_closed_loop's sim also waits for its monitor (ros2 launch has
+    # none), and it stays when done (uwr_closed_loop stops the nodes, the recorder last)
     assert started['uwr_sim_node'].pop('start_gate') == MONITOR
+    assert started['uwr_sim_node'].pop('exit_when_done') is False
     nodes = _launch(launch_file, duration='0.3', record='false')
-    assert {node.arguments['executable']: node.arguments['parameters'][-1]
-            for node in nodes} == started
+    launched = {node.arguments['executable']: dict(node.arguments['parameters'][-1])
+                for node in nodes}
+    assert launched['uwr_sim_node'].pop('exit_when_done') is True
+    assert launched == started
 
 
 def _transition_events(node) -> list:
@@ -300,7 +320,8 @@ def test_managed_nodes_are_configured_and_activated_only_after_configure(
         assert [t for matcher, t in emitted if matcher(action)] == [
             Transition.TRANSITION_CONFIGURE]
     handlers = [e.arguments['event_handler'] for e in entities
-                if isinstance(e, RegisterEventHandler)]
+                if isinstance(e, RegisterEventHandler)
+                and isinstance(e.arguments['event_handler'], OnStateTransition)]
     assert sorted(h.arguments['target_lifecycle_node'].arguments['executable']
                   for h in handlers) == sorted(activated)
     node = ControllerNode(context=ros.context)
@@ -321,6 +342,30 @@ def test_managed_nodes_are_configured_and_activated_only_after_configure(
         event = activate.arguments['event'].arguments
         assert event['lifecycle_node_matcher'](action)
         assert event['transition_id'] == Transition.TRANSITION_ACTIVATE
+
+
+def _ends_the_run(entities, plant) -> bool:
+    """Whether an OnProcessExit handler on plant's process shuts the launch down."""
+    return any(isinstance(e, RegisterEventHandler)
+               and isinstance(e.arguments['event_handler'], OnProcessExit)
+               and e.arguments['event_handler'].arguments.get('target_action') is plant
+               and any(isinstance(action, Shutdown)
+                       for action in e.arguments['event_handler'].arguments['on_exit'])
+               for e in entities)
+
+
+@pytest.mark.parametrize('plant', ['sim', 'bridge'])
+def test_the_run_ends_when_its_plant_ends(launch_file, plant):
+    """Under ros2 launch a bounded run's plant exits once done (exit_when_done) and the
+    launch shuts down on that exit (uwr_closed_loop's differs: the test above)."""
+    entities = _entities(launch_file, plant=plant, duration='2.0')
+    executable = {'sim': 'uwr_sim_node', 'bridge': 'uwr_station_bridge'}[plant]
+    [action] = [e for e in entities if isinstance(e, Node)
+                and e.arguments['executable'] == executable]
+    assert _ends_the_run(entities, action)
+    assert action.arguments['parameters'][-1]['exit_when_done'] is True
+    others = [e for e in entities if isinstance(e, Node) and e is not action]
+    assert not any(_ends_the_run(entities, other) for other in others)
 
 
 def _as_launch_ros_runs(action, folder) -> list:
@@ -379,7 +424,8 @@ def test_the_lockstep_loop_runs_to_its_end_as_ros2_launch_starts_it(launch_file,
             start(name)
     activated = [handler.arguments['event_handler'].arguments['target_lifecycle_node']
                  .arguments['executable'] for handler in entities
-                 if isinstance(handler, RegisterEventHandler)]
+                 if isinstance(handler, RegisterEventHandler)
+                 and isinstance(handler.arguments['event_handler'], OnStateTransition)]
     try:
         if first == 'the_sim_started':
             assert wait_for(lambda: 'starting' in logs['uwr_sim_node'].read_text(), 60)
@@ -390,8 +436,20 @@ def test_the_lockstep_loop_runs_to_its_end_as_ros2_launch_starts_it(launch_file,
                 assert done.returncode == 0, done.stderr
         if first == 'the_controller_active':
             start('uwr_sim_node')
-        assert wait_for(lambda: 'steps done' in logs['uwr_sim_node'].read_text(), 120), \
+        # the run ends by itself: the sim exits 0 once done, and the launch file's
+        # OnProcessExit handler's Shutdown sends every other node SIGINT, which each must
+        # end within sigterm_timeout (5 s) before launch would escalate
+        assert wait_for(lambda: processes['uwr_sim_node'].poll() is not None, 120), \
             '\n'.join(f'--- {name}:\n{log.read_text()[-1500:]}' for name, log in logs.items())
+        assert 'steps done' in logs['uwr_sim_node'].read_text()
+        assert processes['uwr_sim_node'].returncode == 0
+        assert _ends_the_run(entities, nodes['uwr_sim_node'])
+        rest = {name: process for name, process in processes.items()
+                if name != 'uwr_sim_node'}
+        for process in rest.values():
+            process.send_signal(signal.SIGINT)
+        assert wait_for(lambda: all(p.poll() is not None for p in rest.values()), 5.0), \
+            [name for name, p in rest.items() if p.poll() is None]
     finally:
         codes = stop_processes(processes, 30)
     assert codes == {name: 0 for name in processes}, codes

@@ -143,9 +143,14 @@ def loop_nodes(*, controller: str, mode: str, plant: str, record: bool, duration
                control_period: float, origin_s: Optional[float] = None, bag: str = '',
                key_file: str = '', realtime_priority: Optional[int] = None,
                path: Optional[str] = None, foxglove_port: Optional[int] = None,
-               start_gate: str = '', foxglove_tuning: bool = False) -> Tuple[NodeLaunch, ...]:
+               start_gate: str = '', foxglove_tuning: bool = False,
+               exit_when_done: bool = True) -> Tuple[NodeLaunch, ...]:
     """The loop's nodes in start order (recorder, Foxglove server, plant, trajectory,
     controller); the Foxglove server only with a foxglove_port.
+
+    exit_when_done: a lockstep plant with a duration ends its process once done (under ros2
+    launch the launch file's exit handler then shuts the run down); uwr_closed_loop passes
+    False and stops the nodes itself, the recorder last.
 
     lockstep: the plant owns time and starts once the controller, the trajectory (and the
     recorder, the Foxglove server) are matched, and with a start_gate (uwr_closed_loop's
@@ -166,7 +171,7 @@ def loop_nodes(*, controller: str, mode: str, plant: str, record: bool, duration
         # (the run starts once they see it from its first step). A start gate is waited for
         # by name, not counted.
         plant_params = {'mode': 'lockstep', 'duration': duration,
-                        'control_period': control_period,
+                        'control_period': control_period, 'exit_when_done': exit_when_done,
                         'min_state_subscribers': 1 + watchers,
                         'min_clock_subscribers': 3 + watchers,
                         **({'start_gate': start_gate} if start_gate else {})}

@@ -34,6 +34,11 @@ class LoopSettings:
     control_period: float = setting(0.01, 'control period [s]', 1e-4, 10.0, read_only=True)
     duration: float = setting(0.0, 'simulated time to run [s]; 0 runs for ever', 0.0, 1e9,
                               read_only=True)
+    exit_when_done: bool = setting(
+        True, 'with a duration: end the node (exit code 0, its subscribers '
+        'acknowledged) once the run is done, so that `ros2 launch` ends the run; false: stay '
+        'until stopped (uwr_closed_loop stops the nodes itself, the recorder last)',
+        read_only=True)
     time_origin: float = setting(-1.0, 'realtime: ROS time [s] where the scenario time of '
                                  'eq. (29) is 0; < 0: the first tick (the sim node); may move '
                                  'while it has not come, to a time still to come', -1.0, 1e10)

@@ -563,7 +563,8 @@ def discovery_environment(env: Dict[str, str]) -> Dict[str, str]:
 
 def run_node(build: Callable[[], Node], args: Optional[Sequence[str]] = None,
              executor_choice: Optional[str] = None) -> int:
-    """rclpy.init, build the node, spin; 0 on SIGINT/SIGTERM, 2 with one line on bad config.
+    """rclpy.init, build the node, spin; 0 on SIGINT/SIGTERM or once the node says it is
+    done (its `done` attribute), 2 with one line on bad config.
 
     The signals only set a flag that the spin loop checks between callbacks, so no
     KeyboardInterrupt ever lands inside a callback (where it can leave the executor holding
@@ -587,7 +588,7 @@ def run_node(build: Callable[[], Node], args: Optional[Sequence[str]] = None,
             gc.freeze()
             _apply_realtime_priority(node)
             executor.add_node(node)
-            while not stop.is_set() and rclpy.ok():
+            while not stop.is_set() and rclpy.ok() and not getattr(node, 'done', False):
                 executor.spin_once(timeout_sec=0.1)
         except ExternalShutdownException:
             pass

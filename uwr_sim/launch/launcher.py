@@ -423,7 +423,8 @@ class RunPlan:
                            origin_s=None if self.lockstep else origin_ns * 1e-9, bag=self.bag,
                            key_file=self.key, realtime_priority=args.realtime_priority,
                            path=args.path, foxglove_port=args.foxglove_port,
-                           start_gate=MONITOR, foxglove_tuning=args.foxglove_tuning)
+                           start_gate=MONITOR, foxglove_tuning=args.foxglove_tuning,
+                           exit_when_done=False)  # (_stop_all stops them, the recorder last)
         self.overrides = {node.executable: dict(node.parameters) for node in nodes}
         self.nodes = tuple(node.executable for node in nodes if node.executable != RECORDER)
         if args.plant == 'bridge':

@@ -73,6 +73,11 @@ class SimNode(SerializedNode):
         """True once the run's duration is done."""
         return self.side.lockstep.finished or self._realtime_done
 
+    @property
+    def done(self) -> bool:
+        """True once the run is done and exit_when_done: run_node then ends the process."""
+        return self.finished and self.get_parameter('exit_when_done').value
+
     @serialized
     def _move_origin(self, origin_ns: int) -> None:
         """Realtime: eq. (29)'s time 0 moves to origin_ns (the path has not started)."""

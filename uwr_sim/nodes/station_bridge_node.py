@@ -144,6 +144,12 @@ class StationBridge(ManagedNode):
             # repr: the station's text is not ours to print as it is (control characters)
             self.get_logger().error(f'station error {body["code"]!r}: {body["message"]!r}')
 
+    @property
+    def done(self) -> bool:
+        """True once the lockstep run is done and exit_when_done: run_node then ends the
+        process (the station gets zero as on any stop)."""
+        return self.side.lockstep.finished and self.get_parameter('exit_when_done').value
+
     @serialized
     def _on_state(self, body: dict) -> None:
         if self.side.lockstep.finished:
