@@ -184,6 +184,25 @@ def test_the_sim_takes_commands_from_the_controller_only(ros):
         assert not sim.topics.source.foreign
 
 
+def test_a_plant_that_joins_late_never_acts_on_an_old_command(ros):
+    """The command topic keeps its last samples for observers (transient-local, a recorder
+    that matches late), but a plant takes only what comes after it matched: one started
+    after 150 rad/s was sent holds 0 until a new command comes."""
+    controller = Commander(ros.context, 'uwr_controller_node')
+    for k in range(5):
+        controller.send(150.0, stamp_ns=time.time_ns() + k)
+    sim = SimNode(context=ros.context, parameter_overrides=[Parameter('mode', value='realtime')])
+    with spinning(ros.context, sim, controller) as spinner:
+        assert spinner.wait_for(lambda: sim.topics.source.trusted(), 10)
+        time.sleep(0.3)  # history, were it handed over, has come by now
+        assert sim.side.hold.value == 0.0 and sim.counts['commands'] == 0
+
+        def taken() -> bool:
+            controller.send(20.0)
+            return sim.side.hold.value == 20.0
+        assert spinner.wait_for(taken, 5)
+
+
 def test_a_labelled_zero_that_is_not_zero_is_refused(ros):
     """A command stamped 1 ns, labelled 'watchdog', at 150 rad/s passed every order check."""
     sim = SimNode(context=ros.context, parameter_overrides=[Parameter('mode', value='realtime')])
@@ -293,6 +312,24 @@ def test_a_step_that_never_ends_does_not_hold_up_the_estop(ros):
         assert spinner.wait_for(lambda: control.lifecycle_state == 'inactive', 5)
 
 
+def test_a_release_before_the_node_left_active_still_leaves_it_inactive(ros):
+    """A stop and its release both taken while a step holds the node (the NMPC under load):
+    it must still leave active, or it stays active and disarmed, and an activate call (which
+    finds it active) re-arms nothing: the benchmark waited for ever for an answer."""
+    control = armed(ControllerNode(context=ros.context))
+    probe = Node('uwr_test_probe', context=ros.context)
+    estop = probe.create_publisher(Bool, contract.ESTOP.name, _profile('ros2_topic_pub'))
+    with spinning(ros.context, control) as spinner, spinning(ros.context, probe):
+        assert spinner.wait_for(lambda: estop.get_subscription_count() >= 2, 10)
+        with control.callback_lock:
+            estop.publish(Bool(data=True))
+            assert spinner.wait_for(lambda: control.estop, 5)
+            estop.publish(Bool(data=False))
+            assert spinner.wait_for(lambda: not control.estop, 5)
+        assert spinner.wait_for(lambda: control.lifecycle_state == 'inactive', 5)
+        assert not control.armed
+
+
 @pytest.mark.realtime
 def test_every_stop_zeroes_within_a_period_plus_the_ping_pong_p99(ros):
     """For every stop, by each publisher kind and with the heaviest NMPC: the first zero
@@ -312,24 +349,6 @@ def test_every_stop_zeroes_within_a_period_plus_the_ping_pong_p99(ros):
 def test_the_default_qos_of_ros2_topic_pub_is_reliable_and_volatile():
     """What the tests above publish as `ros2 topic pub` does (ros2topic's 'default' profile)."""
     profile = QoSPresetProfiles.get_from_short_key('default')
-def test_a_release_before_the_node_left_active_still_leaves_it_inactive(ros):
-    """A stop and its release both taken while a step holds the node (the NMPC under load):
-    it must still leave active, or it stays active and disarmed, and an activate call (which
-    finds it active) re-arms nothing: the benchmark waited for ever for an answer."""
-    control = armed(ControllerNode(context=ros.context))
-    probe = Node('uwr_test_probe', context=ros.context)
-    estop = probe.create_publisher(Bool, contract.ESTOP.name, _profile('ros2_topic_pub'))
-    with spinning(ros.context, control) as spinner, spinning(ros.context, probe):
-        assert spinner.wait_for(lambda: estop.get_subscription_count() >= 2, 10)
-        with control.callback_lock:
-            estop.publish(Bool(data=True))
-            assert spinner.wait_for(lambda: control.estop, 5)
-            estop.publish(Bool(data=False))
-            assert spinner.wait_for(lambda: not control.estop, 5)
-        assert spinner.wait_for(lambda: control.lifecycle_state == 'inactive', 5)
-        assert not control.armed
-
-
     assert profile.reliability == ReliabilityPolicy.RELIABLE
     assert profile.durability.name == 'VOLATILE'
 
