@@ -8,7 +8,9 @@ and 1 kHz, missed commands and late sim ticks, as the sim measures them. The pin
 realtime runs twice: normal scheduling, then SCHED_FIFO (--priority) for the pingers and the
 loop nodes alike (skipped, and said, where the OS refuses it, and in --quick). The e-stop
 latency: true published on /uwr/estop to the first zero command of an active
-uwr_controller_node process fed at 100 Hz, next to one control period plus the ping-pong p99.
+uwr_controller_node process fed at 100 Hz, next to one control period plus the ping-pong p99;
+the watchdog's: states stop -> its first zero, next to state_timeout plus one period plus
+the paced ping-pong's p99.
 Usage: python benchmarks/bench_ros.py [--quick] [--json] [--domain-id N] [--priority P]
 """
 
@@ -200,111 +202,186 @@ def _estop_qos(publisher: str):
                       else preset.reliability)
 
 
+class FedController:
+    """A uwr_controller_node process (with controller_parameters) fed states at rest and
+    references 0.1 m away every period_s (every answer a non-zero command) by an operator
+    node that hears its commands as they arrive and drives its lifecycle."""
+
+    def __init__(self, domain_id: int, period_s: float, controller_parameters=(),
+                 estop_publisher: Optional[str] = None) -> None:
+        """Start the process, the operator node and the feeding thread (stop() ends them)."""
+        import threading
+
+        from nav_msgs.msg import Odometry
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Bool
+        from trajectory_msgs.msg import JointTrajectory
+
+        from uwr_msgs_json import contract
+        from uwr_msgs_json.ros.lifecycle import LifecycleClient
+        from uwr_msgs_json.ros.messages import encode_reference, encode_state
+        from uwr_msgs_json.ros.support import BackgroundSpinner, qos_profile
+        self.period_s = period_s
+        env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+        parameters = [argument for value in (f'watchdog_period:={period_s}',
+                                             *controller_parameters)
+                      for argument in ('-p', value)]
+        self.process = subprocess.Popen(
+            [os.path.join(os.path.dirname(sys.executable), 'uwr_controller_node'),
+             '--ros-args', *parameters], env=env, stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL)
+        self.node = rclpy.create_node('uwr_bench_operator', context=_ping_context(domain_id))
+        state = self.node.create_publisher(Odometry, contract.STATE.name,
+                                           qos_profile(contract.STATE))
+        reference = self.node.create_publisher(JointTrajectory, contract.REFERENCE.name,
+                                               qos_profile(contract.REFERENCE))
+        self.estop = (self.node.create_publisher(Bool, contract.ESTOP.name,
+                                                 _estop_qos(estop_publisher))
+                      if estop_publisher else None)
+        self.arrivals = []  # (perf_counter, frame_id, omega_ref)
+        self.node.create_subscription(JointState, contract.COMMAND.name,
+                                      lambda m: self.arrivals.append(
+                                          (time.perf_counter(), m.header.frame_id,
+                                           m.velocity[0])),
+                                      qos_profile(contract.COMMAND, 'observer'))
+        self.lifecycle = LifecycleClient(self.node, ['uwr_controller_node'])
+        executor = SingleThreadedExecutor(context=self.node.context)
+        executor.add_node(self.node)
+        self._spinner = BackgroundSpinner(executor)
+        self.feeding = threading.Event()  # set: states and references are sent
+        self.feeding.set()
+        self.last_state = 0.0  # perf_counter of the last state sent
+        self._stop = threading.Event()
+
+        def feed() -> None:
+            while not self._stop.is_set():
+                if self.feeding.is_set():
+                    stamp_ns = time.time_ns()
+                    reference.publish(encode_reference(stamp_ns, [0], [(0.1, 0.0, 0.0)]))
+                    state.publish(encode_state(stamp_ns, 0.0, 0.0))
+                    self.last_state = time.perf_counter()
+                time.sleep(period_s)
+        self._feeder = threading.Thread(target=feed, daemon=True)
+        self._feeder.start()
+
+    def bring_up(self) -> None:
+        """Wait for the controller (and an e-stop publisher's match); configure it."""
+        if not self.lifecycle.wait_for_services('uwr_controller_node', 30.0):
+            raise RuntimeError('uwr_controller_node: no lifecycle services')
+        if self.estop is not None:  # a volatile publisher: matched before it publishes
+            deadline = time.monotonic() + 30.0
+            while self.estop.get_subscription_count() < 1 and time.monotonic() < deadline:
+                time.sleep(0.01)
+        self.lifecycle.change('uwr_controller_node', 'configure')
+
+    def first_after(self, t: float, frames, timeout: float = 30.0) -> float:
+        """The arrival time of the first command after t labelled one of frames."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            for arrived, frame, _ in list(self.arrivals):
+                if arrived > t and frame in frames:
+                    return arrived
+            time.sleep(0.001)
+        raise RuntimeError(f'no {"/".join(frames) or "answer"} command from the controller')
+
+    def stop(self) -> None:
+        """End the feeding, the operator node and the process."""
+        self._stop.set()
+        self._feeder.join(timeout=5)
+        self._spinner.stop()
+        self.node.destroy_node()
+        self.process.terminate()
+        try:
+            self.process.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            self.process.wait()
+
+
+def _percentiles(latencies: List[float]) -> dict:
+    latencies = sorted(latencies)
+    return {'latency_p50_s': latencies[len(latencies) // 2],
+            'latency_p99_s': latencies[int(0.99 * len(latencies))],
+            'latency_max_s': latencies[-1]}
+
+
 def estop_latency(domain_id: int, stops: int, period_s: float = 0.01,
                   publisher: str = 'uwr_estop', controller_parameters=()) -> dict:
     """Stop published -> first disarmed zero command, for stops activations of a controller
     process fed states and references every period_s; its percentiles and maximum [s], and
     the non-zero commands that arrived after a stop's first zero (there must be none)."""
-    import threading
-
-    from nav_msgs.msg import Odometry
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from sensor_msgs.msg import JointState
     from std_msgs.msg import Bool
-    from trajectory_msgs.msg import JointTrajectory
 
     from uwr_msgs_json import contract
-    from uwr_msgs_json.ros.lifecycle import LifecycleClient, LifecycleError
-    from uwr_msgs_json.ros.messages import encode_reference, encode_state
-    from uwr_msgs_json.ros.support import BackgroundSpinner, qos_profile
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
-    parameters = [argument for value in (f'watchdog_period:={period_s}',
-                                         *controller_parameters) for argument in ('-p', value)]
-    controller = subprocess.Popen(
-        [os.path.join(os.path.dirname(sys.executable), 'uwr_controller_node'), '--ros-args',
-         *parameters], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    node = rclpy.create_node('uwr_bench_operator', context=_ping_context(domain_id))
-    state = node.create_publisher(Odometry, contract.STATE.name, qos_profile(contract.STATE))
-    reference = node.create_publisher(JointTrajectory, contract.REFERENCE.name,
-                                      qos_profile(contract.REFERENCE))
-    estop = node.create_publisher(Bool, contract.ESTOP.name, _estop_qos(publisher))
-    arrivals = []  # (perf_counter, frame_id, omega_ref)
-    node.create_subscription(JointState, contract.COMMAND.name, lambda m: arrivals.append(
-        (time.perf_counter(), m.header.frame_id, m.velocity[0])),
-        qos_profile(contract.COMMAND, 'observer'))
-    lifecycle = LifecycleClient(node, ['uwr_controller_node'])
-    executor = SingleThreadedExecutor(context=node.context)
-    executor.add_node(node)
-    spinner = BackgroundSpinner(executor)
-    feeding = threading.Event()
-
-    def feed() -> None:
-        while not feeding.is_set():
-            stamp_ns = time.time_ns()
-            reference.publish(encode_reference(stamp_ns, [0], [(0.1, 0.0, 0.0)]))
-            state.publish(encode_state(stamp_ns, 0.0, 0.0))
-            time.sleep(period_s)
-    feeder = threading.Thread(target=feed, daemon=True)
-    feeder.start()
-
-    def first_after(t: float, answering: bool, timeout: float = 30.0) -> float:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            for arrived, frame, _ in list(arrivals):
-                if arrived > t and (frame == '' if answering
-                                    else frame == contract.DISARMED_FRAME_ID):
-                    return arrived
-            time.sleep(0.001)
-        raise RuntimeError('no ' + ('answer' if answering else 'zero') + ' from the controller')
+    from uwr_msgs_json.ros.lifecycle import LifecycleError
+    fed = FedController(domain_id, period_s, controller_parameters, publisher)
     latencies = []
     after_zero = 0  # non-zero commands that arrived after a stop's first zero
     try:
-        if not lifecycle.wait_for_services('uwr_controller_node', 30.0):
-            raise RuntimeError('uwr_controller_node: no lifecycle services')
-        if publisher != 'uwr_estop':  # a volatile publisher: matched before it publishes
-            deadline = time.monotonic() + 30.0
-            while estop.get_subscription_count() < 1 and time.monotonic() < deadline:
-                time.sleep(0.01)
-        lifecycle.change('uwr_controller_node', 'configure')
+        fed.bring_up()
         for _ in range(stops):
             for _attempt in range(100):  # the release (a topic) may trail the activation
                 try:
-                    lifecycle.change('uwr_controller_node', 'activate')
+                    fed.lifecycle.change('uwr_controller_node', 'activate')
                     break
                 except LifecycleError:
                     time.sleep(0.02)
             else:
                 raise RuntimeError('uwr_controller_node refused activate for 2 s after the '
                                    'e-stop was released')
-            first_after(time.perf_counter(), answering=True)
+            fed.first_after(time.perf_counter(), ('',))
             time.sleep(5 * period_s)
             stopped = time.perf_counter()
-            estop.publish(Bool(data=True))
-            zero = first_after(stopped, answering=False)
+            fed.estop.publish(Bool(data=True))
+            zero = fed.first_after(stopped, (contract.DISARMED_FRAME_ID,))
             latencies.append(zero - stopped)
             time.sleep(5 * period_s)  # what comes after the zero, before the release
-            after_zero += sum(1 for arrived, frame, omega in list(arrivals)
+            after_zero += sum(1 for arrived, frame, omega in list(fed.arrivals)
                               if arrived > zero and (frame == '' or omega != 0.0))
-            estop.publish(Bool(data=False))
-            del arrivals[:]
+            fed.estop.publish(Bool(data=False))
+            del fed.arrivals[:]
     finally:
-        feeding.set()
-        feeder.join(timeout=5)
-        spinner.stop()
-        node.destroy_node()
-        controller.terminate()
-        try:
-            controller.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            controller.kill()
-            controller.wait()
-    latencies.sort()
+        fed.stop()
     return {'stops': len(latencies), 'control_period_s': period_s, 'publisher': publisher,
             'controller': ' '.join(controller_parameters) or 'rnpc',
-            'latency_p50_s': latencies[len(latencies) // 2],
-            'latency_p99_s': latencies[int(0.99 * len(latencies))],
-            'latency_max_s': latencies[-1], 'non_zero_after_stop': after_zero}
+            **_percentiles(latencies), 'non_zero_after_stop': after_zero}
+
+
+def watchdog_latency(domain_id: int, trips: int, period_s: float = 0.01) -> dict:
+    """States stop coming -> the first watchdog zero at a subscriber, timed from the arrival
+    of the last answer (the controller's own last answer time, plus the way), for trips
+    pauses of the feeding of an active controller process; the controller's state_timeout
+    and watchdog period, the latencies' percentiles and maximum [s], and the non-zero
+    commands that arrived after a trip's first zero (there must be none)."""
+    from uwr_control.control_loop import DEFAULT_STATE_TIMEOUT
+    from uwr_msgs_json import contract
+    fed = FedController(domain_id, period_s)
+    latencies = []
+    after_zero = 0
+    try:
+        fed.bring_up()
+        fed.lifecycle.change('uwr_controller_node', 'activate')
+        for _ in range(trips):
+            fed.feeding.set()
+            fed.first_after(time.perf_counter(), ('',))
+            time.sleep(10 * period_s)
+            fed.feeding.clear()
+            paused = time.perf_counter()
+            zero = fed.first_after(paused, (contract.WATCHDOG_FRAME_ID,))
+            last_answer = max(arrived for arrived, frame, _ in list(fed.arrivals)
+                              if frame == '' and arrived < zero)
+            latencies.append(zero - last_answer)
+            time.sleep(5 * period_s)
+            after_zero += sum(1 for arrived, frame, omega in list(fed.arrivals)
+                              if arrived > zero and (frame == '' or omega != 0.0))
+            del fed.arrivals[:]
+    finally:
+        fed.stop()
+    return {'trips': len(latencies), 'state_timeout_s': DEFAULT_STATE_TIMEOUT,
+            'watchdog_period_s': period_s, **_percentiles(latencies),
+            'non_zero_after_trip': after_zero}
 
 
 def estop_rows(figures: dict) -> List[str]:
@@ -325,6 +402,23 @@ def estop_rows(figures: dict) -> List[str]:
             '≤ period + ping-pong p99, 0 after',
             stop['latency_max_s'] <= allowance and not stop['non_zero_after_stop']))
     return rows
+
+
+def watchdog_rows(figures: dict) -> List[str]:
+    """The watchdog row: the worst trip against state_timeout plus one watchdog period plus
+    the p99 of the ping-pong paced at 100 Hz (both sides idle before each round trip, as the
+    controller is before its zero), and no non-zero command after a trip's first zero."""
+    trip, ping = figures['watchdog'], figures['ping_pong_100hz']
+    allowance = trip['state_timeout_s'] + trip['watchdog_period_s'] + ping['rtt_p99_s']
+    return [markdown_row(
+        f'watchdog: states stop → first zero command ({trip["trips"]} trips, 100 Hz loop)',
+        f'p50 {trip["latency_p50_s"] * 1e3:.1f} / max {trip["latency_max_s"] * 1e3:.1f} ms, '
+        f'{trip["non_zero_after_trip"]} non-zero after',
+        f'state_timeout {trip["state_timeout_s"] * 1e3:.0f} ms + period '
+        f'{trip["watchdog_period_s"] * 1e3:.0f} ms + ping-pong p99 '
+        f'{ping["rtt_p99_s"] * 1e3:.2f} ms (paced)', trip['latency_max_s'] / allowance,
+        '{:.2f}×', '≤ timeout + period + paced ping-pong p99, 0 after',
+        trip['latency_max_s'] <= allowance and not trip['non_zero_after_trip'])]
 
 
 @contextlib.contextmanager
@@ -382,6 +476,7 @@ def measure(quick: bool, domain_id: int, priority: int) -> dict:
              for index, publisher in enumerate(ESTOP_PUBLISHERS)]
     cases.append(estop_latency(domain_id + 1, 5 if quick else 20, publisher='ros2_topic_pub',
                                controller_parameters=HEAVIEST_NMPC))
+    watchdog = watchdog_latency(domain_id + 1, 5 if quick else 50)
     refusal = fifo_refusal()
     if quick:  # (the same loops with --realtime-priority: bench_foxglove --quick runs those)
         fifo = {'priority': priority, 'skipped': 'not in the quick version'}
@@ -394,7 +489,8 @@ def measure(quick: bool, domain_id: int, priority: int) -> dict:
                    f'{platform.python_implementation()} {platform.python_version()}',
         'lockstep': lockstep | {'ratio_to_ping_pong': lockstep['steps_per_s']
                                 / normal['ping_pong']['round_trips_per_s']},
-        'estop': cases[0], 'estop_cases': cases, 'fifo': fifo, 'quick': quick,
+        'estop': cases[0], 'estop_cases': cases, 'watchdog': watchdog, 'fifo': fifo,
+        'quick': quick,
     }
 
 
@@ -462,7 +558,7 @@ def table_text(figures: dict) -> str:
                      f'ping-pong {base["round_trips_per_s"]:.0f} round trips/s',
                      lock['ratio_to_ping_pong'], '{:.2f}', '≥ 0.5',
                      lock['ratio_to_ping_pong'] >= 0.5),
-        *both_realtime_sets(figures), *estop_rows(figures)])
+        *both_realtime_sets(figures), *estop_rows(figures), *watchdog_rows(figures)])
 
 
 def main() -> None:

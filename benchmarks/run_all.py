@@ -19,7 +19,7 @@ import time
 from typing import List
 
 from bench_foxglove import rows as foxglove_rows
-from bench_ros import both_realtime_sets, estop_rows
+from bench_ros import both_realtime_sets, estop_rows, watchdog_rows
 from bench_ros import markdown_row as _row
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -128,6 +128,7 @@ def table(f: dict) -> str:
     ]
     rows += both_realtime_sets(ros)
     rows.extend(estop_rows(ros))
+    rows.extend(watchdog_rows(ros))
     rows += [
         _row('recorder, state-sized msg/s with zero loss',
              f'{rec["sustained_msgs_per_s"]:.0f}',

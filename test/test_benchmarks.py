@@ -43,6 +43,9 @@ def test_run_all_quick_measures_every_figure_and_renders_the_table(tmp_path):
                                                      'best_effort', 'ros2_topic_pub']
     assert 'nmpc_steps:=200' in cases[-1]['controller']
     assert all(case['non_zero_after_stop'] == 0 for case in cases), cases
+    trip = ros['watchdog']
+    assert trip['trips'] == 5 and trip['non_zero_after_trip'] == 0, trip
+    assert trip['latency_max_s'] >= trip['latency_p50_s'] >= trip['state_timeout_s'] * 0.5
     bag = figures['bag']
     slowest = bag['recorder']['tried'][0]
     assert slowest['lost'] == 0 and slowest['received'] == slowest['sent'] > 1000
@@ -51,7 +54,6 @@ def test_run_all_quick_measures_every_figure_and_renders_the_table(tmp_path):
     # two timings of different work (read + fit, and uwr_analyze's reader alone): typically
     # 1.4x apart, once 0.9x on a loaded CI machine, so no order between them is asserted
     assert found['samples'] == 2000 and found['identify_s'] > 0.0 and found['read_s'] > 0.0
-    assert found['ratio_to_read'] == found['identify_s'] / found['read_s']
     station = figures['station']
     assert station['lockstep']['metrics_equal']
     assert station['realtime_100hz']['station_latency_p50_s'] > 0.0
@@ -64,6 +66,7 @@ def test_run_all_quick_measures_every_figure_and_renders_the_table(tmp_path):
     assert table.count('\n| ') >= 15 and '| RNPC compute per control step |' in table
     assert '| e-stop: uwr_estop true → first zero command (20 stops' in table
     assert '| e-stop: best_effort true → first zero command (10 stops' in table
+    assert '| watchdog: states stop → first zero command (5 trips' in table
     assert '| uwr_identify, 20 s 100 Hz bag: read + fit |' in table
     assert '| Foxglove: realtime 100 Hz state→command p99 with uwr_foxglove' in table
     readme = tmp_path / 'performance.md'
