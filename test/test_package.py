@@ -129,6 +129,17 @@ def test_every_import_has_a_rosdep_key_or_says_what_to_install():
     assert {'rclpy', 'mcap', 'rosbags', 'casadi', 'ament_index_python'} <= third_party
 
 
+def test_a_venv_made_with_python_m_venv_gets_a_setuptools_that_builds_the_editable_install():
+    """`python3 -m venv .venv` brings ensurepip's setuptools (65.5 on 3.11), without
+    bdist_wheel: requirements.txt pins one that has it (70.1 on), so setup_venv's install
+    upgrades a reused venv's before the editable install (no build isolation) needs it."""
+    with open(os.path.join(REPO, 'requirements.txt')) as stream:
+        pins = dict(line.split('#')[0].strip().split('==') for line in stream
+                    if '==' in line.split('#')[0] and ';' not in line)
+    version = tuple(int(part) for part in pins['setuptools'].split('.')[:2])
+    assert version >= (70, 1), pins['setuptools']
+
+
 @pytest.mark.parametrize('program,module', [('uwr_bag', 'mcap'), ('uwr_analyze', 'rosbags'),
                                             ('uwr_sim_node', 'rclpy'),
                                             ('uwr_foxglove', 'foxglove')])
