@@ -6,7 +6,7 @@ import os
 import subprocess
 import sys
 
-from conftest import console_script
+from conftest import REPO, console_script
 import pytest
 
 from uwr_control.metrics import METRIC_KEYS
@@ -86,7 +86,10 @@ def test_a_node_loads_every_module_from_bytecode():
     """What a node imports (its module, rclpy, and rosidl_generator_py at its first publisher,
     which imports empy's em: the copy beside the console scripts, first on their sys.path)
     comes from bytecode setup_venv wrote, not compiled again at every start (65-100 ms of
-    CPU for em.py alone)."""
+    CPU for em.py alone). The test compiles first as setup_venv does (scripts/compile_bytecode):
+    an edit since the set-up is compiled again, as setup_venv would."""
+    subprocess.run([os.path.join(REPO, 'scripts', 'compile_bytecode'), sys.executable],
+                   check=True, timeout=120)
     probe = (
         'import importlib._bootstrap_external as external, sys\n'
         f'sys.path.insert(0, {os.path.dirname(console_script("uwr_sim_node"))!r})\n'
