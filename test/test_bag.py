@@ -9,6 +9,7 @@ from mcap.reader import make_reader
 import numpy as np
 import pytest
 from rosbags.rosbag2 import Reader as RosbagsReader
+import yaml
 
 from uwr_bag.cli import reindex
 from uwr_bag.decode import decode_columns
@@ -105,6 +106,46 @@ def test_bag_opens_with_rosbags_and_mcap_and_metadata_agrees(tmp_path):
             assert channel.metadata['topic_type_hash'].startswith('RIHS01_')
         assert sum(1 for _ in reader.iter_messages()) == meta.message_count
         assert [m.name for m in reader.iter_metadata()] == ['rosbag2']
+
+
+def test_the_metadata_times_are_the_messages_log_times_per_file_and_in_all(tmp_path):
+    """metadata.yaml's starting_time and duration (of the bag and of each file), and the
+    rosbag2 record embedded in each .mcap, equal the log times of the messages each holds
+    as the mcap reader reads them (a writer that divided the durations by 1000 passed every
+    other bag test). Irregular times, split into several files."""
+    rng = np.random.default_rng(7)
+    times = 1_700_000_000_000_000_000 + np.cumsum(rng.integers(1, 40_000_000, 300))
+    writer = BagWriter(str(tmp_path / 'bag'), WriterOptions(split_duration=2.0))
+    for spec in contract.TOPICS.values():
+        writer.add_topic(spec.name, spec.type_name, [QosProfile(depth=spec.qos.depth)])
+    messages = list(contract_messages())
+    for index, log_time in enumerate(times):
+        topic, data = messages[index % len(messages)]
+        writer.write(topic, int(log_time), data)
+    writer.close()
+    document = yaml.safe_load((tmp_path / 'bag' / 'metadata.yaml').read_text())
+    info = document['rosbag2_bagfile_information']
+    files = info['files']
+    assert len(files) >= 3
+    every = []
+    for entry in files:
+        with open(tmp_path / 'bag' / entry['path'], 'rb') as stream:
+            reader = make_reader(stream)
+            logged = [message.log_time for _, _, message in reader.iter_messages()]
+            [record] = [r for r in reader.iter_metadata() if r.name == 'rosbag2']
+        every += logged
+        assert entry['starting_time']['nanoseconds_since_epoch'] == min(logged)
+        assert entry['duration']['nanoseconds'] == max(logged) - min(logged)
+        assert entry['message_count'] == len(logged)
+        embedded = yaml.safe_load(record.metadata['serialized_metadata'])
+        # the record holds the bag as it stood when this file was finished
+        assert embedded['starting_time']['nanoseconds_since_epoch'] == int(times[0])
+        assert embedded['duration']['nanoseconds'] == max(logged) - int(times[0])
+        assert embedded['message_count'] == len(every)
+    assert sorted(every) == [int(t) for t in times]
+    assert info['starting_time']['nanoseconds_since_epoch'] == int(times[0])
+    assert info['duration']['nanoseconds'] == int(times[-1] - times[0])
+    assert info['message_count'] == len(times)
 
 
 def test_metadata_round_trips_and_rejects_garbage():
