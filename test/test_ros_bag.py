@@ -1,5 +1,6 @@
 """Recording over real DDS: zero loss, contents, regression, SIGKILL, record-play-record."""
 
+import glob
 import json
 import os
 import signal
@@ -8,6 +9,7 @@ import time
 
 from conftest import console_script
 from diagnostic_msgs.msg import DiagnosticArray
+from mcap.reader import make_reader
 import numpy as np
 import pytest
 from rclpy.executors import SingleThreadedExecutor
@@ -15,7 +17,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from ros_helpers import RosContext, interrupt, next_domain_id, run_reporting_stacks
 
-from uwr_bag.analysis import load_loop, loop_metrics, published_and_recorded
+from uwr_bag.analysis import load_loop, published_and_recorded
 from uwr_bag.decode import decode_columns
 from uwr_bag.msgdefs import typestore
 from uwr_bag.reader import BagReader
@@ -64,8 +66,13 @@ def test_every_published_message_is_in_the_bag(recorded_run):
     assert {topic for topic in counts} >= set(contract.TOPICS)
     for topic, (published, recorded) in counts.items():
         assert recorded == published > 0, topic
-    by_topic = _messages(bag)
-    assert run['bag_messages'] == {topic: len(items) for topic, items in by_topic.items()}
+    # run.json's counts against another reader's (the mcap library's, every file)
+    independent = {}
+    for path in sorted(glob.glob(os.path.join(bag, '*.mcap'))):
+        with open(path, 'rb') as stream:
+            for _, channel, _ in make_reader(stream).iter_messages():
+                independent[channel.topic] = independent.get(channel.topic, 0) + 1
+    assert run['bag_messages'] == independent
 
 
 def test_timestamps_are_monotonic_and_contents_equal_the_offline_run(recorded_run):
@@ -85,13 +92,15 @@ def test_timestamps_are_monotonic_and_contents_equal_the_offline_run(recorded_ru
 
 
 def test_analysis_of_the_bag_gives_the_runs_metrics(recorded_run, tmp_path):
-    bag, run, _, _ = recorded_run
+    bag, run, period, duration = recorded_run
     done = subprocess.run([console_script('uwr_analyze'), bag, '--csv', str(tmp_path / 't.csv'),
                            '--plot', str(tmp_path / 't.png')], capture_output=True, text=True,
                           timeout=120)
     assert done.returncode == 0, done.stderr
     metrics = json.loads(done.stdout)
-    assert metrics == run['metrics'] == loop_metrics(load_loop(bag))
+    # the launcher's own figures, and the offline run's (lockstep equals it to the last bit)
+    offline = run_experiment(ExperimentConfig(control_period=period, duration=duration))
+    assert metrics == run['metrics'] == offline.metrics
     assert (tmp_path / 't.png').stat().st_size > 10_000
     assert len((tmp_path / 't.csv').read_text().splitlines()) == metrics['steps'] + 1
 
