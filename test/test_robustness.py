@@ -22,11 +22,11 @@ METRICS = ('rms_error_m', 'max_abs_error_m', 'control_total_variation', 'saturat
 EQ29 = VaryingScenario(85.0, 25.0, 0.00167, 0.00293, 35.0, 15.0, 0.0005)
 
 
-def scalar(scenario, settings, steps=2000, tau=0.05):
-    """run_closed_loop on one scenario."""
+def scalar(scenario, settings, steps=2000, tau=0.05, path=None):
+    """run_closed_loop on one scenario (the paper's path unless path)."""
     plant = UWRPlant(scenario, make_thruster('velocity', tau), 10)
     return run_closed_loop(plant, SensorNoise(), make_controller(settings, NominalModel()),
-                           CosinePath(), steps, 10_000_000)
+                           path or CosinePath(), steps, 10_000_000)
 
 
 def test_varying_scenario_with_eq29_values_is_eq29():
@@ -49,6 +49,34 @@ def test_batch_equals_the_scalar_closed_loop_run_by_run(controller, tau):
         got = result.metrics(run)
         for name in METRICS:
             assert got[name] == pytest.approx(expected[name], rel=1e-12, abs=1e-15), name
+
+
+@pytest.mark.parametrize('controller', BATCH_CONTROLLERS)
+def test_batch_equals_the_scalar_loop_where_the_motor_limit_holds_the_command(controller):
+    """Draws that saturate (a path no thruster can follow: 1 m every 2 s): the batch clips at
+    the motor limit as the scalar law does, step for step, and every run saturates (without
+    the clip no drawn run of the suite saturated, and nothing noticed)."""
+    batch = draw(UncertaintyModel(time_varying=1, current_max=3.0), 6, seed=3)
+    settings = ControllerSettings(controller=controller)
+    path = CosinePath(amplitude=1.0, period=2.0)
+    result = run_batch(batch, settings, path=path, steps=600)
+    assert np.all(result.saturated_fraction > 0.2), result.saturated_fraction
+    for run in range(batch.runs):
+        expected = scalar(batch.scenario(run), settings, 600, path=path).metrics
+        got = result.metrics(run)
+        for name in METRICS:
+            assert got[name] == pytest.approx(expected[name], rel=1e-12, abs=1e-15), name
+
+
+def test_below_h_about_t_v_rnpc_saturates_and_fails():
+    """The README's finding, recomputed under eq. (29): h = 0.1 s tracks to a fraction of a
+    millimetre without saturating; h = 0.05 s (T_v) saturates most steps and loses the path."""
+    def metrics(h):
+        return run_experiment(ExperimentConfig(controller=ControllerSettings(h=h))).metrics
+    tracking, failing = metrics(0.1), metrics(0.05)
+    assert tracking['saturated_fraction'] == 0.0 and tracking['rms_error_m'] < 1e-3
+    assert failing['saturated_fraction'] > 0.5
+    assert failing['rms_error_m'] > 50 * tracking['rms_error_m']
 
 
 def test_controllers_in_one_pass_equal_each_run_alone_to_the_last_bit():
