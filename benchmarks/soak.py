@@ -63,7 +63,8 @@ def growth(samples: List[int]) -> float:
     return last / first - 1.0
 
 
-def soak(duration: float, domain_id: int, sample_s: float, out: Optional[str] = None) -> dict:
+def soak(duration: float, domain_id: int, sample_s: float, out: Optional[str] = None,
+         growth_limit: float = GROWTH_LIMIT) -> dict:
     """Run into out (a new temporary folder if None) and measure."""
     from uwr_bag.analysis import published_and_recorded
     from uwr_sim.closed_loop import ExperimentConfig, run_experiment
@@ -103,10 +104,10 @@ def soak(duration: float, domain_id: int, sample_s: float, out: Optional[str] = 
                           'samples': len(samples)} for name, samples in rss.items()},
         'rss_growth': growths, 'lost': lost, 'messages': {t: c[1] for t, c in counts.items()},
         'metrics': run['metrics'], 'metrics_equal_offline': equal,
-        'bag': run['bag'], 'out': out,
+        'bag': run['bag'], 'out': out, 'growth_limit': growth_limit,
     }
     figures['passed'] = (equal and not any(lost.values())
-                         and all(value < GROWTH_LIMIT for value in growths.values()))
+                         and all(value < growth_limit for value in growths.values()))
     return figures
 
 
@@ -116,12 +117,16 @@ def main() -> int:
     parser.add_argument('--duration', type=float, default=3600.0,
                         help='simulated time [s] (3600: the full soak)')
     parser.add_argument('--sample', type=float, default=2.0, help='RSS sampling period [s]')
+    parser.add_argument('--growth-limit', type=float, default=GROWTH_LIMIT,
+                        help='largest RSS growth after warm-up that passes (0.05; a short '
+                             "run is mostly warm-up: every publisher's history of 5000 "
+                             'samples fills over its first 5000 steps)')
     parser.add_argument('--json', action='store_true', help='print JSON')
     parser.add_argument('--domain-id', type=int, default=90)
     parser.add_argument('--out', metavar='DIR',
                         help='folder for the run (bag, logs); default: a new temporary one')
     args = parser.parse_args()
-    figures = soak(args.duration, args.domain_id, args.sample, args.out)
+    figures = soak(args.duration, args.domain_id, args.sample, args.out, args.growth_limit)
     if args.json:
         print(json.dumps(figures, indent=2, sort_keys=True))
     else:

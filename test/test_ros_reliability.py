@@ -445,11 +445,17 @@ def test_signals_at_random_moments_stop_the_launcher_cleanly(tmp_path, signum):
 def test_soak_short_version_loses_nothing_and_equals_offline(tmp_path):
     # RSS every 50 ms: a node lives through the whole run, and 2000 lockstep steps can take
     # well under 3 s (at 0.5 s, one CI run got 5 samples of a node or fewer)
+    # 2000 steps are all warm-up for the RSS (each publisher's history of 5000 samples is
+    # still filling: +4-9 % here): the short version's bound is 20 %, the full soak's 5 %
     done = subprocess.run([sys.executable, os.path.join(REPO, 'benchmarks', 'soak.py'),
                            '--duration', '20', '--sample', '0.05', '--json', '--domain-id',
-                           str(next_domain_id()), '--out', str(tmp_path / 'soak')],
+                           str(next_domain_id()), '--out', str(tmp_path / 'soak'),
+                           '--growth-limit', '0.2'],
                           capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     figures = json.loads(done.stdout)
+    assert figures['passed'] and figures['growth_limit'] == 0.2
+    assert all(growth < 0.2 for growth in figures['rss_growth'].values()), figures['rss_growth']
     assert figures['out'] == str(tmp_path / 'soak') and figures['bag'].startswith(figures['out'])
     assert figures['metrics_equal_offline'] and figures['steps'] == 2000
     assert sum(figures['lost'].values()) == 0 and sum(figures['messages'].values()) > 12_000
