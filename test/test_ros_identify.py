@@ -103,16 +103,10 @@ def test_a_realtime_run_identifies_as_well(tmp_path, capsys):
     after their state. The heavy plant over the first cycle of the excitation path (10 s)."""
     _, bag = recorded_loop(tmp_path, constant(HEAVY), '--mode', 'realtime', '--path',
                            'excitation', '--duration', '10')
-    if identify_main([bag, '--json', '--mass-kg', str(HEAVY.mass_kg)]) != 0:
-        # A host that stalls the loop (this project's VM once lost 20-40 % of its CPU to steal)
-        # leaves no 2 s run of regular steps: that is refused in one line, never misfitted.
-        error = capsys.readouterr().err.strip()
-        run = json.loads((tmp_path / 'run' / 'run.json').read_text())
-        late = int(run['diagnostics']['uwr_sim_node: plant'].get('late_ticks', 0))
-        assert late > 0 and error.startswith('uwr_identify: error: too short: '), (late, error)
-        assert len(error.splitlines()) == 1, error
-        pytest.skip(f'the host stalled the realtime loop ({late} late ticks in '
-                    f'{run["metrics"]["steps"]} steps): {error}')
+    # late ticks (a stalled host) are steps of several periods with the command held: they
+    # are identified as they come, never a reason to refuse the bag
+    assert identify_main([bag, '--json', '--mass-kg', str(HEAVY.mass_kg)]) == 0, \
+        capsys.readouterr().err
     document = json.loads(capsys.readouterr().out)
     for name, value in (('drag_coefficient', HEAVY.drag_coefficient),
                         ('thrust_forward', HEAVY.thrust_forward),

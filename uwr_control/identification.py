@@ -44,9 +44,12 @@ REFERENCE_MASS_KG = 70.0
 #: The identified ratios, in the order of theta.
 RATIOS = ('g_forward', 'g_backward', 'drag_per_mass')
 _GAUSS_NODES, _GAUSS_WEIGHTS = np.polynomial.legendre.leggauss(6)
-# a step more than half the control period off it is a gap (realtime steps jitter by a few
-# per cent; each step is integrated over its own length)
+# a step shorter than half the control period, or longer than _LATE_STEP_PERIODS of it, is
+# a gap: realtime steps jitter by a few per cent, and a late tick (a stalled host) holds the
+# command over several periods, which eq. (3) and the integrals take as they come (each step
+# is integrated over its own length, the command held); a longer hole is a lost sample
 _STEP_TOLERANCE = 0.5
+_LATE_STEP_PERIODS = 5.0
 _DIRECTION_SHARE = 0.02  # a thrust direction must give this share of the input integral
 _DRAG_PASSES = 3  # refits with the drag over the fitted velocity
 _WINDOW_PRECISION = 0.25  # a window's estimate counts when its standard error is within this
@@ -251,7 +254,9 @@ def _segments(traces: Sequence[LoopSamples], period: float, length: int) -> List
         omega = np.asarray(trace.omega, dtype=float)
         command = np.clip(np.asarray(trace.omega_ref, dtype=float), -MOTOR_SPEED_LIMIT,
                           MOTOR_SPEED_LIMIT)
-        good_step = (np.abs(np.diff(t) - period) <= _STEP_TOLERANCE * period) \
+        steps = np.diff(t)
+        good_step = (steps >= (1.0 - _STEP_TOLERANCE) * period) \
+            & (steps <= _LATE_STEP_PERIODS * period) \
             & np.isfinite(omega[:-1]) & np.isfinite(omega[1:])
         start = 0
         for end in [*np.flatnonzero(~good_step), len(good_step)]:
