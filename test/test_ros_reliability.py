@@ -2,14 +2,17 @@
 signals at random moments. (Part of the reliability suite of issue 6.)"""
 
 import json
+import linecache
 import math
 import os
+from pathlib import Path
 import random
 import re
 import signal
 import subprocess
 import sys
 import time
+from typing import Tuple
 from xml.etree import ElementTree
 
 from conftest import REPO, console_script, wait_for
@@ -160,7 +163,25 @@ def _fresh_participant_id(env: dict, folder, participant_id: int) -> dict:
 
 def _env(domain_id: int) -> dict:
     return {**os.environ, 'ROS_DOMAIN_ID': str(domain_id),
-            'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
+            'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST', 'PYTHONFAULTHANDLER': '1'}
+
+
+def _waits_in_the_middleware(process, log_path) -> Tuple[bool, str]:
+    """SIGABRT process (faulthandler writes every thread's stack into its log) and whether
+    its main thread was inside rclpy (waiting on the middleware) rather than in our code or
+    the standard library's waits; with the stacks, for the failure message."""
+    process.send_signal(signal.SIGABRT)
+    process.wait(timeout=10)
+    text = log_path.read_text(errors='replace')
+    dump = text[text.rfind('Fatal Python error'):]
+    blocks = re.split(r'\n(?=(?:Current thread|Thread) 0x)', dump)
+    main = next((block for block in blocks if block.startswith('Current thread')), '')
+    frames = re.findall(r'File "([^"]+)", line (\d+) in (\S+)', main)
+    if not frames:
+        return False, dump[-4000:]
+    path, line, _ = frames[0]  # innermost: in rclpy, or the spin call into its C++ executor
+    inside = '/rclpy/' in path or 'spin_once(' in linecache.getline(path, int(line))
+    return inside, dump[-4000:]
 
 
 class Commands(Node):
@@ -236,25 +257,34 @@ RECEIVED_BY = {'uwr_sim_node': ('uwr_sim_node: plant', 'commands'),
 STALE_STATES = ('uwr_controller_node: control', 'stale_states')
 
 
-def _skip_on_a_stalled_host(probe, victim: str, since: float, stale_before: int) -> None:
+def _skip_on_a_stalled_host(probe, processes, victim: str, since: float, stale_before: int,
+                            logs: Path) -> None:
     """Skip when the loop ran again but the host delivered its states too late to answer:
     the controller's own count of states older than state_timeout (0.2 s) rose by 50 or
-    more since the restart (one run under 30-57 % steal: states 0.3-1.6 s old)."""
+    more since the restart (one run under 30-57 % steal: states 0.3-1.6 s old), and it was
+    waiting on the middleware when aborted (its stacks in its log), not busy in our code."""
     dropped = probe.reported_since(*STALE_STATES, since) - stale_before
     if dropped >= 50:
+        inside, stacks = _waits_in_the_middleware(processes['uwr_controller_node'],
+                                                  logs / 'uwr_controller_node.log')
+        if not inside:
+            raise AssertionError(f'the controller dropped {dropped} states as stale while '
+                                 f'busy in our code:\n{stacks}')
         pytest.skip(f'the host stalled the realtime loop: after {victim} restarted the '
                     f'controller dropped {dropped} states as older than state_timeout')
 
 
-def _skip_on_a_fast_dds_limitation(probe, processes, victim: str, since: float) -> None:
+def _skip_on_a_fast_dds_limitation(probe, processes, victim: str, since: float,
+                                   logs: Path) -> None:
     """Skip on the exact symptom of one of the two Fast DDS 2.14 limitations
     docs/reliability.md describes, not faults of ours; anything else is left to fail.
 
     The restart stall: the restarted victim is up and reporting yet received nothing from
     surviving writers (measured 1-26 s, once over 45 s). The shared-memory wedge: a survivor
     fell silent after the kill (no report for 5 s; the nodes report every second) and stays
-    deaf to SIGINT (spinning on the killed peer's port mutex); it is killed here, so the test
-    ends.
+    deaf to SIGINT (spinning on the killed peer's port mutex); it is aborted here (its stacks
+    in its log in logs) and skipped only when its main thread was inside rclpy: a node of ours
+    hung in its own code fails the test with its stacks.
     """
     now = time.monotonic()
     silent = [name for name, process in processes.items()
@@ -265,9 +295,11 @@ def _skip_on_a_fast_dds_limitation(probe, processes, victim: str, since: float) 
         processes[name].send_signal(signal.SIGINT)
     wedged = [name for name in silent if not wait_for(lambda n=name: processes[n].poll()
                                                        is not None, 10.0)]
-    for name in wedged:
-        processes[name].kill()
-        processes[name].wait(timeout=10)
+    for name in wedged:  # where is it? only the middleware's wedge is skipped
+        inside, stacks = _waits_in_the_middleware(processes[name], logs / f'{name}.log')
+        if not inside:
+            raise AssertionError(f'{name} fell silent and ignored SIGINT in our code, not in '
+                                 f'the middleware:\n{stacks}')
     if wedged:
         pytest.skip(f'{", ".join(wedged)} fell silent after {victim} was SIGKILLed and ignored '
                     'SIGINT: the Fast DDS 2.14 shared-memory wedge docs/reliability.md '
@@ -275,6 +307,33 @@ def _skip_on_a_fast_dds_limitation(probe, processes, victim: str, since: float) 
     if victim in RECEIVED_BY and probe.reported_since(*RECEIVED_BY[victim], since) == 0:
         pytest.skip(f'{victim} restarted and reporting, but Fast DDS 2.14 delivered it nothing '
                     f'for {REJOIN_S:.0f} s (the restart stall docs/reliability.md describes)')
+
+
+def test_a_hung_process_is_told_from_one_waiting_on_the_middleware(ros, tmp_path):
+    """What the skips above rest on: a node idle in rclpy's wait is inside the middleware;
+    a process spinning in a module of its own is not (the stacks faulthandler writes)."""
+    env = _env(ros.domain_id)
+    node_log = tmp_path / 'node.log'
+    with open(node_log, 'w') as log:
+        node = subprocess.Popen([console_script('uwr_trajectory_node')], env=env, stdout=log,
+                                stderr=subprocess.STDOUT)
+    hung_log = tmp_path / 'hung.log'
+    with open(hung_log, 'w') as log:
+        hung = subprocess.Popen([sys.executable, '-c', 'import time\nexec(compile("while True:'
+                                 '\\n    time.sleep(0.01)", "uwr_hung_callback.py", "exec"))'],
+                                env=env, stdout=log, stderr=subprocess.STDOUT)
+    try:
+        time.sleep(3)  # started and spinning
+        inside, stacks = _waits_in_the_middleware(node, node_log)
+        assert inside, stacks
+        time.sleep(0.5)
+        inside, stacks = _waits_in_the_middleware(hung, hung_log)
+        assert not inside and 'uwr_hung_callback.py' in stacks, stacks
+    finally:
+        for process in (node, hung):
+            if process.poll() is None:
+                process.kill()
+                process.wait()
 
 
 @pytest.mark.slow
@@ -340,7 +399,7 @@ def test_each_node_killed_and_restarted_the_loop_resumes(ros, tmp_path):
                 if not spinner.wait_for(lambda k=killed_at: probe.zeros_since(k) > 0, 5):
                     # (a run under 30-57 % steal: no zero, nor a controller log line, after
                     # the sim's SIGKILL; the wedge looks like that)
-                    _skip_on_a_fast_dds_limitation(probe, processes, victim, killed)
+                    _skip_on_a_fast_dds_limitation(probe, processes, victim, killed, tmp_path)
                     raise AssertionError(f'{victim}: no zero command within 5 s of its kill')
                 first = next(t for t, zero, published in probe.received
                              if published > killed_at and zero)
@@ -371,17 +430,17 @@ def test_each_node_killed_and_restarted_the_loop_resumes(ros, tmp_path):
                     assert probe.answers_since(back_at) == 0
                     bring_up(lifecycle, victim, timeout=REJOIN_S)
                 except (AssertionError, LifecycleError):
-                    _skip_on_a_fast_dds_limitation(probe, processes, victim, back)
+                    _skip_on_a_fast_dds_limitation(probe, processes, victim, back, tmp_path)
                     raise
             # the loop resumes: commands answer states, and reach the plant again
             if not spinner.wait_for(lambda b=back_at: probe.answers_since(b) > 50, REJOIN_S):
-                _skip_on_a_fast_dds_limitation(probe, processes, victim, back)
-                _skip_on_a_stalled_host(probe, victim, back, stale_before)
+                _skip_on_a_fast_dds_limitation(probe, processes, victim, back, tmp_path)
+                _skip_on_a_stalled_host(probe, processes, victim, back, stale_before, tmp_path)
                 raise AssertionError(f'{victim}: the loop did not resume')
             applied = max(0, probe.reported_since(*commands_at_sim, sim_started))  # so far
             if not spinner.wait_for(lambda b=back, n=applied: probe.reported_since(
                     *commands_at_sim, b) > n, REJOIN_S):
-                _skip_on_a_fast_dds_limitation(probe, processes, victim, back)
+                _skip_on_a_fast_dds_limitation(probe, processes, victim, back, tmp_path)
                 raise AssertionError(f'{victim}: no command reaches the plant')
             rejoined[victim] = round(time.monotonic() - back, 2)
     finally:
