@@ -73,6 +73,9 @@ def test_the_realtime_clock_sets_the_scenario_time_and_counts_late_ticks():
     assert clock.advance(5_010_000_000) == 10_000_000 * 1e-9 and clock.late_ticks == 0
     assert clock.advance(5_025_000_000) == 15_000_000 * 1e-9 and clock.late_ticks == 0  # 1.5 T
     assert clock.advance(5_041_000_000) == 16_000_000 * 1e-9 and clock.late_ticks == 1
+    assert clock.late_periods == 1  # 1.6 periods: one without its sample
+    clock.advance(5_091_000_000)  # 5 periods in one tick: 4 without
+    assert clock.late_ticks == 2 and clock.late_periods == 5
     assert clock.advance(5_041_000_000) == 0.0  # the clock did not move on
     assert clock.elapsed_steps(5_041_000_000) == 4
     assert RealtimeClock(10_000_000).scenario_time(123) == 0.0  # no origin: the first tick
@@ -105,10 +108,10 @@ def test_the_diagnostics_carry_the_fail_safe_late_ticks_and_pace():
     side.hold.check(0.125)
     assert side.hold.check(0.5)
     side.hold.trip()
-    side.clock.late_ticks = 2
+    side.clock.late_ticks, side.clock.late_periods = 2, 7
     assert side.values() == {'step': 1, 'command_timeouts': 1,
                              'last_trip_check_before_s': 0.125,
-                             'last_trip_after_s': 0.5, 'late_ticks': 2,
+                             'last_trip_after_s': 0.5, 'late_ticks': 2, 'late_periods': 7,
                              'steps_per_s': 2.0}
 
 

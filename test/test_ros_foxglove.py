@@ -247,7 +247,8 @@ def test_a_client_that_stops_reading_slows_neither_the_loop_nor_the_other_client
         assert done.returncode == 0, done.stderr
         run = json.loads((out / 'run.json').read_text())
         sim = run['diagnostics'][contract.DIAGNOSTIC_NAMES['uwr_sim_node']]
-        assert metrics['steps'] > 285 or int(sim['late_ticks']) > 0, (metrics, sim)
+        # 300 periods; fewer steps only by the periods the host stalled the sim for
+        assert metrics['steps'] + int(sim.get('late_periods', 0)) > 285, (metrics, sim)
         recorded = {}
         for message in BagReader(str(next(out.glob('bag-*')))).messages():
             recorded[message.topic] = recorded.get(message.topic, 0) + 1

@@ -56,10 +56,10 @@ def test_realtime_rms_is_within_20_percent_of_lockstep(tmp_path):
     done, metrics, out = closed_loop(tmp_path, '--mode', 'realtime', '--duration', '10')
     assert done.returncode == 0, done.stderr
     lockstep = run_experiment(ExperimentConfig(duration=10.0)).metrics
-    # ~100 Hz for 10 s of wall time; fewer only where the sim's own clock saw it woken late
-    # (the host stalled it: its late_ticks), never by a fault of the loop
+    # ~100 Hz for 10 s of wall time; fewer only by the periods the sim's own clock saw it
+    # woken late for (the host stalled it: late_periods), never by a fault of the loop
     sim = json.loads((out / 'run.json').read_text())['diagnostics']['uwr_sim_node: plant']
-    assert metrics['steps'] > 950 or int(sim['late_ticks']) > 0, (metrics['steps'], sim)
+    assert metrics['steps'] + int(sim.get('late_periods', 0)) > 950, (metrics['steps'], sim)
     assert metrics['rms_error_m'] == pytest.approx(lockstep['rms_error_m'], rel=0.2)
     run = json.loads((out / 'run.json').read_text())
     # the path started once the loop was closed (and the bag open), however long that took

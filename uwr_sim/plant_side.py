@@ -194,6 +194,7 @@ class RealtimeClock:
         self.first_ns: Optional[int] = None
         self.last_ns: Optional[int] = None
         self.late_ticks = 0
+        self.late_periods = 0  # the periods late ticks went without a sample
 
     def scenario_time(self, now_ns: int) -> float:
         """The first tick, at now_ns: the scenario time [s] the plant starts at."""
@@ -214,6 +215,7 @@ class RealtimeClock:
         since_ns = now_ns - self.last_ns
         if 2 * since_ns > 3 * self.period_ns:
             self.late_ticks += 1
+            self.late_periods += round(since_ns / self.period_ns) - 1
         self.last_ns = now_ns
         return since_ns * 1e-9 if since_ns > 0 else 0.0
 
@@ -320,6 +322,7 @@ class PlantSide:
             values['last_trip_after_s'] = tripped - command
         if self.clock.late_ticks:
             values['late_ticks'] = self.clock.late_ticks
+            values['late_periods'] = self.clock.late_periods
         if self.lockstep.run_wall_s:
             values['steps_per_s'] = self.step / self.lockstep.run_wall_s
         return values
