@@ -23,6 +23,8 @@ import sys
 import tempfile
 import time
 
+from uwr_msgs_json.ros.executables import find_executable
+
 TOPIC = '/uwr/state'
 
 
@@ -108,7 +110,7 @@ def _one_rate(kind: str, domain_id: int, rate: float, duration: float, folder: s
     env = _env(domain_id)
     bag = os.path.join(folder, f'{kind}-{int(rate)}')
     if kind == 'recorder':
-        receiver = [os.path.join(os.path.dirname(sys.executable), 'uwr_recorder'),
+        receiver = [find_executable('uwr_recorder', interpreter_first=True),
                     '--ros-args', '-p', f'output:={bag}', '-p', f'topics:=[{TOPIC}]']
     else:
         receiver = [sys.executable, __file__, '--counter', '--domain-id', str(domain_id)]
@@ -217,7 +219,7 @@ def identification(folder: str) -> dict:
     read_and_fit = best_time(lambda: identify([load_samples(bag)]))
     read = best_time(lambda: load_loop(bag))
     started = time.perf_counter()
-    subprocess.run([os.path.join(os.path.dirname(sys.executable), 'uwr_identify'), bag,
+    subprocess.run([find_executable('uwr_identify', interpreter_first=True), bag,
                     '--json'], check=True, capture_output=True, timeout=120)
     return {'samples': len(samples.t), 'identify_s': read_and_fit, 'read_s': read,
             'ratio_to_read': read_and_fit / read,

@@ -26,6 +26,7 @@ from foxglove_client import FoxgloveClient, served_port  # noqa: E402 (the tests
 
 from uwr_msgs_json.contract import ALL_TOPICS, DIAGNOSTICS  # noqa: E402
 from uwr_msgs_json.processes import stop_processes  # noqa: E402
+from uwr_msgs_json.ros.executables import find_executable  # noqa: E402
 
 
 def _serve(domain_id: int, log_path: str) -> Tuple[subprocess.Popen, FoxgloveClient]:
@@ -33,7 +34,7 @@ def _serve(domain_id: int, log_path: str) -> Tuple[subprocess.Popen, FoxgloveCli
     subscriptions live (it has received the server's own report on /diagnostics)."""
     with open(log_path, 'w') as log:
         server = subprocess.Popen(
-            [os.path.join(os.path.dirname(sys.executable), 'uwr_foxglove'), '--ros-args', '-p',
+            [find_executable('uwr_foxglove', interpreter_first=True), '--ros-args', '-p',
              'port:=0'], stdout=log, stderr=subprocess.STDOUT,
             env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id)))
     client = None

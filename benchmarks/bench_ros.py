@@ -26,6 +26,8 @@ import time
 import traceback
 from typing import List, Optional
 
+from uwr_msgs_json.ros.executables import find_executable
+
 PING, PONG = '/uwr_bench/ping', '/uwr_bench/pong'
 HANDSHAKE = 900_000_000  # ping numbers of the handshake (a nanosec field: below 1e9)
 
@@ -163,7 +165,7 @@ def closed_loop(domain_id: int, mode: str, duration: float, period: float,
     if out is None:
         with tempfile.TemporaryDirectory(prefix='uwr_bench_') as folder:
             return closed_loop(domain_id, mode, duration, period, priority, extra, folder)
-    command = [os.path.join(os.path.dirname(sys.executable), 'uwr_closed_loop'), '--quiet',
+    command = [find_executable('uwr_closed_loop', interpreter_first=True), '--quiet',
                '--mode', mode, '--duration', str(duration), '--control-period', str(period),
                '--out', out, '--domain-id', str(domain_id), '--no-record',
                '--realtime-priority', str(priority), *extra]
@@ -229,7 +231,7 @@ class FedController:
                                              *controller_parameters)
                       for argument in ('-p', value)]
         self.process = subprocess.Popen(
-            [os.path.join(os.path.dirname(sys.executable), 'uwr_controller_node'),
+            [find_executable('uwr_controller_node', interpreter_first=True),
              '--ros-args', *parameters], env=env, stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL)
         self.node = rclpy.create_node('uwr_bench_operator', context=_ping_context(domain_id))

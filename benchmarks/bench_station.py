@@ -16,11 +16,13 @@ import subprocess
 import sys
 import tempfile
 
+from uwr_msgs_json.ros.executables import find_executable
+
 
 def run(plant: str, mode: str, duration: float, domain_id: int, folder: str) -> dict:
     """One uwr_closed_loop run; its run.json."""
     out = os.path.join(folder, f'{plant}-{mode}')
-    launcher = os.path.join(os.path.dirname(sys.executable), 'uwr_closed_loop')
+    launcher = find_executable('uwr_closed_loop', interpreter_first=True)
     done = subprocess.run([launcher, '--plant', plant, '--arm', '--mode', mode, '--duration',
                            str(duration), '--out', out, '--quiet', '--no-record',
                            '--domain-id', str(domain_id)],

@@ -19,6 +19,8 @@ import tempfile
 import time
 from typing import Dict, List, Optional
 
+from uwr_msgs_json.ros.executables import find_executable
+
 NODES = ('uwr_sim_node', 'uwr_trajectory_node', 'uwr_controller_node', 'uwr_recorder')
 GROWTH_LIMIT = 0.05
 
@@ -69,7 +71,7 @@ def soak(duration: float, domain_id: int, sample_s: float, out: Optional[str] = 
     from uwr_bag.analysis import published_and_recorded
     from uwr_sim.closed_loop import ExperimentConfig, run_experiment
     out = out or tempfile.mkdtemp(prefix='uwr_soak_')
-    launcher = os.path.join(os.path.dirname(sys.executable), 'uwr_closed_loop')
+    launcher = find_executable('uwr_closed_loop', interpreter_first=True)
     started = time.monotonic()
     process = subprocess.Popen([launcher, '--duration', str(duration), '--out', out,
                                 '--quiet', '--no-plot', '--domain-id', str(domain_id),

@@ -53,8 +53,13 @@ def repo_root() -> str:
 
 
 def console_script(name: str) -> str:
-    """Path of an installed console script of the venv running the tests."""
-    return os.path.join(BIN, name)
+    """Path of an installed executable of uwr: the venv's running the tests, else the one
+    the ament index knows (`colcon test` on an install space), else PATH's."""
+    from uwr_msgs_json.ros.executables import find_executable
+    try:
+        return find_executable(name, 'the tests', interpreter_first=True)
+    except ValueError:
+        return os.path.join(BIN, name)  # (a test of a missing one says so itself)
 
 
 def wait_for(predicate, timeout: float) -> bool:

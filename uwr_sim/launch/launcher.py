@@ -12,7 +12,6 @@ import ctypes
 import dataclasses
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -36,6 +35,7 @@ from uwr_msgs_json.codec import CommandSample, StateSample
 from uwr_msgs_json.contract import MODES
 from uwr_msgs_json.errors import ContractError
 from uwr_msgs_json.processes import stop_processes
+from uwr_msgs_json.ros.executables import find_executable
 from uwr_msgs_json.ros.lifecycle import LifecycleClient, LifecycleError, LifecycleInterrupted
 from uwr_msgs_json.ros.shm import remove_unfinished_segments
 from uwr_msgs_json.ros.support import (
@@ -217,32 +217,6 @@ def _wait_for(predicate, timeout: float) -> bool:
     return True
 
 
-def executable(name: str) -> str:
-    """The path of one of the package's executables, from the same install as this one.
-
-    Looked for beside the running launcher (lib/uwr of an install space, or a venv's bin),
-    then in lib/uwr of the uwr package the ament index knows (`ros2 run uwr ...` after
-    sourcing), then beside the interpreter, then on PATH.
-    """
-    places = [os.path.dirname(os.path.realpath(sys.argv[0]))] if sys.argv[0] else []
-    try:
-        from ament_index_python.packages import get_package_prefix
-        places.append(os.path.join(get_package_prefix('uwr'), 'lib', 'uwr'))
-    except (ImportError, LookupError, ValueError, OSError):  # no ament index: a venv
-        pass
-    places.append(os.path.dirname(sys.executable))
-    for place in places:
-        path = os.path.join(place, name)
-        if os.path.isfile(path) and os.access(path, os.X_OK):
-            return path
-    found = shutil.which(name)
-    if found is None:
-        raise ValueError(f'cannot find the executable {name} (not beside {PROGRAM}, not in '
-                         'lib/uwr of an installed uwr - source install/setup.bash - nor '
-                         'on PATH)')
-    return found
-
-
 def _ros_arguments(namespace: str) -> List[str]:
     """--ros-args putting a node in the loop's namespace (nothing for the root one)."""
     if not namespace:
@@ -276,7 +250,7 @@ def _start_process(name: str, arguments: List[str], logs: str, env: dict,
                    control: bool = False) -> subprocess.Popen:
     """Start an executable, its output in logs/NAME.log (control: its stdin a pipe)."""
     log = open(os.path.join(logs, name + '.log'), 'w')
-    return subprocess.Popen([executable(name), *arguments],
+    return subprocess.Popen([find_executable(name, PROGRAM), *arguments],
                             stdin=subprocess.PIPE if control else None, stdout=log,
                             stderr=subprocess.STDOUT, env=env, start_new_session=True,
                             preexec_fn=_die_with_parent)
