@@ -10,7 +10,7 @@ loop nodes alike (skipped, and said, where the OS refuses it, and in --quick). T
 latency: true published on /uwr/estop to the first zero command of an active
 uwr_controller_node process fed at 100 Hz, next to one control period plus the ping-pong p99;
 the watchdog's: states stop -> its first zero, next to state_timeout plus one period plus
-the paced ping-pong's p99.
+the paced ping-pong's worst round trip.
 Usage: python benchmarks/bench_ros.py [--quick] [--json] [--domain-id N] [--priority P]
 """
 
@@ -155,7 +155,7 @@ def ping_pong(domain_id: int, round_trips: int, period_s: float = 0.0) -> dict:
     rtts.sort()
     return {'round_trips_per_s': len(rtts) / sum(rtts), 'round_trips': len(rtts),
             'rtt_p50_s': rtts[len(rtts) // 2], 'rtt_p99_s': rtts[int(0.99 * len(rtts))],
-            'missed_deadlines': missed}
+            'rtt_max_s': rtts[-1], 'missed_deadlines': missed}
 
 
 def closed_loop(domain_id: int, mode: str, duration: float, period: float,
@@ -408,18 +408,19 @@ def estop_rows(figures: dict) -> List[str]:
 
 def watchdog_rows(figures: dict) -> List[str]:
     """The watchdog row: the worst trip against state_timeout plus one watchdog period plus
-    the p99 of the ping-pong paced at 100 Hz (both sides idle before each round trip, as the
-    controller is before its zero), and no non-zero command after a trip's first zero."""
+    the worst round trip of the ping-pong paced at 100 Hz (both sides idle before each, as
+    the controller is before its zero; worst against worst: the check's phase takes up the
+    whole period in the worst trip), and no non-zero command after a trip's first zero."""
     trip, ping = figures['watchdog'], figures['ping_pong_100hz']
-    allowance = trip['state_timeout_s'] + trip['watchdog_period_s'] + ping['rtt_p99_s']
+    allowance = trip['state_timeout_s'] + trip['watchdog_period_s'] + ping['rtt_max_s']
     return [markdown_row(
         f'watchdog: states stop → first zero command ({trip["trips"]} trips, 100 Hz loop)',
         f'p50 {trip["latency_p50_s"] * 1e3:.1f} / max {trip["latency_max_s"] * 1e3:.1f} ms, '
         f'{trip["non_zero_after_trip"]} non-zero after',
         f'state_timeout {trip["state_timeout_s"] * 1e3:.0f} ms + period '
-        f'{trip["watchdog_period_s"] * 1e3:.0f} ms + ping-pong p99 '
-        f'{ping["rtt_p99_s"] * 1e3:.2f} ms (paced)', trip['latency_max_s'] / allowance,
-        '{:.2f}×', '≤ timeout + period + paced ping-pong p99, 0 after',
+        f'{trip["watchdog_period_s"] * 1e3:.0f} ms + paced ping-pong max '
+        f'{ping["rtt_max_s"] * 1e3:.2f} ms', trip['latency_max_s'] / allowance,
+        '{:.2f}×', '≤ timeout + period + paced ping-pong max, 0 after',
         trip['latency_max_s'] <= allowance and not trip['non_zero_after_trip'])]
 
 

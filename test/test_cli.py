@@ -92,7 +92,7 @@ def test_a_node_loads_every_module_from_bytecode():
                    check=True, timeout=120)
     probe = (
         'import importlib._bootstrap_external as external, sys\n'
-        f'sys.path.insert(0, {os.path.dirname(console_script("uwr_sim_node"))!r})\n'
+        f'sys.path.insert(0, {os.path.dirname(sys.executable)!r})\n'
         'compiled = []\n'
         'original = external.SourceLoader.source_to_code\n'
         'def source_to_code(self, data, path, *args, **kwargs):\n'
@@ -109,5 +109,5 @@ def test_a_node_loads_every_module_from_bytecode():
                           timeout=60, env={**os.environ, 'PYTHONDONTWRITEBYTECODE': '1'})
     assert done.returncode == 0, done.stderr
     em_file, compiled = done.stdout.splitlines()
-    assert os.path.dirname(em_file) == os.path.dirname(console_script('uwr_sim_node'))
+    assert os.path.dirname(em_file) == os.path.dirname(sys.executable)
     assert compiled == '[]', compiled

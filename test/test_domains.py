@@ -18,7 +18,9 @@ def test_an_id_another_process_holds_is_never_handed_out(tmp_path, monkeypatch):
     holder = subprocess.Popen(
         [sys.executable, '-c', 'import sys, domains; print(domains.reserve(3), flush=True); '
          'sys.stdin.read()'], cwd=HERE, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-        text=True, env={**os.environ, 'PYTHONPATH': HERE, 'UWR_DOMAIN_LOCK_DIR': lock_dir})
+        text=True, env={**os.environ, 'UWR_DOMAIN_LOCK_DIR': lock_dir,
+                        'PYTHONPATH': os.pathsep.join(
+                            filter(None, [HERE, os.environ.get('PYTHONPATH')]))})
     try:
         first = int(holder.stdout.readline())
         theirs = {first, first + 1, first + 2}

@@ -148,7 +148,8 @@ def test_a_missing_module_is_one_line_naming_what_to_install(tmp_path, program, 
     hider = tmp_path / 'sitecustomize.py'
     hider.write_text(f'import sys\nsys.modules[{module!r}] = None\n')
     done = subprocess.run([console_script(program), '--help'], capture_output=True, text=True,
-                          timeout=60, env={**os.environ, 'PYTHONPATH': str(tmp_path)})
+                          timeout=60, env={**os.environ, 'PYTHONPATH': os.pathsep.join(
+                              filter(None, [str(tmp_path), os.environ.get('PYTHONPATH')]))})
     assert done.returncode == 2 and 'Traceback' not in done.stderr, done.stderr
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and f'needs the Python module {module!r}' in lines[0], lines

@@ -98,8 +98,12 @@ def test_a_run_a_test_starts_runs_in_that_tests_slot(tmp_path):
             [sys.executable, '-m', 'pytest', '-p', 'conftest', '-p', 'no:xdist', '-p',
              'no:cacheprovider', '-q', str(tmp_path / 'test_nested.py')],
             capture_output=True, text=True, timeout=60, cwd=tmp_path,
-            env={**os.environ, 'UWR_TEST_SLOTS': '1', 'UWR_TEST_SLOT_DIR': str(folder),
-                 'PYTHONPATH': os.path.dirname(os.path.abspath(__file__))})
+            # (colcon test hands the outer run's --pytest-args down in PYTEST_ADDOPTS)
+            env={**{k: v for k, v in os.environ.items() if k != 'PYTEST_ADDOPTS'},
+                 'UWR_TEST_SLOTS': '1', 'UWR_TEST_SLOT_DIR': str(folder),
+                 'PYTHONPATH': os.pathsep.join(filter(None, [
+                     os.path.dirname(os.path.abspath(__file__)),
+                     os.environ.get('PYTHONPATH')]))})
     finally:
         os.close(descriptor)
     assert os.environ[slots.HELD_ENV] == str(slots.current())  # what the nested run got
