@@ -652,6 +652,8 @@ def test_dropped_duplicated_reordered_delayed_messages_are_refused_and_counted(r
                               f'topic:={topic}', '-p', f'seed:={len(short)}']
            for topic, short in FAULTED.items()},
         **{name: [name, *NODE_ARGUMENTS[name], *remap[name]] for name in remap}}
+    # the sim's commands come from the command relay now: it is the one command source
+    commands['uwr_sim_node'] += ['-p', 'command_source:=uwr_fault_relay_command']
     processes = {}
     for name, (executable, *arguments) in commands.items():
         log = open(tmp_path / f'{name}.log', 'w')
@@ -735,10 +737,12 @@ def test_dropped_duplicated_reordered_delayed_messages_are_refused_and_counted(r
     sim = 'uwr_sim_node: plant'
     refused = probe.count(sim, 'out_of_order_commands') + probe.count(sim, 'duplicate_commands')
     faulted = sum(faults['command'][key] for key in ('duplicated', 'reordered', 'delayed'))
+    late_periods = probe.count(sim, 'late_periods')
     print(f'commands refused by the sim: {refused} of {faulted} faulted; late ticks: '
-          f'{probe.count(sim, "late_ticks")}')
-    if probe.count(sim, 'late_ticks') == 0:
-        assert refused >= faulted
+          f'{probe.count(sim, "late_ticks")} ({late_periods} periods)')
+    # a command a period: a lag can drop at most one a period it lasted, each hiding at most
+    # one fault (no lag, no excuse: every fault refused)
+    assert refused >= faulted - late_periods, (refused, faulted, late_periods)
 
     # the loop runs on: every state the controller took is answered, but those that waited
     # for a reference (a loaded run lost 408 of 1310 references: it keeps the newest 20).
