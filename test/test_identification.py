@@ -22,12 +22,12 @@ from uwr_control.identification import (
 from uwr_control.trajectory import CosinePath, SweepSettings, make_path
 from uwr_msgs_json import contract
 from uwr_sim.closed_loop import PlantConfig
+from uwr_sim.commissioning import HEAVY_CONSTANT
 from uwr_sim.identification_study import simulated_samples, write_samples_bag
 from uwr_sim.plant import PaperVariation
 
 EXCITATION = make_path(CosinePath(), SweepSettings('excitation'))
-HEAVY = PlantConfig(scenario='constant', mass_kg=120.0, drag_coefficient=35.0,
-                    thrust_forward=0.0019, thrust_backward=0.0032, thruster_tau=0.08)
+HEAVY = HEAVY_CONSTANT
 LIGHT = PlantConfig(scenario='constant', mass_kg=40.0, drag_coefficient=8.0,
                     thrust_forward=0.0012, thrust_backward=0.0022, thruster_tau=0.03)
 

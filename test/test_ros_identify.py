@@ -12,13 +12,19 @@ from ros_helpers import run_closed_loop
 from test_identification import HEAVY, LIGHT, truth
 import yaml
 
+from uwr_bag.identify import load_samples
 from uwr_bag.identify import main as identify_main
+from uwr_control.control_loop import controller_from_values
+from uwr_control.trajectory import CosinePath
+from uwr_sim.closed_loop import PlantConfig
+from uwr_sim.commissioning import IDENTIFICATION_NOISE
+from uwr_sim.identification_study import recorded_run
 
 # one pytest-xdist worker runs the module: its loops are run once
 pytestmark = [pytest.mark.ros, pytest.mark.xdist_group('ros_identify')]
 
 CONFIG = f'{REPO}/config/uwr.yaml'
-NOISE = {'noise_std_x': 5e-4, 'noise_std_xdot': 2e-3, 'noise_std_omega': 0.5, 'noise_seed': 7}
+NOISE = IDENTIFICATION_NOISE
 EXCITATION_S = '20.3'  # one sweep: cycles of 10, 6.3 and 4 s
 
 
@@ -69,6 +75,18 @@ def light_excitation(tmp_path_factory):
     """The light plant on one sweep of the excitation path."""
     return recorded_loop(tmp_path_factory.mktemp('light'), constant(LIGHT), '--path',
                          'excitation', '--duration', EXCITATION_S)
+
+
+def test_the_loop_records_the_offline_runs_samples_and_metrics(heavy_cosine):
+    """The docs' lockstep commissioning figures are computed offline: the bag's samples and
+    the launcher's metrics equal the offline run's to the last bit."""
+    metrics, bag = heavy_cosine
+    samples, offline = recorded_run(PlantConfig(**constant(HEAVY)), CosinePath(), 10.0,
+                                    controller_from_values({}), 0.01)
+    recorded = load_samples(bag)
+    for column in ('t', 'x', 'xdot', 'omega', 'omega_ref'):
+        assert getattr(recorded, column).tolist() == getattr(samples, column).tolist(), column
+    assert metrics == offline
 
 
 def _within(estimate, value, tolerance, name):

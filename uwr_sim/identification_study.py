@@ -10,6 +10,7 @@ from uwr_bag.metadata import QosProfile
 from uwr_bag.writer import BagWriter, WriterOptions
 from uwr_control.controllers import ControllerSettings, make_controller
 from uwr_control.identification import IdentifySettings, LoopSamples, identify
+from uwr_control.metrics import tracking_metrics
 from uwr_control.model import NominalModel
 from uwr_control.trajectory import CosinePath, Path, SweepSettings, make_path
 from uwr_msgs_json import cdr, contract
@@ -17,8 +18,8 @@ from uwr_msgs_json.time_base import period_nanoseconds
 from uwr_sim.closed_loop import PlantConfig, make_plant, run_closed_loop
 from uwr_sim.sensors import SensorNoise
 
-__all__ = ['simulated_samples', 'write_samples_bag', 'NOISE_LEVELS', 'draw_plant', 'NoiseRow',
-           'noise_monte_carlo', 'noise_table', 'plot_noise']
+__all__ = ['recorded_run', 'simulated_samples', 'write_samples_bag', 'NOISE_LEVELS',
+           'draw_plant', 'NoiseRow', 'noise_monte_carlo', 'noise_table', 'plot_noise']
 
 #: (std of x [m], of xdot [m/s], of Omega [rad/s]) of the Monte Carlo: none to 2 mm, 1 cm/s
 #: and 2 rad/s.
@@ -40,22 +41,34 @@ class _MeasuringSensor(SensorNoise):
         return sample
 
 
+def recorded_run(plant: PlantConfig, path: Path, duration: float, controller,
+                  control_period: float) -> Tuple[LoopSamples, dict]:
+    """An offline run as uwr_closed_loop records it: the samples a bag keeps (measured x,
+    xdot and Omega; the command answering each sample) and the metrics of the recorded
+    error (measured x against x_d), as the launcher computes them from its bag."""
+    sensor = _MeasuringSensor(plant.noise_std_x, plant.noise_std_xdot, plant.noise_seed,
+                              plant.noise_std_omega)
+    period_ns = period_nanoseconds(control_period)
+    result = run_closed_loop(make_plant(plant), sensor, controller, path,
+                             round(duration / control_period), period_ns)
+    measured = np.array(sensor.measured)
+    trace = result.trace
+    omega = np.array([sensor.measure_omega(value) for value in trace['omega']])
+    samples = LoopSamples(np.array(trace['t']), measured[:, 0], measured[:, 1], omega,
+                          np.array(trace['omega_ref']), source='simulated')
+    metrics = tracking_metrics((samples.x - np.array(trace['x_d'])).tolist(),
+                               trace['omega_ref'], trace['saturated'])
+    return samples, metrics
+
+
 def simulated_samples(plant: PlantConfig, path: Path = CosinePath(), duration: float = 20.0,
                       controller: ControllerSettings = ControllerSettings(),
                       model: NominalModel = NominalModel(),
                       control_period: float = 0.01) -> LoopSamples:
     """The samples a recorder would keep of an offline run (measured x, xdot; Omega; the
     command answering each sample): what uwr_identify reads from a bag."""
-    sensor = _MeasuringSensor(plant.noise_std_x, plant.noise_std_xdot, plant.noise_seed,
-                              plant.noise_std_omega)
-    period_ns = period_nanoseconds(control_period)
-    result = run_closed_loop(make_plant(plant), sensor, make_controller(controller, model),
-                             path, round(duration / control_period), period_ns)
-    measured = np.array(sensor.measured)
-    trace = result.trace
-    omega = np.array([sensor.measure_omega(value) for value in trace['omega']])
-    return LoopSamples(np.array(trace['t']), measured[:, 0], measured[:, 1], omega,
-                       np.array(trace['omega_ref']), source='simulated')
+    return recorded_run(plant, path, duration, make_controller(controller, model),
+                         control_period)[0]
 
 
 def write_samples_bag(path: str, samples: LoopSamples, edit=None) -> str:
