@@ -48,7 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
     robustness.add_argument('--seed', type=int, default=0, help='seed of the draws')
     robustness.add_argument('--mc-controllers', default=','.join(BATCH_CONTROLLERS),
                             help='comma-separated controllers (nmpc runs the scalar loop, '
-                            'about 3 ms a step)')
+                            'milliseconds a step)')
     robustness.add_argument('--sweep', nargs='+', metavar='NAME=V1,V2',
                             help='robustness map over one or two controller settings for '
                             '--controller, each point over the same --monte-carlo draws')
