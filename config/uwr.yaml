@@ -194,6 +194,7 @@
 /**/uwr_fault_relay:              # reliability tests only: one instance per faulted topic
   ros__parameters:
     topic: /uwr/state         # contract topic to fault; its publisher is remapped to <topic>/pre_fault
+    consumer: ''              # relay nothing until this node subscribes to the output; '' at once
     drop: 0.0                 # probability a message is dropped
     duplicate: 0.0            # probability a message is sent twice
     reorder: 0.0              # probability a message is held and sent after the next one

@@ -661,11 +661,15 @@ def test_dropped_duplicated_reordered_delayed_messages_are_refused_and_counted(r
     from rclpy.parameter_client import AsyncParameterClient
     env = _env(ros.domain_id)
     remap = {name: ['-r', f'{topic}:={topic}{PRE_FAULT_SUFFIX}'] for topic, name in (
+#: The node each relay's output feeds.
+CONSUMERS = {'state': 'uwr_controller_node', 'reference': 'uwr_controller_node',
+             'command': 'uwr_sim_node'}
         (contract.STATE.name, 'uwr_sim_node'), (contract.REFERENCE.name, 'uwr_trajectory_node'),
         (contract.COMMAND.name, 'uwr_controller_node'))}
     commands = {
         **{f'relay_{short}': ['uwr_fault_relay', '-r', f'__node:=uwr_fault_relay_{short}', '-p',
-                              f'topic:={topic}', '-p', f'seed:={len(short)}']
+                              f'topic:={topic}', '-p', f'seed:={len(short)}', '-p',
+                              f'consumer:={CONSUMERS[short]}']
            for topic, short in FAULTED.items()},
         **{name: [name, *NODE_ARGUMENTS[name], *remap[name]] for name in remap}}
     # the sim's commands come from the command relay now: it is the one command source
@@ -676,6 +680,7 @@ def test_dropped_duplicated_reordered_delayed_messages_are_refused_and_counted(r
         processes[name] = subprocess.Popen([console_script(executable), '--ros-args', *arguments],
                                            env=env, stdout=log, stderr=subprocess.STDOUT)
     probe = FaultProbe(ros.context)
+        # each relays once its consumer listens: what it sends, that one receives or loses
     lifecycle = LifecycleClient(probe, ['uwr_controller_node'])
     clients = {short: AsyncParameterClient(probe, f'uwr_fault_relay_{short}')
                for short in FAULTED.values()}
@@ -745,8 +750,12 @@ def test_dropped_duplicated_reordered_delayed_messages_are_refused_and_counted(r
         injected = faults[short]['duplicated'], faults[short]['sent_late']
         if lost == 0:  # all it was sent it saw: every fault counted, exactly
             assert counted == injected, (short, counted, injected)
-        else:  # each lost message hides at most one fault (and may reorder two)
-            assert all(i - 2 * lost <= c <= i for c, i in zip(counted, injected)), short
+            continue
+        # A message lost to a lag (the controller keeps the newest 10 states, 20 references)
+        # hides at most one fault and may reorder two: 2 * lost are excused. Past half of
+        # what was injected the check would hold next to nothing: the run fails instead.
+        assert all(4 * lost <= i for i in injected), (short, lost, injected)
+        assert all(i - 2 * lost <= c <= i for c, i in zip(counted, injected)), short
     # the sim applies only commands newer than the last: every late or repeated one it saw is
     # refused. It keeps the newest 10: it missed some only if it lagged >= 0.1 s, which its
     # own clock shows as a late tick; then those it missed were never there to refuse.

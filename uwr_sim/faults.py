@@ -30,6 +30,9 @@ class RelaySettings:
 
     topic: str = setting(contract.STATE.name, 'contract topic to fault: '
                          + ', '.join(sorted(contract.TOPICS)), read_only=True)
+    consumer: str = setting('', 'relay nothing until this node subscribes to the output (what '
+                            'came before is counted as before_consumer); empty: at once',
+                            read_only=True)
 
     def __post_init__(self) -> None:
         """Refuse a topic outside the contract."""

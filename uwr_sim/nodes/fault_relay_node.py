@@ -8,6 +8,7 @@ injected.
 """
 
 import time
+from typing import Optional
 
 from diagnostic_msgs.msg import DiagnosticArray
 
@@ -29,6 +30,8 @@ __all__ = ['FaultRelay', 'PRE_FAULT_SUFFIX', 'main']
 
 #: The relay's input is the faulted topic's name with this suffix.
 PRE_FAULT_SUFFIX = '/pre_fault'
+#: How long the relay waits after its output matched the consumer's subscription [s].
+CONSUMER_SETTLE_S = 0.5
 
 
 class FaultRelay(SerializedNode):
@@ -39,7 +42,10 @@ class FaultRelay(SerializedNode):
         super().__init__('uwr_fault_relay', **kwargs)
         declare_settings(self, RelaySettings)
         declare_settings(self, FaultRates)
-        self.spec = spec = contract.TOPICS[settings_from_node(self, RelaySettings).topic]
+        relay = settings_from_node(self, RelaySettings)
+        self.spec = spec = contract.TOPICS[relay.topic]
+        self._consumer = relay.consumer  # '' once it listens (or none is waited for)
+        self._matched_at: Optional[float] = None
         self.injector = FaultInjector(settings_from_node(self, FaultRates))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         message_type = message_class(spec.type_name)
@@ -63,8 +69,28 @@ class FaultRelay(SerializedNode):
 
     @serialized
     def _on_message(self, data: bytes) -> None:
+        if self._consumer and not self._consumer_listens():
+            self.injector.counts['before_consumer'] += 1
+            return
         for out in self.injector.offer(time.monotonic_ns(), data):
             self._output.publish(out)
+
+    def _consumer_listens(self) -> bool:
+        """Whether the consumer has listened for CONSUMER_SETTLE_S: its subscription in the
+        graph and every subscription seen matched by the output; then a while more, for the
+        consumer's side of the match (a volatile reader drops what came before it)."""
+        seen = self.get_subscriptions_info_by_topic(self._output.topic_name)
+        now = time.monotonic()
+        if not any(info.node_name == self._consumer for info in seen) or \
+                self._output.get_subscription_count() < len(seen):
+            self._matched_at = None
+            return False
+        if self._matched_at is None:
+            self._matched_at = now
+        if now - self._matched_at < CONSUMER_SETTLE_S:
+            return False
+        self._consumer = ''
+        return True
 
     @serialized
     def _release(self) -> None:
