@@ -18,10 +18,8 @@ A bounded run (lockstep with a duration) ends by itself: the plant exits 0 once 
 node with SIGINT (the recorder closes the bag whole).
 """
 
-import os
 import time
 
-from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import (
     DeclareLaunchArgument,
@@ -38,6 +36,7 @@ from launch_ros.event_handlers import OnStateTransition
 from launch_ros.events.lifecycle import ChangeState
 from lifecycle_msgs.msg import Transition
 
+from uwr_msgs_json.ros.support import config_file
 from uwr_sim.node_set import (
     BRIDGE,
     LAUNCH_ARGUMENTS,
@@ -46,10 +45,10 @@ from uwr_sim.node_set import (
     SIM,
     check_namespace,
     lifecycle_plan,
-    load_params,
     loop_nodes,
+    loop_parameters,
     namespace_remaps,
-    node_params,
+    node_fqn,
 )
 
 
@@ -57,12 +56,17 @@ def _nodes(context):
     """The loop's Node actions for the launch arguments in context."""
     def value(name: str) -> str:
         return LaunchConfiguration(name).perform(context)
-    params_file = value('params_file') or os.path.join(
-        get_package_share_directory('uwr'), 'config', 'uwr.yaml')
-    control_period = float(node_params(load_params(params_file), SIM).get('control_period',
-                                                                          0.01))
+    default_file = config_file('uwr.yaml')  # the package share's on an install
+    files = [value('params_file') or default_file,
+             *([value('extra_params_file')] if value('extra_params_file') else [])]
+    namespace = check_namespace(value('namespace'))
+    # refused in one line before any node starts: a key or name no node of the loop has
+    parameters = loop_parameters(files, namespace, default_file)
+    control_period = float(parameters.for_node(node_fqn(namespace, SIM)).get(
+        'control_period', 0.01))
     realtime = value('mode') == 'realtime'
-    plan = loop_nodes(controller=value('controller'), mode=value('mode'), plant=value('plant'),
+    plan = loop_nodes(controller=value('controller') or None, mode=value('mode'),
+                      plant=value('plant'),
                       record=value('record').lower() == 'true',
                       duration=float(value('duration')), control_period=control_period,
                       origin_s=time.time() + REALTIME_STARTUP_S if realtime else None,
@@ -71,9 +75,7 @@ def _nodes(context):
                       foxglove_port=int(value('foxglove_port')) if value('foxglove_port')
                       else None,
                       foxglove_tuning=value('foxglove_tuning').lower() == 'true')
-    namespace = check_namespace(value('namespace'))
     transitions = dict(lifecycle_plan(value('plant'), value('arm').lower() == 'true'))
-    files = [params_file, *([value('extra_params_file')] if value('extra_params_file') else [])]
     entities = []
     for node in plan:
         common = dict(package='uwr', executable=node.executable, namespace=namespace,

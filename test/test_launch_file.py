@@ -211,11 +211,15 @@ def test_the_arguments_are_the_ones_documented(launch_file):
     {}, {'mode': 'realtime'}, {'plant': 'bridge', 'key_file': '/etc/uwr/station.key'},
     {'mode': 'realtime', 'plant': 'bridge', 'record': 'false', 'controller': 'smc'},
     {'namespace': 'robot1', 'duration': '20.0', 'bag': '/tmp/bag'},
-    {'path': 'excitation', 'extra_params_file': '/tmp/identified.yaml'},
+    {'path': 'excitation', 'extra_params_file': 'identified.yaml'},
     {'foxglove_port': '8765', 'record': 'false'}, {'foxglove_port': '0'}])
 def test_every_node_is_an_installed_executable_with_parameters_it_declares(
         launch_file, ros, tmp_path, given):
     installed = {line.split('=')[0].strip() for line in declared_console_scripts()}
+    if 'extra_params_file' in given:  # what uwr_identify writes
+        extra = tmp_path / given['extra_params_file']
+        extra.write_text('/**/uwr_controller_node:\n  ros__parameters:\n    beta: 2.0\n')
+        given = {**given, 'extra_params_file': str(extra)}
     nodes = _launch(launch_file, **given)
     expected = ['uwr_station_bridge' if given.get('plant') == 'bridge' else 'uwr_sim_node',
                 'uwr_trajectory_node', 'uwr_controller_node']
@@ -236,6 +240,8 @@ def test_every_node_is_an_installed_executable_with_parameters_it_declares(
             assert overrides['path'] == given['path']
         if executable == 'uwr_foxglove':
             assert overrides == {'port': int(given['foxglove_port'])}  # tuning off
+        if executable == 'uwr_controller_node':  # else the params files' controller
+            assert overrides.get('controller') == given.get('controller')
         # its SROS2 enclave, one the policy grants (test_security holds what each may do)
         assert node.arguments['ros_arguments'] == ['--enclave', ENCLAVES[executable]]
         assert ENCLAVES[executable] in GRANTS
@@ -253,6 +259,16 @@ def test_every_node_is_an_installed_executable_with_parameters_it_declares(
             built.destroy_node()
         assert set(overrides) <= declared, (executable, set(overrides) - declared)
         assert all(isinstance(v, (bool, int, float, str)) for v in overrides.values())
+
+
+def test_a_params_file_naming_what_no_node_has_stops_the_launch(launch_file, tmp_path):
+    """The launch file reads its params files as rcl does before it makes a node: a
+    misspelled parameter is refused, naming the nearest (ros2 launch prints the error)."""
+    from uwr_msgs_json.params_files import ParamsError
+    extra = tmp_path / 'typo.yaml'
+    extra.write_text('/**/uwr_controller_node:\n  ros__parameters:\n    s_limit: 0.1\n')
+    with pytest.raises(ParamsError, match='did you mean s_lim'):
+        _launch(launch_file, extra_params_file=str(extra))
 
 
 def test_the_launch_file_starts_what_uwr_closed_loop_starts(launch_file, tmp_path):

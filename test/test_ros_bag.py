@@ -7,7 +7,7 @@ import signal
 import subprocess
 import time
 
-from conftest import console_script
+from conftest import REPO, console_script
 from diagnostic_msgs.msg import DiagnosticArray
 from mcap.reader import make_reader
 import numpy as np
@@ -118,6 +118,37 @@ def test_regression_replays_the_commands_bit_for_bit(recorded_run):
     report = json.loads(changed.stdout)
     assert report['mismatched'] > 0 and report['max_abs_difference'] > 0
     assert 'commands differ, max |difference|' in changed.stderr
+
+
+def test_regress_reads_params_files_as_the_run_read_them(recorded_run, tmp_path):
+    """The run's own file replays bit for bit; a `/**/uwr_controller_node` file given after
+    it (what uwr_identify writes) applies, controller included; an unknown parameter or node
+    is one line naming the nearest valid one, exit 2."""
+    bag = recorded_run[0]
+    config = os.path.join(REPO, 'config', 'uwr.yaml')
+
+    def regress(*arguments):
+        return subprocess.run([console_script('uwr_regress'), bag, *arguments],
+                              capture_output=True, text=True, timeout=120)
+
+    def params(name, text):
+        (tmp_path / name).write_text(text)
+        return str(tmp_path / name)
+
+    assert regress('--params', config).returncode == 0
+    tuned = params('tuned.yaml', '/**/uwr_controller_node:\n  ros__parameters:\n    h: 0.5\n')
+    smc = params('smc.yaml', '/**:\n  ros__parameters:\n    controller: smc\n')
+    for extra in (tuned, smc):
+        done = regress('--params', config, '--params', extra)
+        assert done.returncode == 1 and json.loads(done.stdout)['mismatched'] > 0, extra
+    assert json.loads(regress('--params', config, '--params', smc).stdout)['controller'] == 'smc'
+    misspelled = params('typo.yaml', '/**/uwr_controler_node:\n  ros__parameters:\n'
+                        '    h: 0.5\n')
+    for arguments, hint in ((('-p', 's_limit=0.1'), "'s_limit' (did you mean s_lim?)"),
+                            (('--params', misspelled), 'did you mean /**/uwr_controller_node?')):
+        done = regress(*arguments)
+        assert done.returncode == 2 and hint in done.stderr, done.stderr
+        assert len(done.stderr.strip().splitlines()) == 1 and not done.stdout
 
 
 @pytest.mark.slow

@@ -96,6 +96,46 @@ def test_params_given_twice_override_in_order_and_reach_every_node_in_order(tmp_
                         str(second)]
 
 
+def test_a_params_files_controller_wins_unless_the_flag_is_given(tmp_path):
+    """controller (and every key) of a file applies: the launcher passes --controller to the
+    node only when given; the run reports the law the node ran, equal to the offline run."""
+    from uwr_sim.launch.launcher import build_parser, plan_run
+    smc = tmp_path / 'smc.yaml'
+    smc.write_text('/**/uwr_controller_node:\n  ros__parameters:\n    controller: smc\n')
+    config = os.path.join(REPO, 'config', 'uwr.yaml')
+    for flag, law in (([], 'smc'), (['--controller', 'pi'], 'pi')):
+        plan = plan_run(build_parser().parse_args(['--params', config, '--params', str(smc),
+                                                   '--out', str(tmp_path / 'o'), *flag]))
+        assert plan.controller == law
+        assert plan.overrides['uwr_controller_node'].get('controller') == (
+            law if flag else None)
+    done, metrics, out = closed_loop(tmp_path, '--params', config, '--params', str(smc),
+                                     '--duration', '1', '--no-record')
+    assert done.returncode == 0, done.stderr
+    assert json.loads((out / 'run.json').read_text())['controller'] == 'smc'
+    offline = run_experiment(ExperimentConfig(controller=ControllerSettings(controller='smc'),
+                                              duration=1.0)).metrics
+    assert metrics == offline  # to the last bit
+
+
+@pytest.mark.parametrize('text, hint', [
+    ('/**/uwr_controller_node:\n  ros__parameters:\n    s_limit: 0.1\n',
+     "uwr_controller_node has no parameter 's_limit' (did you mean s_lim?)"),
+    ('/**/uwr_controler_node:\n  ros__parameters:\n    h: 0.5\n',
+     'names no node of the loop (did you mean /**/uwr_controller_node?)'),
+])
+def test_an_unknown_parameter_or_node_in_a_params_file_is_one_line_and_exit_2(tmp_path, text,
+                                                                                hint):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text(text)
+    done, _, out = closed_loop(tmp_path, '--params', os.path.join(REPO, 'config', 'uwr.yaml'),
+                               '--params', str(bad))
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith('closed_loop: error: ') and hint in lines[0]
+    assert not out.exists()
+
+
 def test_launch_script_is_the_readme_main_command():
     readme = open(os.path.join(REPO, 'README.md')).read()
     first_block = readme.split('```bash\n', 1)[1].split('```', 1)[0]

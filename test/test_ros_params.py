@@ -19,8 +19,10 @@ import yaml
 
 from uwr_bag.nodes.foxglove_node import FoxgloveNode
 from uwr_bag.nodes.recorder_node import RecorderNode
+from uwr_control.control_loop import CONTROLLER_NODE_PARAMETERS
 from uwr_control.nodes.controller_node import ControllerNode
 from uwr_control.nodes.trajectory_node import TrajectoryNode
+from uwr_msgs_json import contract
 from uwr_msgs_json.station import create_key_file
 from uwr_sim.nodes.fault_relay_node import FaultRelay
 from uwr_sim.nodes.sim_node import SimNode
@@ -59,6 +61,10 @@ def test_config_file_mirrors_every_declared_default(ros, node_type, tmp_path):
     assert node_name not in document  # keyed /**/<node>: it applies in any namespace
     config = document[f'/**/{node_name}']['ros__parameters']
     assert config == declared
+    # what the params-file checks know without rclpy (uwr_regress: the controller's)
+    assert {key.rsplit('/', 1)[-1] for key in document} == set(contract.NODE_NAMES)
+    if node_type is ControllerNode:
+        assert set(CONTROLLER_NODE_PARAMETERS) == set(declared)
 
 
 def test_params_file_is_loaded(ros, tmp_path):
@@ -177,6 +183,28 @@ def test_invalid_params_file_stops_the_node_with_one_line(tmp_path, line, reason
     assert done.returncode == 2
     assert 'Traceback' not in done.stderr
     assert reason in done.stderr and len(done.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize('content', [
+    b'a: &x\n  ros__parameters: {h: 1.0}\nuwr_controller_node: *x\n',  # an alias
+    b'uwr_controller_node:\n  ros__parameters: [1, 2]\n',  # a list as ros__parameters
+    b'- uwr_controller_node\n- h\n',  # a top-level list
+    bytes(range(256)) * 4,  # binary
+], ids=['alias', 'list-parameters', 'top-level-list', 'binary'])
+@pytest.mark.parametrize('executable', ['uwr_controller_node', 'uwr_sim_node'])
+def test_a_params_file_rcl_cannot_read_stops_the_node_with_one_line(tmp_path, content,
+                                                                     executable):
+    """rcl refuses these files when rclpy.init parses the command line: one line, exit 2."""
+    params = tmp_path / 'bad.yaml'
+    params.write_bytes(content)
+    done = subprocess.run([console_script(executable), '--ros-args', '--params-file',
+                           str(params)], capture_output=True, text=True, timeout=60,
+                          env={**os.environ, 'ROS_DOMAIN_ID': str(next_domain_id()),
+                               'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith('error: ') and str(params) in lines[0], lines
+    assert '.c:' not in lines[0]
 
 
 def _required(node_type, tmp_path):

@@ -25,12 +25,11 @@ import math
 import sys
 from typing import Dict, List, Optional, Sequence
 
-import yaml
-
 from uwr_bag.analysis import loop_topic_names
 from uwr_bag.errors import BagError
 from uwr_bag.reader import BagReader
 from uwr_control.control_loop import (
+    CONTROLLER_NODE_PARAMETERS,
     DEFAULT_STATE_TIMEOUT,
     Answer,
     ControlLoop,
@@ -40,12 +39,16 @@ from uwr_msgs_json import cdr, contract
 from uwr_msgs_json.cli import run_cli
 from uwr_msgs_json.codec import StateSample
 from uwr_msgs_json.errors import ContractError
+from uwr_msgs_json.params_files import ParameterTable, ParamsError, parse_override
 from uwr_msgs_json.status import decode_status
 
-__all__ = ['Mismatch', 'RegressionReport', 'replay', 'controller_parameters', 'main']
+__all__ = ['Mismatch', 'RegressionReport', 'replay', 'controller_parameters', 'bag_namespace',
+           'main']
 
 PROGRAM = 'uwr_regress'
 NODE = 'uwr_controller_node'
+#: What a params file may name: the controller's parameters checked, other nodes' skipped.
+SCHEMA = {**{name: () for name in contract.NODE_NAMES}, NODE: CONTROLLER_NODE_PARAMETERS}
 
 
 @dataclass(frozen=True)
@@ -200,25 +203,34 @@ def replay(path: str, parameters: Dict[str, object]) -> RegressionReport:
     return report
 
 
-def controller_parameters(params_file: Optional[str], overrides: Sequence[str]) -> dict:
-    """uwr_controller_node parameters from a ROS params file, then name=value overrides."""
-    values: Dict[str, object] = {}
-    if params_file:
-        try:
-            with open(params_file) as stream:
-                document = yaml.safe_load(stream)
-        except yaml.YAMLError:
-            raise BagError(f'--params {params_file}: not YAML') from None
-        if not isinstance(document, dict):
-            raise BagError(f'--params {params_file}: not a ROS parameters file')
-        section = document.get(NODE) or document.get('/' + NODE) or {}
-        values.update((section or {}).get('ros__parameters', {}) or {})
-    for item in overrides:
-        name, sep, text = item.partition('=')
-        if not sep or not name:
-            raise BagError(f'-p {item}: expected name=value')
-        values[name] = yaml.safe_load(text)
+def controller_parameters(params_files: Sequence[str], overrides: Sequence[str],
+                          namespace: str = '') -> dict:
+    """uwr_controller_node parameters from ROS params files, read as rcl reads them (the
+    node in namespace), then name=value overrides; BagError in one line naming the nearest
+    valid name for a key or parameter no node has."""
+    try:
+        table = ParameterTable.of(params_files)
+        table.check(SCHEMA, namespace, nodes=[NODE])
+        values = table.for_node(f'/{namespace}/{NODE}' if namespace else f'/{NODE}')
+        given = ParameterTable()
+        for item in overrides:
+            name, sep, text = item.partition('=')
+            if not sep or not name.rstrip(':'):
+                raise BagError(f'-p {item}: expected name=value')
+            _, rule_name, value = parse_override(f'{name.rstrip(":")}:={text}')
+            given.add(f'/**/{NODE}', {rule_name: value}, f'-p {item}')
+        given.check(SCHEMA, namespace, nodes=[NODE])
+    except ParamsError as error:
+        raise BagError(str(error)) from None
+    values.update(given.for_node(f'/{NODE}'))  # the overrides win, whatever the files' order
     return values
+
+
+def bag_namespace(path: str) -> str:
+    """The namespace of the loop a bag holds ('' at the root)."""
+    topics = loop_topic_names(BagReader(path).scan().topics)
+    state = topics.get(contract.STATE.name, contract.STATE.name)
+    return state[:-len(contract.STATE.name)].strip('/')
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -227,8 +239,10 @@ def build_parser() -> argparse.ArgumentParser:
         prog=PROGRAM, description="Replay a bag's states and references into a fresh "
         'controller and compare its commands with the recorded ones.')
     parser.add_argument('bag', help='bag directory (or one .mcap file)')
-    parser.add_argument('--params', help='ROS parameters file (its uwr_controller_node '
-                        'section); default: the node defaults')
+    parser.add_argument('--params', action='append', default=[], metavar='FILE',
+                        help='ROS parameters file, read as the node reads it (/**, '
+                        'wildcards, the namespace; repeatable, as --params-file: the run '
+                        "took config/uwr.yaml then its own); default: the node's defaults")
     parser.add_argument('-p', '--param', action='append', default=[], metavar='NAME=VALUE',
                         help='override one controller parameter (repeatable); the '
                         "controller defaults to the one the bag's status names")
@@ -240,7 +254,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args = build_parser().parse_args(argv)
 
     def body() -> int:
-        report = replay(args.bag, controller_parameters(args.params, args.param))
+        report = replay(args.bag, controller_parameters(args.params, args.param,
+                                                        bag_namespace(args.bag)))
         summary = report.as_dict()
         print(json.dumps(summary, sort_keys=True))
         if summary['bit_for_bit']:

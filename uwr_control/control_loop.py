@@ -18,7 +18,8 @@ from uwr_control.trajectory import Reference
 from uwr_msgs_json.codec import ReferenceWindow, StateSample
 from uwr_msgs_json.parameters import INPUT_LIMIT, NOMINAL_PARAMETERS, VehicleParameters, setting
 
-__all__ = ['ModelSettings', 'TimingSettings', 'CONTROLLER_PARAMETERS', 'DEFAULT_STATE_TIMEOUT',
+__all__ = ['ModelSettings', 'TimingSettings', 'CONTROLLER_PARAMETERS',
+           'CONTROLLER_NODE_PARAMETERS', 'DEFAULT_STATE_TIMEOUT',
            'controller_from_values', 'Answer', 'ControlLoop']
 
 DEFAULT_STATE_TIMEOUT = 0.1  # s
@@ -63,6 +64,9 @@ class TimingSettings:
 
 #: The parameters that define the controller (a change of any builds it anew).
 CONTROLLER_PARAMETERS = (*ControllerSettings.names(), *(f.name for f in fields(ModelSettings)))
+#: Every parameter uwr_controller_node declares (rclpy's own aside).
+CONTROLLER_NODE_PARAMETERS = (*CONTROLLER_PARAMETERS, *(f.name for f in fields(TimingSettings)),
+                              'realtime_priority')
 
 
 def controller_from_values(values: Mapping[str, object]) -> Controller:

@@ -173,6 +173,9 @@ ENCLAVES = {
     'uwr_station_bridge': '/uwr/bridge',
     'uwr_foxglove': '/uwr/foxglove',
 }
+#: Every uwr node that takes parameters (the reliability tests' fault relay too): the node
+#: keys config/uwr.yaml holds.
+NODE_NAMES = (*ENCLAVES, 'uwr_fault_relay')
 #: The enclave of the operator's tools (uwr_estop, uwr_lifecycle, uwr_closed_loop's monitor,
 #: `ros2 lifecycle set` in an operator's shell): the one that arms, stops and releases.
 OPERATOR_ENCLAVE = '/uwr/operator'

@@ -2,18 +2,17 @@
 file - once, for uwr_closed_loop and for launch/closed_loop.launch.py (pure: no rclpy)."""
 
 from dataclasses import dataclass, field
-from typing import Dict, Optional, Tuple
-
-import yaml
+from typing import Dict, Optional, Sequence, Tuple
 
 from uwr_control.controllers import CONTROLLERS
 from uwr_control.trajectory import PATHS
 from uwr_msgs_json import contract
 from uwr_msgs_json.contract import MODES
+from uwr_msgs_json.params_files import ParameterTable, node_schema
 
 __all__ = ['SIM', 'TRAJECTORY', 'CONTROLLER', 'RECORDER', 'BRIDGE', 'FOXGLOVE', 'PLANTS',
            'REALTIME_STARTUP_S', 'LaunchArgument', 'LAUNCH_ARGUMENTS', 'NodeLaunch', 'MANAGED',
-           'lifecycle_plan', 'arm_commands', 'load_params', 'node_params', 'namespace_remaps',
+           'lifecycle_plan', 'arm_commands', 'node_fqn', 'loop_parameters', 'namespace_remaps',
            'check_namespace', 'loop_nodes']
 
 SIM, TRAJECTORY, CONTROLLER = 'uwr_sim_node', 'uwr_trajectory_node', 'uwr_controller_node'
@@ -38,7 +37,8 @@ class LaunchArgument:
 
 
 LAUNCH_ARGUMENTS = (
-    LaunchArgument('controller', 'rnpc', 'control law', CONTROLLERS),
+    LaunchArgument('controller', '', "control law; '': the params files' (rnpc if none sets "
+                   'it)', ('', *CONTROLLERS)),
     LaunchArgument('mode', 'lockstep', 'lockstep (the plant owns /clock) | realtime', MODES),
     LaunchArgument('plant', 'sim', 'sim: uwr_sim_node; bridge: uwr_station_bridge to the '
                    "station at the params file's station_host and station_port", PLANTS),
@@ -96,26 +96,18 @@ def arm_commands(namespace: str = '') -> Tuple[str, ...]:
     return tuple(f'ros2 lifecycle set {space}/{node} activate' for node in (CONTROLLER, BRIDGE))
 
 
-def load_params(path: str) -> dict:
-    """A ROS parameters file as a mapping; ValueError naming the file if it is not one."""
-    try:
-        with open(path) as stream:
-            document = yaml.safe_load(stream)
-    except yaml.YAMLError as error:
-        raise ValueError(f'--params {path}: not YAML: {error}') from None
-    if not isinstance(document, dict):
-        raise ValueError(f'--params {path}: not a ROS parameters file')
-    return document
+def node_fqn(namespace: str, node: str) -> str:
+    """The fully qualified name of node in namespace (without its slashes)."""
+    return f'/{namespace}/{node}' if namespace else f'/{node}'
 
 
-def node_params(document: dict, node: str) -> dict:
-    """The ros__parameters a params file gives node (by its name, with or without a
-    namespace wildcard: `node`, `/node`, `/**/node`, then `/**` for all nodes)."""
-    merged: dict = {}
-    for key in ('/**', node, '/' + node, '/**/' + node):
-        section = document.get(key) or {}
-        merged.update(section.get('ros__parameters', {}) if isinstance(section, dict) else {})
-    return merged
+def loop_parameters(files: Sequence[str], namespace: str, schema_file: str) -> ParameterTable:
+    """The params files as rcl reads them, refused (ParamsError, one line naming the nearest
+    valid name) when a key names no node of the loop in namespace or a parameter its node
+    does not declare (the nodes' parameters: schema_file, config/uwr.yaml)."""
+    table = ParameterTable.of(files)
+    table.check(node_schema(schema_file), namespace)
+    return table
 
 
 def namespace_remaps(namespace: str) -> Tuple[Tuple[str, str], ...]:
@@ -139,9 +131,9 @@ def check_namespace(namespace: str) -> str:
     return space
 
 
-def loop_nodes(*, controller: str, mode: str, plant: str, record: bool, duration: float,
-               control_period: float, origin_s: Optional[float] = None, bag: str = '',
-               key_file: str = '', realtime_priority: Optional[int] = None,
+def loop_nodes(*, controller: Optional[str], mode: str, plant: str, record: bool,
+               duration: float, control_period: float, origin_s: Optional[float] = None,
+               bag: str = '', key_file: str = '', realtime_priority: Optional[int] = None,
                path: Optional[str] = None, foxglove_port: Optional[int] = None,
                start_gate: str = '', foxglove_tuning: bool = False,
                exit_when_done: bool = True) -> Tuple[NodeLaunch, ...]:
@@ -157,7 +149,8 @@ def loop_nodes(*, controller: str, mode: str, plant: str, record: bool, duration
     monitor) once that node subscribes to the state too; preview points fall on the sample
     times. realtime: plant and trajectory share origin_s (wall time [s]) as eq. (29)'s time 0.
     """
-    if controller not in CONTROLLERS or mode not in MODES or plant not in PLANTS:
+    if (controller is not None and controller not in CONTROLLERS) or mode not in MODES or \
+            plant not in PLANTS:
         raise ValueError(f'controller, mode and plant must be in {CONTROLLERS}, {MODES} and '
                          f'{PLANTS}; got {controller!r}, {mode!r}, {plant!r}')
     if foxglove_port is not None and not 0 <= foxglove_port <= 65535:
@@ -176,13 +169,15 @@ def loop_nodes(*, controller: str, mode: str, plant: str, record: bool, duration
                         'min_clock_subscribers': 3 + watchers,
                         **({'start_gate': start_gate} if start_gate else {})}
         trajectory = {'use_sim_time': True, 'time_origin': 0.0, 'preview_step': control_period}
-        control = {'use_sim_time': True, 'controller': controller}
+        control = {'use_sim_time': True}
     else:
         if origin_s is None:
             raise ValueError('realtime needs the time origin shared by plant and trajectory')
         plant_params = {'mode': 'realtime', 'duration': 0.0, 'control_period': control_period}
         trajectory = {'use_sim_time': False, 'time_origin': origin_s}
-        control = {'use_sim_time': False, 'controller': controller}
+        control = {'use_sim_time': False}
+    if controller is not None:  # else the params files' (a file's value must not be lost)
+        control['controller'] = controller
     if realtime_priority is not None:
         plant_params['realtime_priority'] = control['realtime_priority'] = realtime_priority
     if path is not None:

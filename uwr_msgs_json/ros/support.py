@@ -3,12 +3,15 @@ diagnostics, and a main that exits 0 on SIGINT/SIGTERM. The only rclpy-importing
 """
 
 import collections
+import contextlib
 import dataclasses
 import functools
 import gc
 import os
+import re
 import signal
 import sys
+import tempfile
 import threading
 import time
 from typing import Callable, Dict, Iterable, Optional, Sequence
@@ -561,6 +564,36 @@ def discovery_environment(env: Dict[str, str]) -> Dict[str, str]:
     return env
 
 
+@contextlib.contextmanager
+def _rcl_log_held_back():
+    """rcl's own log lines of the block (it logs what it refuses, then raises) held back
+    from stderr: written out when the block succeeds, dropped when it raises (the error
+    says it in one line)."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    held = tempfile.TemporaryFile()
+    succeeded = False
+    try:
+        os.dup2(held.fileno(), 2)
+        yield
+        succeeded = True
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        if succeeded:
+            held.seek(0)
+            logged = held.read()
+            if logged:
+                os.write(2, logged)
+        held.close()
+
+
+def rcl_error_line(error: Exception) -> str:
+    """An rcl error as one line, without rcl's source locations."""
+    text = ' '.join(str(error).split())
+    return re.sub(r',? at [^ ]*\.c:\d+', '', text)
+
+
 def run_node(build: Callable[[], Node], args: Optional[Sequence[str]] = None,
              executor_choice: Optional[str] = None) -> int:
     """rclpy.init, build the node, spin; 0 on SIGINT/SIGTERM or once the node says it is
@@ -571,7 +604,12 @@ def run_node(build: Callable[[], Node], args: Optional[Sequence[str]] = None,
     the node's handles and destroy_node() waiting for ever).
     """
     remove_unfinished_segments()  # one a killed node left would hang this one's participant
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        with _rcl_log_held_back():
+            rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except RCLError as error:  # rcl refused the command line (a params file it cannot read)
+        print(f'error: {rcl_error_line(error)}', file=sys.stderr)
+        return 2
     stop = early_signals.STOP  # set already if a signal came while the process started
     previous = early_signals.install()
     executor = make_executor(choice=executor_choice)

@@ -62,10 +62,10 @@ from uwr_sim.node_set import (
     arm_commands,
     check_namespace,
     lifecycle_plan,
-    load_params,
     loop_nodes,
+    loop_parameters,
     namespace_remaps,
-    node_params,
+    node_fqn,
 )
 
 __all__ = ['NODES', 'default_params_file', 'Monitor', 'main']
@@ -313,7 +313,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog=PROGRAM, formatter_class=argparse.ArgumentDefaultsHelpFormatter,
         description='Run uwr_sim_node, uwr_trajectory_node and uwr_controller_node as '
                     'separate processes, then print the metrics as JSON.')
-    parser.add_argument('--controller', choices=CONTROLLERS, default='rnpc')
+    parser.add_argument('--controller', choices=CONTROLLERS, default=None,
+                        help="control law (default: the params files' controller, rnpc if "
+                        'none sets it)')
     parser.add_argument('--mode', choices=MODES, default='lockstep')
     parser.add_argument('--duration', type=float, default=20.0,
                         help='simulated time [s] (wall time in realtime mode)')
@@ -380,6 +382,7 @@ class RunPlan:
     bag: str
     env: dict
     key: str = ''  # the station key file (bridge runs)
+    controller: str = 'rnpc'  # the law the controller runs (--controller, else the files')
     overrides: Dict[str, Dict[str, object]] = dataclasses.field(default_factory=dict)
     nodes: tuple = ()  # the loop's executables, the recorder aside
     emulator_arguments: Optional[List[str]] = None
@@ -439,13 +442,14 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
     namespace = check_namespace(args.namespace)
     params_files = tuple(os.path.abspath(path) for path in args.params or
                          [default_params_file()])
-    sim_params, path_params = {}, {}
-    for params_file in params_files:  # later files override earlier keys
+    for params_file in params_files:
         if not os.path.isfile(params_file):
             raise ValueError(f'--params {params_file}: no such file')
-        document = load_params(params_file)
-        sim_params.update(node_params(document, SIM))
-        path_params.update(node_params(document, TRAJECTORY))
+    parameters = loop_parameters(params_files, namespace, default_params_file())
+    sim_params = parameters.for_node(node_fqn(namespace, SIM))
+    path_params = parameters.for_node(node_fqn(namespace, TRAJECTORY))
+    controller = args.controller or str(parameters.for_node(
+        node_fqn(namespace, CONTROLLER)).get('controller', 'rnpc'))
     if args.control_period is not None:
         sim_params['control_period'] = args.control_period
     if args.path is not None:
@@ -465,7 +469,7 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
                                      PYTHONFAULTHANDLER='1'))
     key = _station_key(args.key_file, args.out) if args.plant == 'bridge' else ''
     plan = RunPlan(args, namespace, params_files, sim_params, path, period_ns, steps, 0, 0,
-                   bag, env, key)
+                   bag, env, key, controller)
     if args.plant == 'bridge':
         plan.port_file = os.path.abspath(os.path.join(args.out, 'station.port'))
         if os.path.exists(plan.port_file):
@@ -690,7 +694,7 @@ def _supervise(plan: RunPlan, monitor: 'Monitor',
         done = monitor.count_answered()
         if not args.quiet and done * 10 // steps > shown:
             shown = done * 10 // steps
-            print(f'{PROGRAM}: {args.mode} {args.controller}: {done}/{steps} steps',
+            print(f'{PROGRAM}: {args.mode} {plan.controller}: {done}/{steps} steps',
                   file=sys.stderr)
         if done >= steps:
             if plan.lockstep:  # the sim reports its pace once done
@@ -735,7 +739,7 @@ def _report(plan: RunPlan, monitor: 'Monitor', log: LoopLog, codes: Dict[str, in
         raise RuntimeError(f'no state sample of the run got a command (overloaded?); see '
                            f'{plan.logs}')
     metrics = log.metrics(plan.origin_ns, plan.end_ns)
-    result = {'metrics': metrics, 'mode': args.mode, 'controller': args.controller,
+    result = {'metrics': metrics, 'mode': args.mode, 'controller': plan.controller,
               'control_period_s': plan.period_ns * 1e-9,
               'exit_codes': codes, 'executables': executables, 'parameters': plan.overrides,
               'diagnostics': monitor.diagnostics, 'params_files': list(plan.params_files),
