@@ -120,16 +120,19 @@ def test_regression_replays_the_commands_bit_for_bit(recorded_run):
     assert 'commands differ, max |difference|' in changed.stderr
 
 
-def test_regress_reads_params_files_as_the_run_read_them(recorded_run, tmp_path):
+def test_regress_reads_params_files_as_the_run_read_them(recorded_run, tmp_path, capsys):
     """The run's own file replays bit for bit; a `/**/uwr_controller_node` file given after
     it (what uwr_identify writes) applies, controller included; an unknown parameter or node
-    is one line naming the nearest valid one, exit 2."""
+    is one line naming the nearest valid one, exit 2 (uwr_regress run in this process: the
+    console script is run above)."""
+    from uwr_bag.regress import main as regress_main
     bag = recorded_run[0]
     config = os.path.join(REPO, 'config', 'uwr.yaml')
 
     def regress(*arguments):
-        return subprocess.run([console_script('uwr_regress'), bag, *arguments],
-                              capture_output=True, text=True, timeout=120)
+        code = regress_main([bag, *arguments])
+        out, err = capsys.readouterr()
+        return subprocess.CompletedProcess(arguments, code, out, err)
 
     def params(name, text):
         (tmp_path / name).write_text(text)

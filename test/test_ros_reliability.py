@@ -520,8 +520,9 @@ def test_signals_at_random_moments_stop_the_launcher_cleanly(tmp_path, signum):
 def test_soak_short_version_loses_nothing_and_equals_offline(tmp_path):
     # RSS every 50 ms: a node lives through the whole run, and 2000 lockstep steps can take
     # well under 3 s (at 0.5 s, one CI run got 5 samples of a node or fewer)
-    # 2000 steps are all warm-up for the RSS (each publisher's history of 5000 samples is
-    # still filling: +4-9 % here): the short version's bound is 20 %, the full soak's 5 %
+    # RSS is sampled from a tenth of the steps on (before: imports and matching), but 2000
+    # steps are all warm-up still (each publisher's history of 5000 samples is filling:
+    # +2-6 % here): the short version's bound is 20 %, the full soak's 5 %
     done = subprocess.run([sys.executable, os.path.join(REPO, 'benchmarks', 'soak.py'),
                            '--duration', '20', '--sample', '0.05', '--json', '--domain-id',
                            str(next_domain_id()), '--out', str(tmp_path / 'soak'),
@@ -535,6 +536,17 @@ def test_soak_short_version_loses_nothing_and_equals_offline(tmp_path):
     assert figures['metrics_equal_offline'] and figures['steps'] == 2000
     assert sum(figures['lost'].values()) == 0 and sum(figures['messages'].values()) > 12_000
     assert all(row['samples'] > 5 for row in figures['rss_mb'].values()), figures['rss_mb']
+    # the block --write-docs puts in docs/reliability.md, from these figures
+    sys.path.insert(0, os.path.join(REPO, 'benchmarks'))
+    try:
+        import soak
+    finally:
+        sys.path.pop(0)
+    block = soak.docs_block(figures).splitlines()
+    total = f'{sum(figures["messages"].values()):,}'.replace(',', ' ')
+    head, table = ' '.join(block[:block.index('')]), block[block.index('') + 1:]
+    assert f'**0 of {total} messages lost**' in head and '2 000 lockstep steps' in head
+    assert [row.split(' | ')[0] for row in table[2:]] == [f'| {name}' for name in soak.NODES]
 
 
 def _file_size_limit(limit: int):
@@ -649,6 +661,9 @@ class FaultProbe(Node):
 
 FAULTED = {contract.STATE.name: 'state', contract.REFERENCE.name: 'reference',
            contract.COMMAND.name: 'command'}
+#: The node each relay's output feeds.
+CONSUMERS = {'state': 'uwr_controller_node', 'reference': 'uwr_controller_node',
+             'command': 'uwr_sim_node'}
 RATES = {'drop': 0.05, 'duplicate': 0.05, 'reorder': 0.05, 'delay': 0.05}
 #: What each relay counts of what it did (its diagnostics).
 FAULT_KINDS = ('dropped', 'duplicated', 'reordered', 'delayed', 'sent_late')
@@ -661,12 +676,10 @@ def test_dropped_duplicated_reordered_delayed_messages_are_refused_and_counted(r
     from rclpy.parameter_client import AsyncParameterClient
     env = _env(ros.domain_id)
     remap = {name: ['-r', f'{topic}:={topic}{PRE_FAULT_SUFFIX}'] for topic, name in (
-#: The node each relay's output feeds.
-CONSUMERS = {'state': 'uwr_controller_node', 'reference': 'uwr_controller_node',
-             'command': 'uwr_sim_node'}
         (contract.STATE.name, 'uwr_sim_node'), (contract.REFERENCE.name, 'uwr_trajectory_node'),
         (contract.COMMAND.name, 'uwr_controller_node'))}
     commands = {
+        # each relays once its consumer listens: what it sends, that one receives or loses
         **{f'relay_{short}': ['uwr_fault_relay', '-r', f'__node:=uwr_fault_relay_{short}', '-p',
                               f'topic:={topic}', '-p', f'seed:={len(short)}', '-p',
                               f'consumer:={CONSUMERS[short]}']
@@ -680,7 +693,6 @@ CONSUMERS = {'state': 'uwr_controller_node', 'reference': 'uwr_controller_node',
         processes[name] = subprocess.Popen([console_script(executable), '--ros-args', *arguments],
                                            env=env, stdout=log, stderr=subprocess.STDOUT)
     probe = FaultProbe(ros.context)
-        # each relays once its consumer listens: what it sends, that one receives or loses
     lifecycle = LifecycleClient(probe, ['uwr_controller_node'])
     clients = {short: AsyncParameterClient(probe, f'uwr_fault_relay_{short}')
                for short in FAULTED.values()}
