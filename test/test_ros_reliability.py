@@ -669,6 +669,9 @@ RATES = {'drop': 0.05, 'duplicate': 0.05, 'reorder': 0.05, 'delay': 0.05}
 FAULT_KINDS = ('dropped', 'duplicated', 'reordered', 'delayed', 'sent_late')
 
 
+# realtime: the exact count needs the loop to keep up (the controller keeps its newest 10
+# states); beside the parallel suite it once lagged 120 ms and lost 12 states
+@pytest.mark.realtime
 @pytest.mark.slow
 def test_dropped_duplicated_reordered_delayed_messages_are_refused_and_counted(ros, tmp_path):
     """Relays on state, reference and command; the loop runs on, never acts on a late or
