@@ -107,3 +107,20 @@ def test_a_bad_override_is_refused(rule):
         return
     with pytest.raises(ParamsError):
         ParameterTable.of((), [rule])
+
+
+def test_a_key_for_several_nodes_needs_one_that_declares_each_name(tmp_path):
+    """`/**` gives every node its values: a name one of them declares passes; with a node
+    whose parameters are not known (uwr_regress knows the controller's only) it is not
+    judged; checking one node leaves the keys that do not apply to it alone."""
+    path = tmp_path / 'p.yaml'
+    path.write_text('/**:\n  ros__parameters:\n    mode: realtime\n    h: 0.5\n'
+                    '/**/uwr_sim_node:\n  ros__parameters:\n    not_a_sim_parameter: 1\n')
+    table = ParameterTable.of([str(path)])
+    with pytest.raises(ParamsError, match="uwr_sim_node has no parameter 'not_a_sim_param"):
+        table.check(SCHEMA)
+    table.check(SCHEMA, nodes=['uwr_controller_node'])  # the sim's key is not checked
+    table.check({**SCHEMA, 'uwr_sim_node': ()})  # its parameters not known: not judged
+    (tmp_path / 'q.yaml').write_text('/**:\n  ros__parameters:\n    s_limit: 0.1\n')
+    with pytest.raises(ParamsError, match='did you mean s_lim'):
+        ParameterTable.of([str(tmp_path / 'q.yaml')]).check(SCHEMA)

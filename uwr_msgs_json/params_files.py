@@ -161,31 +161,31 @@ class ParameterTable:
 
     def check(self, schema: Mapping[str, Sequence[str]], namespace: str = '',
               nodes: Optional[Sequence[str]] = None) -> None:
-        """ParamsError naming the nearest valid name when a key applies to none of the
-        nodes (schema: node name -> its parameters) in the namespace, or a node is given a
-        parameter it does not declare. nodes: the ones to check (default: all)."""
+        """ParamsError naming the nearest valid name when a key applies to no node of the
+        schema (node name -> its parameters; () when not known) in the namespace, or a
+        parameter none of the nodes it applies to declares. nodes: only the keys that apply
+        to one of these are checked for their parameters (default: every key)."""
         space = '/' + namespace.strip('/') if namespace.strip('/') else ''
-        names = list(nodes or schema)
-        fqns = {name: f'{space}/{name}' for name in names}
         for key, values in self._keys.items():
-            matched = [name for name in names if node_matches(key, fqns[name])]
-            if not matched:
-                if any(node_matches(key, f'{space}/{name}') for name in schema):
-                    continue  # a node of the loop not checked here
+            applies = [name for name in schema if node_matches(key, f'{space}/{name}')]
+            if not applies:
                 tail = key.rsplit('/', 1)[-1]
                 near = difflib.get_close_matches(tail, list(schema), 1)
                 hint = f' (did you mean {key[:len(key) - len(tail)]}{near[0]}?)' if near \
                     else f' (nodes: {", ".join(schema)})'
                 raise ParamsError(f'{self._origins[key]}: {key} names no node of the loop'
                                   f'{f" in namespace {space}" if space else ""}{hint}')
-            known = {parameter for name in matched for parameter in schema[name]}
+            if (nodes is not None and not set(applies) & set(nodes)) or \
+                    not all(schema[name] for name in applies):
+                continue  # not a node checked here, or one whose parameters are not known
+            known = {parameter for name in applies for parameter in schema[name]}
             known.update(ROS_OWN_PARAMETERS)
             for parameter in values:  # for several nodes: one of them declares it
                 if parameter in known:
                     continue
                 near = difflib.get_close_matches(parameter, sorted(known), 1)
                 hint = f' (did you mean {near[0]}?)' if near else ''
-                raise ParamsError(f'{self._origins[key]}: {key}: {", ".join(matched)} has no '
+                raise ParamsError(f'{self._origins[key]}: {key}: {", ".join(applies)} has no '
                                   f'parameter {parameter!r}{hint}')
 
 
