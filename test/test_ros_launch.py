@@ -75,6 +75,18 @@ def test_bad_params_file_is_one_line_and_exit_2(tmp_path):
     assert not out.exists()
 
 
+@pytest.mark.parametrize('duration, message', [
+    ('0.015', '--duration must be a whole number of control periods, got 0.015 s for 0.01 s'),
+    ('0', '--duration must be positive, got 0.0'),
+])
+def test_a_duration_uwr_experiment_refuses_is_refused_alike(tmp_path, duration, message):
+    """One rule (uwr_msgs_json.time_base.whole_steps) for both programs."""
+    done, _, out = closed_loop(tmp_path, '--duration', duration)
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines() == [f'closed_loop: error: {message}']
+    assert not out.exists()
+
+
 def test_params_given_twice_override_in_order_and_reach_every_node_in_order(tmp_path):
     """Later --params files win, as repeated --params-file does in ROS: the launcher's own
     reading (the plant's step, the path) and each node's command line, in the same order."""

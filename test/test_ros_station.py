@@ -2,6 +2,7 @@
 
 import json
 import os
+import shlex
 import signal
 import subprocess
 import time
@@ -63,8 +64,9 @@ def test_a_bridge_loop_waits_unarmed_until_both_nodes_are_activated(tmp_path):
                 break
         text = ''.join(lines)
         assert 'configured, not armed' in text, text
-        assert 'ros2 lifecycle set /uwr_controller_node activate' in text
-        assert 'ros2 lifecycle set /uwr_station_bridge activate' in text
+        printed = [line.strip() for line in lines if 'ros2 lifecycle set' in line]
+        assert [line.split('ros2 lifecycle set ')[1] for line in printed] == [
+            '/uwr_controller_node activate', '/uwr_station_bridge activate']
         env = _env(domain_id)
         for node in ('/uwr_controller_node', '/uwr_station_bridge'):
             state = subprocess.run([console_script('uwr_lifecycle'), 'get', node], env=env,
@@ -73,11 +75,15 @@ def test_a_bridge_loop_waits_unarmed_until_both_nodes_are_activated(tmp_path):
         assert launcher.poll() is None and not any('steps' in line and not
                                                    line.split()[-2].startswith('0/')
                                                    for line in lines)
-        for node in ('/uwr_controller_node', '/uwr_station_bridge'):
-            armed = subprocess.run([console_script('uwr_lifecycle'), 'set', node, 'activate'],
-                                   env=env, capture_output=True, text=True, timeout=60)
+        # the printed lines as a user copies them, into a shell that has no ROS variables
+        shell = {name: value for name, value in os.environ.items()
+                 if not name.startswith('ROS_')}
+        for line, node in zip(printed, ('/uwr_controller_node', '/uwr_station_bridge')):
+            copied = line.replace('ros2 lifecycle', shlex.quote(console_script('uwr_lifecycle')))
+            armed = subprocess.run(copied, shell=True, env=shell, capture_output=True,
+                                   text=True, timeout=60)
             assert armed.returncode == 0 and armed.stdout.strip() == f'{node}: active', (
-                armed.stdout, armed.stderr)
+                copied, armed.stdout, armed.stderr)
         rest = launcher.communicate(timeout=120)[1]
     finally:
         if launcher.poll() is None:

@@ -3,7 +3,7 @@
 from uwr_msgs_json.errors import ParameterError
 from uwr_msgs_json.parameters import require_positive
 
-__all__ = ['period_nanoseconds', 'sample_time', 'check_origin_move']
+__all__ = ['period_nanoseconds', 'whole_steps', 'sample_time', 'check_origin_move']
 
 
 def period_nanoseconds(control_period: float) -> int:
@@ -13,6 +13,18 @@ def period_nanoseconds(control_period: float) -> int:
     if nanoseconds < 1000:
         raise ParameterError(f'control_period must be >= 1 us, got {control_period!r}')
     return nanoseconds
+
+
+def whole_steps(duration: float, control_period: float, name: str = 'duration') -> int:
+    """The control steps in duration [s]: it must be positive and a whole number of periods
+    (ParameterError naming it otherwise): the one rule of every program that runs a loop."""
+    require_positive(name, duration)
+    period_ns = period_nanoseconds(control_period)
+    duration_ns = round(duration * 1e9)
+    if duration_ns % period_ns:
+        raise ParameterError(f'{name} must be a whole number of control periods, got '
+                             f'{duration!r} s for {control_period!r} s')
+    return duration_ns // period_ns
 
 
 def sample_time(step: int, period_ns: int) -> float:

@@ -18,10 +18,9 @@ from uwr_msgs_json.parameters import (
     MOTOR_SPEED_LIMIT,
     VehicleParameters,
     check_ranges,
-    require_positive,
     setting,
 )
-from uwr_msgs_json.time_base import period_nanoseconds, sample_time
+from uwr_msgs_json.time_base import period_nanoseconds, sample_time, whole_steps
 from uwr_sim.plant import (
     SCENARIOS,
     THRUSTER_MODELS,
@@ -113,13 +112,7 @@ class ExperimentConfig:
     @property
     def steps(self) -> int:
         """Number of control steps: duration / control_period, which must be whole."""
-        require_positive('duration', self.duration)
-        period_ns = period_nanoseconds(self.control_period)
-        duration_ns = round(self.duration * 1e9)
-        if duration_ns % period_ns:
-            raise ParameterError(f'duration must be a whole number of control periods, got '
-                                 f'{self.duration!r} s for {self.control_period!r} s')
-        return duration_ns // period_ns
+        return whole_steps(self.duration, self.control_period)
 
 
 @dataclass

@@ -12,6 +12,7 @@ import ctypes
 import dataclasses
 import json
 import os
+import shlex
 import signal
 import subprocess
 import sys
@@ -49,7 +50,7 @@ from uwr_msgs_json.ros.support import (
 )
 from uwr_msgs_json.station import KeyFileError, create_key_file
 from uwr_msgs_json.status import decode_status
-from uwr_msgs_json.time_base import period_nanoseconds
+from uwr_msgs_json.time_base import period_nanoseconds, whole_steps
 from uwr_sim.closed_loop import PlantConfig
 from uwr_sim.node_set import (
     BRIDGE,
@@ -430,8 +431,6 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
     ValueError naming what is wrong."""
     if not 0 <= args.domain_id <= 232:
         raise ValueError(f'--domain-id must be within [0, 232], got {args.domain_id}')
-    if args.duration <= 0:
-        raise ValueError(f'--duration must be positive, got {args.duration}')
     if not 0 < args.timeout <= 1e6:
         raise ValueError(f'--timeout must be within (0, 1e6] s, got {args.timeout}')
     if args.realtime_priority is not None and not 0 <= args.realtime_priority <= 99:
@@ -459,7 +458,7 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
                                         for spec in dataclasses.fields(settings_type)
                                         if spec.name in path_params})
                        for settings_type in (CosinePath, SweepSettings)))
-    steps = round(args.duration * 1e9) // period_ns
+    steps = whole_steps(args.duration, period_ns * 1e-9, '--duration')
     os.makedirs(os.path.join(args.out, 'logs'), exist_ok=True)
     bag = os.path.abspath(os.path.join(args.out, time.strftime('bag-%Y%m%d-%H%M%S',
                                                                time.gmtime())))
@@ -668,9 +667,13 @@ def _report_arming(plan: RunPlan) -> None:
            for _, transitions in lifecycle_plan(plan.args.plant, plan.args.arm)):
         return
     if not plan.args.quiet:
+        # the run's domain and discovery range with each, so the lines work when copied
+        prefix = ' '.join(f'{name}={shlex.quote(plan.env[name])}' for name in (
+            'ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE') if plan.env.get(name))
         print(f'{PROGRAM}: configured, not armed: nothing moves until you run\n  '
-              + '\n  '.join(arm_commands(plan.namespace))
-              + '\n(without ros2cli: uwr_lifecycle set NODE activate)', file=sys.stderr)
+              + '\n  '.join(f'{prefix} {line}' for line in arm_commands(plan.namespace))
+              + '\n(without ros2cli: uwr_lifecycle set NODE activate, with the same '
+              'variables)', file=sys.stderr)
 
 
 def _last_error(plan: RunPlan, node: str) -> str:
