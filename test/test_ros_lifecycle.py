@@ -351,7 +351,9 @@ def test_uwr_estop_stops_and_releases_a_running_controller(rig, ros):
     held = subprocess.Popen([console_script('uwr_estop'), '--hold'], env=env,
                             stderr=subprocess.PIPE, text=True)
     try:
-        assert 'confirmed by uwr_controller_node' in held.stderr.readline()
+        first = held.stderr.readline()
+        assert 'confirmed by uwr_controller_node' in first and 'not confirmed' not in first, \
+            first
         assert spinner.wait_for(lambda: control.estop, 5)
     finally:
         held.send_signal(signal.SIGINT)

@@ -80,10 +80,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             values = {value.key: value.value for value in status.values}
             if window[0] <= int(values.get('taken_stamp_ns', -1)) <= window[1]:
                 taken[owner] = values
-    # the loop's /diagnostics (a launcher remaps it into the namespace)
+    # the loop's /diagnostics (a launcher remaps it into the namespace). Transient-local:
+    # an acknowledgement sent before this subscription matched the guard's publisher (a
+    # separate match from the guard's with the e-stop publisher) comes from its history
+    # (a --hold run once waited 5 s for one it had missed); the window picks out ours.
     diagnostics = f'/{space}{contract.DIAGNOSTICS.name}' if space else contract.DIAGNOSTICS.name
     node.create_subscription(DiagnosticArray, diagnostics, on_diagnostics,
-                             qos_profile(contract.DIAGNOSTICS, 'consumer'))
+                             qos_profile(contract.DIAGNOSTICS, 'observer'))
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     word = 'released' if args.release else 'e-stop'
