@@ -94,8 +94,7 @@ def soak(duration: float, domain_id: int, sample_s: float, out: Optional[str] = 
     launcher = find_executable('uwr_closed_loop', interpreter_first=True)
     started = time.monotonic()
     process = subprocess.Popen([launcher, '--duration', str(duration), '--out', out,
-                                '--no-plot', '--domain-id', str(domain_id),
-                                '--timeout', str(max(600.0, duration * 2))],
+                                '--no-plot', '--domain-id', str(domain_id)],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     errors: List[str] = []
     warm = threading.Event()

@@ -386,3 +386,14 @@ def test_the_analysis_reads_each_message_by_the_nodes_rules(tmp_path):
     assert record.columns['omega'][valid].tolist() == (10.0 + steps[valid]).tolist()
     assert np.isnan(record.columns['omega'][~valid]).all()
     assert np.allclose(record.columns['thrust_force'][valid], 0.1 * steps[valid])
+
+
+def test_info_says_which_clock_its_times_are_and_the_start_as_a_date(tmp_path):
+    from uwr_bag.cli import _utc, info_text
+    write_bag(tmp_path / 'bag')
+    lines = dict(line.split(':', 1) for line in info_text(str(tmp_path / 'bag')).splitlines()
+                 if line[:1].isupper() and ':' in line)
+    assert "of receive time (the recorder's wall clock" in lines['Duration']
+    assert lines['Start'].strip().endswith('s since the epoch)') and ' UTC (' in lines['Start']
+    assert _utc(1_798_000_000_123_456_789) == '2026-12-23 04:26:40.123456789 UTC'
+    assert _utc(10 ** 30) == '?'  # past the calendar: no traceback

@@ -111,3 +111,26 @@ def test_a_node_loads_every_module_from_bytecode():
     em_file, compiled = done.stdout.splitlines()
     assert os.path.dirname(em_file) == os.path.dirname(sys.executable)
     assert compiled == '[]', compiled
+
+
+@pytest.mark.parametrize('module', ['uwr_sim.launch.launcher', 'uwr_sim.experiment',
+                                    'uwr_bag.identify', 'uwr_sim.station_emulator'])
+def test_help_shows_the_defaults_an_option_has_and_no_empty_ones(module):
+    """`(default: None)`, `(default: )` and a flag's `(default: False)` are noise; a real
+    default (a number, a path) is shown."""
+    import importlib
+    text = ' '.join(importlib.import_module(module).build_parser().format_help().split())
+    for empty in ('(default: None)', '(default: )', '(default: False)'):
+        assert empty not in text, (module, empty)
+    assert '(default: ' in text
+
+
+def test_a_closed_pipe_ends_a_program_quietly():
+    """Every program's output through run_cli, cut by `| head`: exit 0, no Broken pipe
+    (a program writing 10 MB into a pipe whose reader took 10 bytes)."""
+    program = ('import sys; from uwr_msgs_json.cli import run_cli; '
+               "sys.exit(run_cli('p', lambda: [print('x' * 999) for _ in range(10_000)] and 0))")
+    done = subprocess.run(['bash', '-o', 'pipefail', '-c',
+                           f'{sys.executable} -c "{program}" | head -c 10 > /dev/null'],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0 and done.stderr == '', done.stderr

@@ -209,3 +209,13 @@ def test_a_good_bag_gives_json_and_the_params_file(tmp_path, loop_samples):
 def test_settings_out_of_range_are_refused():
     with pytest.raises(IdentificationError, match='segment must be within'):
         IdentifySettings(segment=0.0)
+
+
+def test_an_interval_that_spans_zero_is_warned_of():
+    """A drag interval of -8.9 .. 50.2 tells nothing of the drag: the summary says so."""
+    from uwr_bag.identify import _summary
+    document = report(identify([simulated_samples(HEAVY, EXCITATION)]))
+    assert 'warning' not in _summary(document)
+    document['drag_per_mass_ci95'] = [-8.9, 50.2]
+    warned = [line for line in _summary(document).splitlines() if line.startswith('warning')]
+    assert len(warned) == 1 and 'drag_per_mass spans 0' in warned[0]

@@ -300,11 +300,14 @@ def live_loop(tmp_path_factory):
         env={**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
     log = out / 'logs' / 'uwr_foxglove.log'
     try:
-        yield LiveLoop(process, out, served_port(log, process, 60.0))
+        port = served_port(log, process, 60.0)
+        yield LiveLoop(process, out, port)
         assert process.poll() is None, process.communicate()
         process.send_signal(signal.SIGINT)
         _, errors = process.communicate(timeout=60)
         assert process.returncode == 0 and 'interrupted; nodes stopped' in errors, errors
+        # the URL to open, printed (not only in the server's log), the port it chose
+        assert f'closed_loop: Foxglove: ws://127.0.0.1:{port} ' in errors, errors
         assert 'Traceback' not in log.read_text()
     finally:
         if process.poll() is None:

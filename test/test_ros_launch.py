@@ -87,6 +87,52 @@ def test_a_duration_uwr_experiment_refuses_is_refused_alike(tmp_path, duration, 
     assert not out.exists()
 
 
+def test_the_default_timeout_covers_start_up_and_the_run(tmp_path):
+    """The README's Foxglove command (realtime, 600 s) timed out at its end with the old
+    fixed 600 s: the default follows from the duration; a given one stands."""
+    from uwr_sim.launch.launcher import build_parser, plan_run
+    for extra, timeout in (([], 1800.0), (['--timeout', '30'], 30.0)):
+        plan = plan_run(build_parser().parse_args(['--mode', 'realtime', '--duration', '600',
+                                                   '--out', str(tmp_path / 'o'), *extra]))
+        assert plan.args.timeout == timeout
+
+
+def test_a_node_that_ends_early_is_named_with_the_reason_its_log_gives(tmp_path):
+    """The controller refuses a value from the params file and exits 2: the launcher's one
+    line carries the controller's own reason, not only where its log is."""
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('/**/uwr_controller_node:\n  ros__parameters:\n    s_lim: -1.0\n')
+    done, _, _ = closed_loop(tmp_path, '--params', os.path.join(REPO, 'config', 'uwr.yaml'),
+                             '--params', str(bad), '--no-record', '--duration', '1')
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    # exited early, or (when the launcher asked just as it ended) no answer: with its reason
+    assert lines[-1].startswith('closed_loop: error: uwr_controller_node'), lines
+    assert ': error: ' in lines[-1].split('uwr_controller_node', 1)[1] and 's_lim' in lines[-1]
+
+
+def test_latest_names_the_newest_runs_bag_on_every_run(tmp_path):
+    """`DIR/latest` is what the docs' bag recipes name: after a second run into the same
+    folder it is that run's bag, and the bag tools take it."""
+    import subprocess
+    import time
+
+    from conftest import console_script
+    bags = []
+    for _ in range(2):
+        time.sleep(1.0 - time.time() % 1.0)  # one bag name per second per folder
+        done, _, out = closed_loop(tmp_path, '--duration', '0.3', '--no-plot')
+        assert done.returncode == 0, done.stderr
+        run = json.loads((out / 'run.json').read_text())
+        bags.append(run['bag'])
+        assert run['latest'] == str(out / 'latest')
+        assert os.path.realpath(out / 'latest') == os.path.realpath(run['bag'])
+    assert len(set(bags)) == 2 and all(os.path.isdir(bag) for bag in bags)
+    info = subprocess.run([console_script('uwr_bag'), 'info', str(out / 'latest')],
+                          capture_output=True, text=True, timeout=60)
+    assert info.returncode == 0 and 'Complete:     yes' in info.stdout, info.stdout
+
+
 def test_params_given_twice_override_in_order_and_reach_every_node_in_order(tmp_path):
     """Later --params files win, as repeated --params-file does in ROS: the launcher's own
     reading (the plant's step, the path) and each node's command line, in the same order."""

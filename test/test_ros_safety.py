@@ -286,3 +286,24 @@ def test_a_flood_of_refusals_is_logged_once_a_second_with_how_many_were_held(ros
     assert [line.split(']: ', 1)[1] for line in lines] == [
         'command refused: bad 0', 'clock refused',
         'command refused: bad again (49 more like it in the last 1 s)']
+
+
+def test_a_controller_waiting_for_its_first_state_logs_no_error(ros, tmp_path):
+    """Before the first state the watchdog's zero is the expected start (INFO); once states
+    have come and stop, it is an error of the loop."""
+    from ros_helpers import bring_up, lifecycle_manager, stop_processes
+    log = tmp_path / 'controller.log'
+    with open(log, 'w') as stream:
+        controller = subprocess.Popen(
+            [console_script('uwr_controller_node')], stdout=stream, stderr=subprocess.STDOUT,
+            env={**os.environ, 'ROS_DOMAIN_ID': str(ros.domain_id),
+                 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
+    try:
+        with lifecycle_manager(ros.context, 'uwr_controller_node') as lifecycle:
+            bring_up(lifecycle, 'uwr_controller_node')
+        assert wait_for(lambda: 'no state yet' in log.read_text(), 10.0), log.read_text()
+    finally:
+        assert stop_processes({'controller': controller}) == {'controller': 0}
+    lines = log.read_text().splitlines()
+    assert any('[INFO]' in line and 'no state yet: commanding 0' in line for line in lines)
+    assert not any('[ERROR]' in line for line in lines), lines

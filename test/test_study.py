@@ -8,7 +8,7 @@ import pytest
 from uwr_msgs_json.contract import TRACE_COLUMNS
 from uwr_msgs_json.parameters import MOTOR_SPEED_LIMIT
 from uwr_sim.identification_study import NOISE_LEVELS
-from uwr_sim.study import S_LIM_SWEEP, run_case, run_study
+from uwr_sim.study import S_LIM_SWEEP, run_case, run_study, written_line
 
 pytestmark = pytest.mark.xdist_group('study')  # one worker: the module's fixture once
 
@@ -67,6 +67,8 @@ def test_study_writes_plots_tables_and_json(tmp_path):
     assert [row['controller'] for row in stored['monte_carlo']['summary']] == [
         'rnpc', 'rnpc_ct', 'smc', 'npc', 'pi']
     assert len(stored['sweep']) == 20 and (tmp_path / 'sweep.csv').exists()
+    assert written_line(str(tmp_path), results) == (
+        f'wrote {tmp_path / "results.md"}, 8 plots, sweep.csv to {tmp_path}/')
     assert 'uwr_identify against sensor noise, 2 drawn constant plants' in table
     assert [row['std_xdot'] for row in stored['identification']] == [
         level[1] for level in NOISE_LEVELS]

@@ -1,6 +1,7 @@
 """uwr_bag: `info` (what a bag holds) and `reindex` (salvage a bag the recorder never closed)."""
 
 import argparse
+import datetime
 import os
 import shutil
 import sys
@@ -16,14 +17,25 @@ __all__ = ['info_text', 'reindex', 'main']
 PROGRAM = 'uwr_bag'
 
 
+def _utc(time_ns: int) -> str:
+    """A receive time [ns since the epoch] as UTC date and time ('?' past the calendar)."""
+    try:
+        moment = datetime.datetime.fromtimestamp(time_ns // 1_000_000_000, datetime.timezone.utc)
+    except (OverflowError, ValueError, OSError):  # a bag's claim, not a time
+        return '?'
+    return moment.strftime('%Y-%m-%d %H:%M:%S') + f'.{time_ns % 1_000_000_000:09d} UTC'
+
+
 def info_text(path: str) -> str:
     """A `ros2 bag info`-like summary of the bag, from its files."""
     reader = BagReader(path).scan()
     info = reader.info()
     lines = [f'Bag:          {os.path.abspath(path)}',
              f'Files:        {", ".join(item.path for item in info.files)}',
-             f'Duration:     {info.duration_ns * 1e-9:.3f} s',
-             f'Start:        {info.starting_time_ns * 1e-9:.9f} s',
+             f'Duration:     {info.duration_ns * 1e-9:.3f} s of receive time (the '
+             "recorder's wall clock; a lockstep run's sim time is in the stamps)",
+             f'Start:        {_utc(info.starting_time_ns)} '
+             f'({info.starting_time_ns * 1e-9:.9f} s since the epoch)',
              f'Messages:     {info.message_count}',
              f'Complete:     {"yes" if reader.complete and not reader.problems else "no"}']
     lines += [f'Problem:      {problem}' for problem in reader.problems]

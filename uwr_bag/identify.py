@@ -28,7 +28,7 @@ from uwr_control.identification import (
     identify,
 )
 from uwr_msgs_json import contract
-from uwr_msgs_json.cli import add_settings_options, run_cli, settings_from_args
+from uwr_msgs_json.cli import HelpFormatter, add_settings_options, run_cli, settings_from_args
 
 __all__ = ['build_parser', 'load_samples', 'report', 'params_text', 'main']
 
@@ -153,6 +153,11 @@ def _summary(document: Dict[str, object]) -> str:
                   row('thrust_forward', 'N/(rad/s)^2'), row('thrust_backward', 'N/(rad/s)^2')]
     else:
         lines.append('(give --mass-kg or --thrust-forward for M, C_D and C_T)')
+    for name in ('g_forward', 'g_backward', 'drag_per_mass', 'thruster_tau'):
+        low, high = document[name + '_ci95']
+        if low <= 0.0 <= high:
+            lines.append(f'warning: the 95 % interval of {name} spans 0: the bag does not tell '
+                         'it (drive faster and both ways: uwr_closed_loop --path excitation)')
     rms = document['residual_rms']
     lines.append(f'residual RMS: x {rms["x"]:.3g} m, xdot {rms["xdot"]:.3g} m/s, Omega '
                  f'{rms["omega"]:.3g} rad/s; {document["duration"]:.4g} s, '
@@ -163,7 +168,7 @@ def _summary(document: Dict[str, object]) -> str:
 def build_parser() -> argparse.ArgumentParser:
     """The uwr_identify argument parser."""
     parser = argparse.ArgumentParser(
-        prog=PROGRAM, formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        prog=PROGRAM, formatter_class=HelpFormatter,
         description='Identify the plant from recorded loops: g_f = C_T,f/M, g_b = C_T,b/M, '
         'd = C_D/M and T_v with 95 % intervals; M, C_D, C_T with --mass-kg or '
         "--thrust-forward; --out writes the controller's params file.")

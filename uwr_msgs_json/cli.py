@@ -2,12 +2,13 @@
 
 import argparse
 import dataclasses
+import os
 import sys
 from typing import Callable, Optional, Sequence
 
 from uwr_msgs_json.dependencies import missing_module_message
 
-__all__ = ['add_settings_options', 'settings_from_args', 'run_cli']
+__all__ = ['add_settings_options', 'settings_from_args', 'HelpFormatter', 'run_cli']
 
 
 def _option(name: str, prefix: str) -> str:
@@ -44,10 +45,27 @@ def settings_from_args(args: argparse.Namespace, settings_type: type, prefix: st
     return settings_type(**values)
 
 
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """--help with each option's default, where it has one (not `(default: None)`, `''`,
+    or a flag's False)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        default = action.default
+        if default is None or default is False or default == '' or \
+                default is argparse.SUPPRESS or not action.help:
+            return action.help or ''
+        return super()._get_help_string(action)
+
+
 def run_cli(program: str, body: Callable[[], int]) -> int:
-    """Run body; turn a ValueError or OSError into one line on stderr and exit code 2."""
+    """Run body; turn a ValueError or OSError into one line on stderr and exit code 2 (a
+    closed pipe, `| head`, ends it quietly with 0)."""
     try:
         return body()
+    except BrokenPipeError:  # `| head` took what it wanted: not an error of this program
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # the interpreter's last flush goes nowhere
+        return 0
     except (ValueError, OSError) as error:
         print(f'{program}: error: {error}', file=sys.stderr)
         return 2

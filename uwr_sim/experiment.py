@@ -10,7 +10,7 @@ from typing import Optional, Sequence
 from uwr_control.controllers import BATCH_CONTROLLERS, CONTROLLERS, ControllerSettings
 from uwr_control.rnpc import BOUND_VARIANTS
 from uwr_control.trajectory import CosinePath
-from uwr_msgs_json.cli import add_settings_options, run_cli, settings_from_args
+from uwr_msgs_json.cli import HelpFormatter, add_settings_options, run_cli, settings_from_args
 from uwr_msgs_json.contract import TRACE_COLUMNS
 from uwr_msgs_json.time_base import period_nanoseconds
 from uwr_sim.closed_loop import ExperimentConfig, ExperimentResult, PlantConfig, run_experiment
@@ -26,7 +26,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The uwr_experiment argument parser."""
     parser = argparse.ArgumentParser(
         prog=PROGRAM, description='Run the UWR closed loop offline and report its metrics.',
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        formatter_class=HelpFormatter)
     parser.add_argument('--duration', type=float, default=20.0,
                         help='simulated time [s]; a whole number of control periods')
     parser.add_argument('--control-period', type=float, default=0.01,

@@ -36,7 +36,7 @@ from typing import Dict, Optional, Sequence, Union
 
 from uwr_control.metrics import LatencyTracker
 from uwr_msgs_json import contract, early_signals, station
-from uwr_msgs_json.cli import add_settings_options, run_cli, settings_from_args
+from uwr_msgs_json.cli import HelpFormatter, add_settings_options, run_cli, settings_from_args
 from uwr_msgs_json.errors import ParameterError
 from uwr_msgs_json.parameters import check_ranges, setting
 from uwr_msgs_json.station import (
@@ -488,7 +488,7 @@ def _log(message: str) -> None:
 def build_parser() -> argparse.ArgumentParser:
     """The uwr_station_emulator argument parser."""
     parser = argparse.ArgumentParser(
-        prog=PROGRAM, formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        prog=PROGRAM, formatter_class=HelpFormatter,
         description='The robot side of the station protocol, on the UWR plant model.')
     parser.add_argument('--key-file', required=True,
                         help='pre-shared key file: 64 to 256 hex digits, owned by you, '

@@ -212,6 +212,14 @@ def identification_table(rows: Sequence[NoiseRow]) -> str:
             'the excitation path, 20 s; |relative error| median / p95):\n\n' + noise_table(rows))
 
 
+def written_line(out: str, results: dict) -> str:
+    """What the study wrote: results.md, how many plots, and the other files by name."""
+    plots = [name for name in results['files'] if name.endswith('.png')]
+    others = [name for name in results['files'] if not name.endswith('.png')]
+    return (f'wrote {os.path.join(out, "results.md")}, {len(plots)} plots'
+            + ''.join(f', {name}' for name in others) + f' to {out}/')
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of uwr_reproduce_paper."""
     parser = argparse.ArgumentParser(
@@ -233,8 +241,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         results = run_study(args.out, args.duration, not args.no_plots, args.monte_carlo,
                             args.nmpc_runs, args.sweep_runs, args.identification_runs)
         print(render_markdown(results))
-        print(f'\nwrote {os.path.join(args.out, "results.md")} and '
-              f'{len(results["files"])} plots to {args.out}/')
+        print('\n' + written_line(args.out, results))
         return 0
 
     return run_cli(PROGRAM, body)

@@ -275,7 +275,10 @@ class ControllerNode(ManagedNode):
         reason = ('states but no reference for them: commanding 0' if fresh
                   else 'no fresh state: commanding 0')
         if not self.tripped or reason != self.trip_reason:
-            self.get_logger().error(reason)
+            if self._last_state_wall is None and self._last_answer_wall is None:
+                self.get_logger().info('no state yet: commanding 0 until the first comes')
+            else:  # states stopped, or go unanswered: an error of the loop
+                self.get_logger().error(reason)
         if not self.tripped:
             self.trip_checks.append((previous, now, self._last_answer_wall))
             del self.trip_checks[:-100]

@@ -32,6 +32,7 @@ from uwr_control.controllers import CONTROLLERS
 from uwr_control.loop_log import LoopLog
 from uwr_control.trajectory import PATHS, CosinePath, Path, SweepSettings, make_path
 from uwr_msgs_json import cdr, contract, early_signals
+from uwr_msgs_json.cli import HelpFormatter
 from uwr_msgs_json.codec import CommandSample, StateSample
 from uwr_msgs_json.contract import MODES
 from uwr_msgs_json.errors import ContractError
@@ -55,6 +56,7 @@ from uwr_sim.closed_loop import PlantConfig
 from uwr_sim.node_set import (
     BRIDGE,
     CONTROLLER,
+    FOXGLOVE,
     MANAGED,
     PLANTS,
     RECORDER,
@@ -76,6 +78,7 @@ PROGRAM = 'closed_loop'
 MONITOR = 'uwr_closed_loop_monitor'
 NODES = (SIM, TRAJECTORY, CONTROLLER)
 RECORDER_DIAGNOSTIC = contract.DIAGNOSTIC_NAMES[RECORDER]
+FOXGLOVE_DIAGNOSTIC = contract.DIAGNOSTIC_NAMES[FOXGLOVE]
 #: Publishers the recorder must be matched with before the loop starts (one node each;
 #: /diagnostics from the three nodes and the recorder itself).
 RECORDED_PUBLISHERS = {**{topic.name: 1 for topic in contract.TOPICS.values()},
@@ -311,7 +314,7 @@ def _die_with_parent() -> None:
 def build_parser() -> argparse.ArgumentParser:
     """The closed_loop argument parser."""
     parser = argparse.ArgumentParser(
-        prog=PROGRAM, formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        prog=PROGRAM, formatter_class=HelpFormatter,
         description='Run uwr_sim_node, uwr_trajectory_node and uwr_controller_node as '
                     'separate processes, then print the metrics as JSON.')
     parser.add_argument('--controller', choices=CONTROLLERS, default=None,
@@ -331,8 +334,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--domain-id', type=int,
                         default=int(os.environ.get('ROS_DOMAIN_ID', '0')),
                         help='ROS_DOMAIN_ID of the run')
-    parser.add_argument('--timeout', type=float, default=600.0,
-                        help='give up after this many seconds of wall time')
+    parser.add_argument('--timeout', type=float, default=None,
+                        help='give up after this many seconds of wall time, start-up '
+                        'included (default: 600 s plus twice --duration)')
     parser.add_argument('--control-period', type=float, default=None,
                         help='override control_period of the params file [s]')
     parser.add_argument('--quiet', action='store_true', help='no progress on stderr')
@@ -431,6 +435,8 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
     ValueError naming what is wrong."""
     if not 0 <= args.domain_id <= 232:
         raise ValueError(f'--domain-id must be within [0, 232], got {args.domain_id}')
+    if args.timeout is None:  # start-up, then the run (realtime: its wall time) twice over
+        args.timeout = 600.0 + 2.0 * max(0.0, args.duration)
     if not 0 < args.timeout <= 1e6:
         raise ValueError(f'--timeout must be within (0, 1e6] s, got {args.timeout}')
     if args.realtime_priority is not None and not 0 <= args.realtime_priority <= 99:
@@ -560,7 +566,7 @@ def _bring_up(plan: RunPlan, monitor: 'Monitor', processes: Dict[str, subprocess
             if STOP.is_set():
                 raise KeyboardInterrupt
             if processes[node].poll() is not None:
-                raise RuntimeError(f'{node} exited early; see {plan.logs}')
+                raise RuntimeError(_exited_early(plan, processes, [node]))
             if time.monotonic() > deadline:
                 raise RuntimeError(f'{node}: no lifecycle services within {plan.args.timeout} s')
         for transition in transitions:
@@ -569,7 +575,9 @@ def _bring_up(plan: RunPlan, monitor: 'Monitor', processes: Dict[str, subprocess
             except LifecycleInterrupted:
                 raise KeyboardInterrupt from None  # a signal: the launcher stops, exit 0
             except LifecycleError as error:
-                raise RuntimeError(f'{error}: {_last_error(plan, node)}') from None
+                if processes[node].poll() is not None:  # it ended under the call
+                    raise RuntimeError(_exited_early(plan, processes, [node])) from None
+                raise RuntimeError(f'{error}: {_exit_reason(plan, node)}') from None
 
 
 def _start_path(plan: RunPlan, monitor: 'Monitor',
@@ -676,14 +684,31 @@ def _report_arming(plan: RunPlan) -> None:
               'variables)', file=sys.stderr)
 
 
-def _last_error(plan: RunPlan, node: str) -> str:
-    """The last error or warning line of node's log (why it refused a transition)."""
+def _exited_early(plan: RunPlan, processes: Dict[str, subprocess.Popen],
+                  dead: List[str]) -> str:
+    """Which processes ended before the run did, each with the reason its log gives."""
+    return '; '.join(f'{name} exited early (exit code {processes[name].returncode}): '
+                     f'{_exit_reason(plan, name)}' for name in dead)
+
+
+def _exit_reason(plan: RunPlan, node: str) -> str:
+    """The line of node's log that says why it ended: its one-line error (`error: ...`),
+    else its last error or warning, else the last line of a traceback; else where the log
+    is."""
+    path = os.path.join(plan.logs, node + '.log')
     try:
-        with open(os.path.join(plan.logs, node + '.log')) as stream:
-            lines = [line.strip() for line in stream if '[ERROR]' in line or '[WARN]' in line]
+        with open(path, errors='replace') as stream:
+            lines = [line.strip() for line in stream if line.strip()]
     except OSError:
         lines = []
-    return lines[-1] if lines else f'see {plan.logs}'
+    for pick in (lambda line: line.startswith('error: '),
+                 lambda line: '[ERROR]' in line or '[WARN]' in line or '[FATAL]' in line):
+        found = [line for line in lines if pick(line)]
+        if found:
+            return found[-1]
+    if any(line.startswith('Traceback') for line in lines):
+        return f'{lines[-1]} (traceback in {path})'
+    return f'see {path}'
 
 
 def _supervise(plan: RunPlan, monitor: 'Monitor',
@@ -693,8 +718,15 @@ def _supervise(plan: RunPlan, monitor: 'Monitor',
     args, steps = plan.args, plan.steps
     deadline = time.monotonic() + args.timeout
     shown = -1
+    viewer = args.foxglove_port is not None  # its URL still to print (0: a port it chose)
     while True:
         done = monitor.count_answered()
+        if viewer:
+            served = monitor.diagnostics.get(FOXGLOVE_DIAGNOSTIC, {}).get('message', '')
+            if 'ws://' in served:
+                viewer = False
+                print(f'{PROGRAM}: Foxglove: {served.split("serving ", 1)[-1]} (Open '
+                      'connection -> Foxglove WebSocket)', file=sys.stderr)
         if not args.quiet and done * 10 // steps > shown:
             shown = done * 10 // steps
             print(f'{PROGRAM}: {args.mode} {plan.controller}: {done}/{steps} steps',
@@ -718,7 +750,7 @@ def _check_waiting(plan: RunPlan, processes: Dict[str, subprocess.Popen], deadli
         raise KeyboardInterrupt
     dead = [name for name, process in processes.items() if process.poll() is not None]
     if dead:
-        raise RuntimeError(f'{", ".join(dead)} exited early; see {plan.logs}')
+        raise RuntimeError(_exited_early(plan, processes, dead))
     if time.monotonic() > deadline:
         raise RuntimeError(timed_out)
 
@@ -756,11 +788,25 @@ def _report(plan: RunPlan, monitor: 'Monitor', log: LoopLog, codes: Dict[str, in
     if plan.record:
         result.update(_analyze_bag(plan.bag, None if args.no_plot else os.path.abspath(
             os.path.join(args.out, 'closed_loop.png'))))
+        result['latest'] = _link_latest(args.out, plan.bag)
     with open(os.path.join(args.out, 'metrics.json'), 'w') as stream:
         json.dump(metrics, stream, indent=2, sort_keys=True)
     with open(os.path.join(args.out, 'run.json'), 'w') as stream:
         json.dump(result, stream, indent=2, sort_keys=True)
     return result
+
+
+def _link_latest(out: str, bag: str) -> Optional[str]:
+    """out/latest, a link to the bag just recorded (relative; replaced at once): the path
+    the bag tools take for the newest run, on the tenth run too. None when out/latest is
+    something else than a link (it is left alone)."""
+    link = os.path.join(out, 'latest')
+    if os.path.lexists(link) and not os.path.islink(link):
+        return None
+    temporary = f'{link}.{os.getpid()}'
+    os.symlink(os.path.relpath(bag, out), temporary)
+    os.replace(temporary, link)
+    return os.path.abspath(link)
 
 
 def _analyze_bag(bag: str, plot: Optional[str]) -> dict:
