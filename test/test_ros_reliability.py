@@ -185,8 +185,11 @@ def _main_thread_in_the_middleware(log_path) -> Tuple[bool, str]:
     frames = re.findall(r'File "([^"]+)", line (\d+) in (\S+)', main)
     if not frames:
         return False, dump[-4000:]
-    path, line, _ = frames[0]  # innermost: in rclpy, or the spin call into its C++ executor
-    inside = '/rclpy/' in path or 'spin_once(' in linecache.getline(path, int(line))
+    path, line, _ = frames[0]  # innermost: in rclpy, or a call into its C++ (the executor's
+    # spin, a handle's take: the recorder's drain is bounded, so it is blocked in there)
+    source = linecache.getline(path, int(line))
+    inside = '/rclpy/' in path or 'spin_once(' in source or \
+        re.search(r'\.handle\.\w+\(', source) is not None
     return inside, dump[-4000:]
 
 

@@ -283,10 +283,12 @@ class RecorderNode(SerializedNode):
 
 
 def _drain(subscription):
-    """Take every message the subscription holds (raw bytes and message info)."""
+    """Take the messages the subscription holds (raw bytes and message info), at most twice
+    its history depth: the most it can hold, and what came meanwhile. A take's work stays
+    bounded, so a main thread found in take_message for seconds is blocked in it."""
     try:
         with subscription.handle:
-            while True:
+            for _ in range(2 * subscription.qos_profile.depth):
                 taken = subscription.handle.take_message(subscription.msg_type, True)
                 if taken is None:
                     return
