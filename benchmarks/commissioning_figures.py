@@ -20,6 +20,7 @@ import yaml
 
 from uwr_msgs_json.ros.executables import find_executable
 from uwr_sim import commissioning
+from uwr_sim.identification_study import plant_ratios
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 README = os.path.join(ROOT, 'README.md')
@@ -47,10 +48,7 @@ def realtime_errors(domain_id: int) -> dict:
         done = subprocess.run([find_executable('uwr_identify'), bag, '--json'], check=True,
                               capture_output=True, text=True, timeout=120)
     document = json.loads(done.stdout)
-    truth = {'g_forward': plant.thrust_forward / plant.mass_kg,
-             'g_backward': plant.thrust_backward / plant.mass_kg,
-             'drag_per_mass': plant.drag_coefficient / plant.mass_kg,
-             'thruster_tau': plant.thruster_tau}
+    truth = plant_ratios(plant)
     return {name: (document[name] / value - 1.0) * 100.0 for name, value in truth.items()}
 
 

@@ -14,7 +14,7 @@ from uwr_control.control_loop import controller_from_values
 from uwr_control.identification import IdentifySettings, LoopSamples, identify
 from uwr_control.trajectory import CosinePath, Path, SweepSettings, make_path
 from uwr_sim.closed_loop import PlantConfig
-from uwr_sim.identification_study import recorded_run
+from uwr_sim.identification_study import plant_ratios, recorded_run
 
 __all__ = ['IDENTIFICATION_NOISE', 'HEAVY_CONSTANT', 'HEAVY_PLANT', 'EXCITATION_DURATION',
            'RECIPE_MASS_KG', 'REALTIME_RUN', 'ratio_errors', 'identified_parameters',
@@ -42,10 +42,7 @@ def ratio_errors(samples: LoopSamples, plant: PlantConfig) -> Dict[str, float]:
     plant (uwr_identify's settings)."""
     result = identify([samples], IdentifySettings())
     estimates = {**result.ratios, 'thruster_tau': result.thruster_tau}
-    truth = {'g_forward': plant.thrust_forward / plant.mass_kg,
-             'g_backward': plant.thrust_backward / plant.mass_kg,
-             'drag_per_mass': plant.drag_coefficient / plant.mass_kg,
-             'thruster_tau': plant.thruster_tau}
+    truth = plant_ratios(plant)
     return {name: (estimates[name].value / truth[name] - 1.0) * 100.0 for name in RATIO_NAMES}
 
 

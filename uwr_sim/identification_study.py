@@ -18,8 +18,9 @@ from uwr_msgs_json.time_base import period_nanoseconds
 from uwr_sim.closed_loop import PlantConfig, make_plant, run_closed_loop
 from uwr_sim.sensors import SensorNoise
 
-__all__ = ['recorded_run', 'simulated_samples', 'write_samples_bag', 'NOISE_LEVELS',
-           'draw_plant', 'NoiseRow', 'noise_monte_carlo', 'noise_table', 'plot_noise']
+__all__ = ['recorded_run', 'plant_ratios', 'simulated_samples', 'write_samples_bag',
+           'NOISE_LEVELS', 'draw_plant', 'NoiseRow', 'noise_monte_carlo', 'noise_table',
+           'plot_noise']
 
 #: (std of x [m], of xdot [m/s], of Omega [rad/s]) of the Monte Carlo: none to 2 mm, 1 cm/s
 #: and 2 rad/s.
@@ -106,7 +107,8 @@ def draw_plant(generator: np.random.Generator) -> PlantConfig:
                        thruster_tau=float(generator.uniform(0.02, 0.1)))
 
 
-def _truth(plant: PlantConfig) -> Dict[str, float]:
+def plant_ratios(plant: PlantConfig) -> Dict[str, float]:
+    """g_f, g_b, d = C_D/M and T_v of a constant plant: what identification estimates."""
     return {'g_forward': plant.thrust_forward / plant.mass_kg,
             'g_backward': plant.thrust_backward / plant.mass_kg,
             'drag_per_mass': plant.drag_coefficient / plant.mass_kg,
@@ -146,7 +148,7 @@ def noise_monte_carlo(levels: Sequence[Tuple[float, float, float]] = NOISE_LEVEL
             result = identify([simulated_samples(noisy, path, duration)], IdentifySettings(
                 window=0.0, seed=index))
             estimates = {**result.ratios, 'thruster_tau': result.thruster_tau}
-            for name, truth in _truth(plant).items():
+            for name, truth in plant_ratios(plant).items():
                 estimate = estimates[name]
                 errors[name].append(abs(estimate.value / truth - 1.0) * 100.0)
                 low, high = estimate.ci95
