@@ -48,7 +48,10 @@ def test_lockstep_equals_offline_step_for_step(executor_type, controller, durati
     try:
         for node in nodes:
             executor.add_node(node)
-        assert spin_until(executor, lambda: sim.finished and len(probe.commands) == steps,
+        # the probe's state and command callbacks run in either order (one another's thread
+        # under the MultiThreadedExecutor): wait for both of every step
+        assert spin_until(executor, lambda: sim.finished and len(probe.commands) == steps
+                          and probe.states.keys() >= probe.commands.keys(),
                           timeout=120.0), f'lockstep stopped at step {sim.side.step}'
     finally:
         for node in nodes:
