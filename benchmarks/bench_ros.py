@@ -84,78 +84,121 @@ def _ping_context(domain_id: int):
     return _contexts[domain_id]
 
 
-def ping_pong(domain_id: int, round_trips: int, period_s: float = 0.0) -> dict:
-    """Round trips per second and RTT percentiles against a pong process; with period_s,
-    one ping per period (both processes idle in between, as in a realtime loop)."""
-    from nav_msgs.msg import Odometry
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from sensor_msgs.msg import JointState
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
-    process = subprocess.Popen([sys.executable, __file__, '--pong', '--domain-id',
-                                str(domain_id)], env=env)
-    node = rclpy.create_node('uwr_bench_ping', context=_ping_context(domain_id))
-    received = set()  # the stamps (ping numbers) of the replies
-    publisher = node.create_publisher(Odometry, PING, _qos())
-    subscription = node.create_subscription(
-        JointState, PONG, lambda message: received.add(message.header.stamp.nanosec), _qos())
-    executor = SingleThreadedExecutor(context=node.context)
-    executor.add_node(node)
+class PingPong:
+    """A pong process, matched and answering (after 100 warm-up round trips), and round
+    trips against it on demand: a baseline that can be taken between the trials it is for."""
 
-    def ping(number: int) -> None:
-        message.header.stamp.nanosec = number
-        publisher.publish(message)
+    def __init__(self, domain_id: int) -> None:
+        """Start the pong process and match it."""
+        from nav_msgs.msg import Odometry
+        from rclpy.executors import SingleThreadedExecutor
+        from sensor_msgs.msg import JointState
+        env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+        self.process = subprocess.Popen([sys.executable, __file__, '--pong', '--domain-id',
+                                         str(domain_id)], env=env)
+        self.node = rclpy_node('uwr_bench_ping', domain_id)
+        self.received = set()  # the stamps (ping numbers) of the replies
+        self.publisher = self.node.create_publisher(Odometry, PING, _qos())
+        self.subscription = self.node.create_subscription(
+            JointState, PONG, lambda message: self.received.add(message.header.stamp.nanosec),
+            _qos())
+        self.executor = SingleThreadedExecutor(context=self.node.context)
+        self.executor.add_node(self.node)
+        self.message = Odometry()
+        self.number = 0
+        try:
+            self._match()
+            self.round_trips(100)
+        except BaseException:
+            self.close()
+            raise
 
-    def wait_reply(number: int, timeout: float) -> bool:
+    def _ping(self, number: int) -> None:
+        self.message.header.stamp.nanosec = number
+        self.publisher.publish(self.message)
+
+    def _wait_reply(self, number: int, timeout: float) -> bool:
         deadline = time.monotonic() + timeout
-        while number not in received:
+        while number not in self.received:
             if time.monotonic() > deadline:
                 return False
-            executor.spin_once(timeout_sec=0.05)
+            self.executor.spin_once(timeout_sec=0.05)
         return True
-    message = Odometry()
-    try:
+
+    def _match(self) -> None:
         deadline = time.monotonic() + 30.0
-        while (publisher.get_subscription_count() < 1
-               or subscription.get_publisher_count() < 1):
-            executor.spin_once(timeout_sec=0.05)
+        while (self.publisher.get_subscription_count() < 1
+               or self.subscription.get_publisher_count() < 1):
+            self.executor.spin_once(timeout_sec=0.05)
             if time.monotonic() > deadline:
                 raise RuntimeError('pong never matched')
         # Matched here is not matched there: until a reply comes back the pong's writer may
         # not have matched this reader yet (its reply would be lost), so ping until one does.
         handshake = HANDSHAKE
-        ping(handshake)
-        while not wait_reply(handshake, 0.2):
+        self._ping(handshake)
+        while not self._wait_reply(handshake, 0.2):
             if time.monotonic() > deadline:
                 raise RuntimeError('pong never answered')
             handshake += 1
-            ping(handshake)
+            self._ping(handshake)
+
+    def round_trips(self, count: int, period_s: float = 0.0) -> List[float]:
+        """count round trip times [s]; with period_s, one ping per period (both processes
+        idle in between, as in a realtime loop)."""
         rtts = []
-        missed = 0
-        for index in range(round_trips + 100):
+        for _ in range(count):
+            number, self.number = self.number, self.number + 1
             started = time.perf_counter()
-            ping(index)
-            if not wait_reply(index, 10.0):  # reliable and matched: a loss is a fault
-                raise RuntimeError(f'no pong for ping {index} in 10 s')
-            if index >= 100:
-                rtts.append(time.perf_counter() - started)
-                missed += bool(period_s) and rtts[-1] > period_s  # the next ping was due
+            self._ping(number)
+            if not self._wait_reply(number, 10.0):  # reliable and matched: a loss is a fault
+                raise RuntimeError(f'no pong for ping {number} in 10 s')
+            rtts.append(time.perf_counter() - started)
             if period_s:
                 time.sleep(max(0.0, started + period_s - time.perf_counter()))
-    finally:
-        executor.shutdown()
-        node.destroy_node()  # its endpoints: the participant is the context's (see main)
-        process.terminate()
+        return rtts
+
+    def close(self) -> None:
+        """Stop the pong process; the node's endpoints go (the context stays: see main)."""
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.process.terminate()
         try:
-            process.wait(timeout=10)
+            self.process.wait(timeout=10)
         except subprocess.TimeoutExpired:  # never left alive holding our output open
             print('bench_ros: the pong ignored SIGTERM for 10 s: killed', file=sys.stderr)
-            process.kill()
-            process.wait()
-    rtts.sort()
+            self.process.kill()
+            self.process.wait()
+
+    def __enter__(self) -> 'PingPong':
+        """The matched ping-pong."""
+        return self
+
+    def __exit__(self, *_) -> None:
+        """close()."""
+        self.close()
+
+
+def rclpy_node(name: str, domain_id: int):
+    """A node in this process's context on domain_id."""
+    import rclpy
+    return rclpy.create_node(name, context=_ping_context(domain_id))
+
+
+def rtt_figures(rtts: List[float], period_s: float = 0.0) -> dict:
+    """Round trips per second, RTT percentiles and maximum [s], and (paced) the round trips
+    that took longer than the period (the next ping was due)."""
+    missed = sum(rtt > period_s for rtt in rtts) if period_s else 0
+    rtts = sorted(rtts)
     return {'round_trips_per_s': len(rtts) / sum(rtts), 'round_trips': len(rtts),
             'rtt_p50_s': rtts[len(rtts) // 2], 'rtt_p99_s': rtts[int(0.99 * len(rtts))],
             'rtt_max_s': rtts[-1], 'missed_deadlines': missed}
+
+
+def ping_pong(domain_id: int, round_trips: int, period_s: float = 0.0) -> dict:
+    """Round trips per second and RTT percentiles against a pong process; with period_s,
+    one ping per period (both processes idle in between, as in a realtime loop)."""
+    with PingPong(domain_id) as pinger:
+        return rtt_figures(pinger.round_trips(round_trips, period_s), period_s)
 
 
 def closed_loop(domain_id: int, mode: str, duration: float, period: float,
@@ -351,12 +394,14 @@ def estop_latency(domain_id: int, stops: int, period_s: float = 0.01,
             **_percentiles(latencies), 'non_zero_after_stop': after_zero}
 
 
-def watchdog_latency(domain_id: int, trips: int, period_s: float = 0.01) -> dict:
+def watchdog_latency(domain_id: int, trips: int, period_s: float = 0.01,
+                     between=lambda: None) -> dict:
     """States stop coming -> the first watchdog zero at a subscriber, timed from the arrival
     of the last answer (the controller's own last answer time, plus the way), for trips
     pauses of the feeding of an active controller process; the controller's state_timeout
     and watchdog period, the latencies' percentiles and maximum [s], and the non-zero
-    commands that arrived after a trip's first zero (there must be none)."""
+    commands that arrived after a trip's first zero (there must be none). between() runs
+    before each trip (a baseline taken in the same moments)."""
     from uwr_control.control_loop import DEFAULT_STATE_TIMEOUT
     from uwr_msgs_json import contract
     fed = FedController(domain_id, period_s)
@@ -366,6 +411,7 @@ def watchdog_latency(domain_id: int, trips: int, period_s: float = 0.01) -> dict
         fed.bring_up()
         fed.lifecycle.change('uwr_controller_node', 'activate')
         for _ in range(trips):
+            between()
             fed.feeding.set()
             fed.first_after(time.perf_counter(), ('',))
             time.sleep(10 * period_s)
@@ -408,10 +454,12 @@ def estop_rows(figures: dict) -> List[str]:
 
 def watchdog_rows(figures: dict) -> List[str]:
     """The watchdog row: the worst trip against state_timeout plus one watchdog period plus
-    the worst round trip of the ping-pong paced at 100 Hz (both sides idle before each, as
-    the controller is before its zero; worst against worst: the check's phase takes up the
-    whole period in the worst trip), and no non-zero command after a trip's first zero."""
-    trip, ping = figures['watchdog'], figures['ping_pong_100hz']
+    the worst round trip of the ping-pong paced at 100 Hz between the trips (both sides idle
+    before each, as the controller is before its zero; worst against worst: the check's phase
+    takes up the whole period in the worst trip), and no non-zero command after a trip's
+    first zero."""
+    trip = figures['watchdog']
+    ping = trip['ping_pong_100hz']
     allowance = trip['state_timeout_s'] + trip['watchdog_period_s'] + ping['rtt_max_s']
     return [markdown_row(
         f'watchdog: states stop → first zero command ({trip["trips"]} trips, 100 Hz loop)',
@@ -479,7 +527,11 @@ def measure(quick: bool, domain_id: int, priority: int) -> dict:
              for index, publisher in enumerate(ESTOP_PUBLISHERS)]
     cases.append(estop_latency(domain_id + 1, 5 if quick else 20, publisher='ros2_topic_pub',
                                controller_parameters=HEAVIEST_NMPC))
-    watchdog = watchdog_latency(domain_id + 1, 5 if quick else 50)
+    watchdog_rtts: List[float] = []
+    with PingPong(domain_id + 1) as pinger:  # paced at 100 Hz, between the trips
+        watchdog = watchdog_latency(domain_id + 1, 5 if quick else 50, between=lambda: (
+            watchdog_rtts.extend(pinger.round_trips(20 if quick else 120, period_s=0.01))))
+    watchdog['ping_pong_100hz'] = rtt_figures(watchdog_rtts, 0.01)
     refusal = fifo_refusal()
     if quick:  # (the same loops with --realtime-priority: bench_foxglove --quick runs those)
         fifo = {'priority': priority, 'skipped': 'not in the quick version'}

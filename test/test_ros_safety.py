@@ -71,18 +71,20 @@ def test_no_fresh_state_zeroes_within_state_timeout_where_the_plant_hears_it(ros
     """Timed where the plant receives the commands (a controller process fed at 100 Hz, the
     feeding paused 10 times): the first watchdog zero arrives within state_timeout plus one
     watchdog period plus the worst round trip of a ping-pong paced at 100 Hz (both sides idle
-    before each, as the controller is before its zero) measured in the same test, after the
+    before each, as the controller is before its zero) measured between the trips, after the
     last answer arrived, and nothing but zero after it. Worst against worst: in the worst
     trip the check's phase takes up the whole period, and what is left is one wake-up and one
     message, as in a round trip. (The trip's own record, above, is kept on the controller's
     clock: a controller that sent its zeros late passed that.)"""
     sys.path.insert(0, os.path.join(REPO, 'benchmarks'))
     import bench_ros
-    ping = bench_ros.ping_pong(ros.domain_id, 300, period_s=0.01)
-    trip = bench_ros.watchdog_latency(ros.domain_id, 10)
-    allowance = trip['state_timeout_s'] + trip['watchdog_period_s'] + ping['rtt_max_s']
+    rtts = []  # the baseline in the same moments as the trips: a load that comes and goes
+    with bench_ros.PingPong(ros.domain_id) as pinger:  # weighs on both
+        trip = bench_ros.watchdog_latency(ros.domain_id, 10, between=lambda: rtts.extend(
+            pinger.round_trips(30, period_s=0.01)))
+    allowance = trip['state_timeout_s'] + trip['watchdog_period_s'] + max(rtts)
     assert trip['latency_max_s'] <= allowance and trip['non_zero_after_trip'] == 0, \
-        (trip, ping['rtt_max_s'])
+        (trip, max(rtts))
 
 
 class Injector(Node):
