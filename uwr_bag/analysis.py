@@ -143,7 +143,7 @@ def load_loop(path: str) -> LoopRecord:
     columns.update(_reference_columns(_decode(by_topic, contract.REFERENCE.name, refused),
                                       answered))
     status, controller = _status_columns(by_topic.get(contract.CONTROLLER_STATUS.name, []),
-                                         answered)
+                                         answered, refused)
     for name in ('x_d', 'xdot_d', 'xddot_d'):  # the reference the controller used, if unrecorded
         missing = np.isnan(columns[name])
         columns[name][missing] = status.pop('used_' + name)[missing]
@@ -211,10 +211,9 @@ def _reference_columns(reference: Optional[Tuple[np.ndarray, np.ndarray]],
     return out
 
 
-def _status_columns(messages: list, answered: np.ndarray):
-    from uwr_bag.msgdefs import typestore
+def _status_columns(messages: list, answered: np.ndarray, refused: Dict[str, int]):
+    from uwr_msgs_json.cdr import decode_string
     from uwr_msgs_json.status import decode_status
-    store = typestore()
     names = (*STATUS_COLUMNS, 'x_d', 'xdot_d', 'xddot_d')
     columns = {name: _nan(len(answered)) for name in names}
     saturated = np.zeros(len(answered), dtype=bool)
@@ -223,8 +222,10 @@ def _status_columns(messages: list, answered: np.ndarray):
     seen = set()
     for data in messages:
         try:
-            status = decode_status(store.deserialize_cdr(data, 'std_msgs/msg/String').data)
-        except ValueError:
+            status = decode_status(decode_string(data))
+        except ValueError:  # (ContractError: malformed CDR or not the status document)
+            topic = contract.CONTROLLER_STATUS.name
+            refused[topic] = refused.get(topic, 0) + 1
             continue
         row = index.get(status['stamp_ns'])
         if row is None or row in seen:
@@ -322,7 +323,13 @@ def published_and_recorded(path: str, nodes: Sequence[str]) -> Dict[str, tuple]:
         recorded[message.topic] = recorded.get(message.topic, 0) + 1
         if message.topic != contract.DIAGNOSTICS.name:
             continue
-        for status in store.deserialize_cdr(message.data, message.type).status:
+        try:
+            statuses = store.deserialize_cdr(message.data, message.type).status
+        except Exception as error:  # noqa: B902 - rosbags' SerdeError is no ValueError
+            raise BagError(f'{path}: a {message.topic} message (log time '
+                           f'{message.log_time_ns} ns) is malformed CDR '
+                           f'({error.__class__.__name__})') from None
+        for status in statuses:
             if status.hardware_id not in nodes:
                 continue
             reports[status.hardware_id] = reports.get(status.hardware_id, 0) + 1

@@ -15,6 +15,8 @@ from uwr_msgs_json.cli import run_cli
 __all__ = ['info_text', 'reindex', 'main']
 
 PROGRAM = 'uwr_bag'
+#: The folder, inside the bag, that reindex writes the new files to before moving them up.
+REINDEXING = '.reindexing'
 
 
 def _utc(time_ns: int) -> str:
@@ -46,7 +48,8 @@ def info_text(path: str) -> str:
 
 
 def reindex(path: str) -> str:
-    """Rewrite a bag from every readable message; the originals are kept as *.orig.
+    """Rewrite a bag from every readable message, in its folder; the originals are kept
+    there as *.orig.
 
     Returns what was done. A bag that is already intact is left alone.
     """
@@ -56,7 +59,7 @@ def reindex(path: str) -> str:
     if reader.complete and not reader.problems:
         return f'{path}: intact, nothing to do'
     stem = os.path.basename(os.path.normpath(path))
-    temporary = os.path.normpath(path) + '.reindexing'
+    temporary = os.path.join(path, REINDEXING)  # inside: nothing is written outside the bag
     if os.path.exists(temporary):
         raise BagError(f'{temporary}: exists (an interrupted reindex?); remove it first')
     writer = BagWriter(temporary, WriterOptions(), stem=stem)

@@ -10,15 +10,20 @@ from dataclasses import dataclass
 import heapq
 import os
 import re
-import struct
 from typing import Dict, Iterator, List, Optional, Sequence
 
-from mcap.exceptions import McapError
-from mcap.reader import make_reader
-from mcap.records import Channel, Footer, Header, Message, Schema
-from mcap.stream_reader import StreamReader
+from mcap.reader import SeekingReader
+from mcap.records import Channel, Chunk, Footer, Header, Message, Schema
 
 from uwr_bag.errors import BagError
+from uwr_bag.mcap_records import (
+    MAX_RECORD_BYTES,
+    CutShort,
+    chunk_records,
+    open_regular,
+    read_bounded,
+    records,
+)
 from uwr_bag.metadata import (
     EMBEDDED_RECORD,
     BagInfo,
@@ -29,6 +34,7 @@ from uwr_bag.metadata import (
     qos_from_yaml,
 )
 from uwr_bag.writer import METADATA_FILE
+from uwr_msgs_json import contract
 
 __all__ = ['BagMessage', 'BagReader', 'MCAP_MAGIC', 'check_intact']
 
@@ -46,6 +52,25 @@ class BagMessage:
     log_time_ns: int
     publish_time_ns: int
     data: bytes
+
+
+def _check_size(name: str, topic: str, message: Message) -> None:
+    """Refuse a loop topic's message larger than the contract allows any."""
+    if len(message.data) > contract.MAX_MESSAGE_BYTES and topic.endswith(
+            tuple(contract.ALL_TOPICS)):
+        raise BagError(f'{name}: a {topic} message of {len(message.data)} bytes (log time '
+                       f'{message.log_time} ns), over the {contract.MAX_MESSAGE_BYTES} the '
+                       'contract allows')
+
+
+def _inside(folder: str, relative: str, where: str) -> str:
+    """A file a bag's metadata names: by its name alone, in the bag's folder."""
+    name = os.path.normpath(relative)
+    if os.path.isabs(relative) or os.sep in name or '/' in name or name in (os.curdir,
+                                                                            os.pardir):
+        raise BagError(f'{where}: names {relative!r}, not a file of the bag folder (a '
+                       'bag names its files by name alone)')
+    return os.path.join(folder, name)
 
 
 def _file_index(name: str) -> int:
@@ -66,17 +91,17 @@ class BagReader:
             raise BagError(f'{path}: no such file or directory')
         if os.path.isdir(path):
             meta_path = os.path.join(path, METADATA_FILE)
-            if os.path.isfile(meta_path):
-                with open(meta_path, errors='replace') as stream:
-                    self.metadata = parse_metadata(stream.read(), meta_path)
+            if os.path.lexists(meta_path):  # (read_bounded refuses a FIFO or a device)
+                self.metadata = parse_metadata(
+                    read_bounded(meta_path).decode(errors='replace'), meta_path)
                 if self.metadata.storage_identifier != 'mcap':
                     raise BagError(f'{path}: storage {self.metadata.storage_identifier!r} '
                                    'is not supported (only mcap)')
                 if self.metadata.compression_mode:
                     raise BagError(f'{path}: file compression '
                                    f'{self.metadata.compression_mode!r} is not supported')
-                self.files = [os.path.join(path, item.path) for item in self.metadata.files]
-                missing = [name for name in self.files if not os.path.isfile(name)]
+                self.files = [_inside(path, item.path, meta_path) for item in self.metadata.files]
+                missing = [name for name in self.files if not os.path.lexists(name)]
                 if missing:
                     raise BagError(f'{path}: metadata.yaml lists missing file {missing[0]}')
             else:
@@ -95,7 +120,7 @@ class BagReader:
         else:
             self.files = [path]
         for name in list(self.files):
-            with open(name, 'rb') as stream:
+            with open_regular(name) as stream:
                 magic = stream.read(len(MCAP_MAGIC))
             if magic == MCAP_MAGIC:
                 continue
@@ -117,8 +142,8 @@ class BagReader:
         """The `rosbag2` record of the newest closed file (it lists every file), if any."""
         for name in reversed(self.files):
             try:
-                with open(name, 'rb') as stream:
-                    reader = make_reader(stream)
+                with open_regular(name) as stream:
+                    reader = SeekingReader(stream, record_size_limit=MAX_RECORD_BYTES)
                     if reader.get_summary() is None:
                         continue  # cut short: its record, written last, is not there
                     record = next((dict(item.metadata) for item in reader.iter_metadata()
@@ -182,44 +207,50 @@ class BagReader:
         schemas: Dict[int, Schema] = {}
         channels: Dict[int, Channel] = {}
         count, start, end, footer = 0, None, 0, False
-        size = os.path.getsize(name)
-        with open(name, 'rb') as stream:
-            reader = StreamReader(stream, record_size_limit=size)
+
+        def take(record) -> Iterator[BagMessage]:
+            nonlocal count, start, end
+            if isinstance(record, Message):
+                channel = channels.get(record.channel_id)
+                if channel is None:
+                    raise BagError(f'{name}: message on unknown channel {record.channel_id}')
+                _check_size(name, channel.topic, record)
+                count += 1
+                if fresh:
+                    self.topic_counts[channel.topic] = self.topic_counts.get(channel.topic, 0) + 1
+                start = record.log_time if start is None else min(start, record.log_time)
+                end = max(end, record.log_time)
+                if wanted is None or channel.topic in wanted:
+                    yield BagMessage(channel.topic, schemas[channel.schema_id].name,
+                                     record.log_time, record.publish_time, record.data)
+            elif isinstance(record, Channel):
+                self._add_channel(name, record, schemas, fresh)
+                channels[record.id] = record
+            elif isinstance(record, Schema):
+                schemas[record.id] = record
+
+        with open_regular(name) as stream:
+            if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+                raise BagError(f'{name}: not an MCAP file (bad magic)')
             try:
-                for record in reader.records:
-                    if isinstance(record, Message):
-                        channel = channels.get(record.channel_id)
-                        if channel is None:
-                            raise BagError(f'{name}: message on unknown channel '
-                                           f'{record.channel_id}')
-                        count += 1
-                        if fresh:
-                            self.topic_counts[channel.topic] = \
-                                self.topic_counts.get(channel.topic, 0) + 1
-                        start = record.log_time if start is None else min(start,
-                                                                          record.log_time)
-                        end = max(end, record.log_time)
-                        if wanted is None or channel.topic in wanted:
-                            yield BagMessage(channel.topic, schemas[channel.schema_id].name,
-                                             record.log_time, record.publish_time,
-                                             record.data)
-                    elif isinstance(record, Channel):
-                        self._add_channel(name, record, schemas, fresh)
-                        channels[record.id] = record
-                    elif isinstance(record, Schema):
-                        schemas[record.id] = record
+                for offset, record in records(stream, os.fstat(stream.fileno()).st_size,
+                                              name):
+                    if isinstance(record, Chunk):
+                        for inner in chunk_records(record, name, offset):
+                            yield from take(inner)
                     elif isinstance(record, Footer):
                         footer = True
-                    elif isinstance(record, Header) and record.profile != 'ros2':
-                        raise BagError(f'{name}: MCAP profile {record.profile!r}, not ros2')
-            except (McapError, struct.error, ValueError, EOFError) as error:
-                if isinstance(error, BagError):
-                    raise
+                    elif isinstance(record, Header):
+                        if record.profile != 'ros2':
+                            raise BagError(f'{name}: MCAP profile {record.profile!r}, not ros2')
+                    else:
+                        yield from take(record)
+            except CutShort:
                 if fresh:
                     self._complete = False
                     self._scan_problems.append(
                         f'{os.path.basename(name)}: cut short after {count} messages '
-                        f'({error.__class__.__name__}; the chunk open at the crash is lost)')
+                        '(the chunk open at the crash is lost)')
         if fresh:
             if footer is False and self._complete:
                 self._complete = False

@@ -27,7 +27,7 @@ from typing import Dict, List, Optional, Sequence
 
 from uwr_bag.analysis import loop_topic_names
 from uwr_bag.errors import BagError
-from uwr_bag.reader import BagReader
+from uwr_bag.reader import BagReader, check_intact
 from uwr_control.control_loop import (
     CONTROLLER_NODE_PARAMETERS,
     DEFAULT_STATE_TIMEOUT,
@@ -42,8 +42,8 @@ from uwr_msgs_json.errors import ContractError
 from uwr_msgs_json.params_files import ParameterTable, ParamsError, parse_override
 from uwr_msgs_json.status import decode_status
 
-__all__ = ['Mismatch', 'RegressionReport', 'replay', 'controller_parameters', 'bag_namespace',
-           'main']
+__all__ = ['Mismatch', 'RegressionReport', 'open_loop_bag', 'replay', 'controller_parameters',
+           'bag_namespace', 'main']
 
 PROGRAM = 'uwr_regress'
 NODE = 'uwr_controller_node'
@@ -111,11 +111,17 @@ def recorded_controller(reader: BagReader) -> Optional[str]:
     return None
 
 
-def replay(path: str, parameters: Dict[str, object]) -> RegressionReport:
-    """Replay the bag at path through a fresh controller built from parameters."""
-    reader = BagReader(path)
+def open_loop_bag(path: str) -> BagReader:
+    """The bag at path, read once and refused as the other bag tools refuse it (damaged,
+    truncated, a count that does not match, a file outside its folder)."""
+    return check_intact(BagReader(path).scan())
+
+
+def replay(reader: BagReader, parameters: Dict[str, object]) -> RegressionReport:
+    """Replay a bag (open_loop_bag) through a fresh controller built from parameters."""
+    path = reader.path
     needed = {contract.STATE.name, contract.COMMAND.name}
-    if not needed <= set(loop_topic_names(reader.scan().topics)):
+    if not needed <= set(loop_topic_names(reader.topics)):
         raise BagError(f'{path}: no closed loop recorded (needs {" and ".join(sorted(needed))})'
                        ': nothing to replay')
     values = dict(parameters)
@@ -226,9 +232,9 @@ def controller_parameters(params_files: Sequence[str], overrides: Sequence[str],
     return values
 
 
-def bag_namespace(path: str) -> str:
-    """The namespace of the loop a bag holds ('' at the root)."""
-    topics = loop_topic_names(BagReader(path).scan().topics)
+def bag_namespace(reader: BagReader) -> str:
+    """The namespace of the loop a bag (open_loop_bag) holds ('' at the root)."""
+    topics = loop_topic_names(reader.topics)
     state = topics.get(contract.STATE.name, contract.STATE.name)
     return state[:-len(contract.STATE.name)].strip('/')
 
@@ -254,8 +260,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args = build_parser().parse_args(argv)
 
     def body() -> int:
-        report = replay(args.bag, controller_parameters(args.params, args.param,
-                                                        bag_namespace(args.bag)))
+        reader = open_loop_bag(args.bag)
+        report = replay(reader, controller_parameters(args.params, args.param,
+                                                      bag_namespace(reader)))
         summary = report.as_dict()
         print(json.dumps(summary, sort_keys=True))
         if summary['bit_for_bit']:

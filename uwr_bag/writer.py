@@ -45,7 +45,7 @@ class WriterOptions:
 
     compression: str = setting('zstd', f'chunk compression: {", ".join(COMPRESSIONS)}',
                                read_only=True)
-    chunk_size: int = setting(1024 * 1024, 'close a chunk at this size [B]', 1024, 2 ** 31,
+    chunk_size: int = setting(1024 * 1024, 'close a chunk at this size [B]', 1024, 2 ** 25,
                               read_only=True)
     chunk_duration: float = setting(1.0, 'close a chunk this often [s]: what a crash can '
                                     'lose', 0.01, 3600.0, read_only=True)
@@ -60,8 +60,9 @@ class WriterOptions:
         if self.compression not in COMPRESSIONS:
             raise BagError(f'compression must be one of {", ".join(COMPRESSIONS)}, '
                            f'got {self.compression!r}')
-        if self.chunk_size < 1024:
-            raise BagError(f'chunk_size must be at least 1024 bytes, got {self.chunk_size}')
+        if not 1024 <= self.chunk_size <= 2 ** 25:  # (the readers take chunks of <= 64 MiB)
+            raise BagError(f'chunk_size must be in [1024, {2 ** 25}] bytes, got '
+                           f'{self.chunk_size}')
         if not 0.0 < self.chunk_duration <= 3600.0:
             raise BagError(f'chunk_duration must be in (0, 3600] s, got {self.chunk_duration}')
         if self.split_size < 0 or (0 < self.split_size < self.chunk_size):

@@ -14,7 +14,7 @@ __all__ = ['MODES', 'QosSpec', 'TopicSpec', 'TOPICS', 'STATE', 'THRUSTER_STATE',
            'COMMAND', 'CONTROLLER_STATUS', 'DIAGNOSTICS', 'CLOCK', 'THRUSTER_JOINT',
            'REFERENCE_JOINT', 'STATE_FRAME_ID', 'BODY_FRAME_ID', 'WATCHDOG_FRAME_ID',
            'DISARMED_FRAME_ID', 'ZERO_FRAME_IDS', 'ESTOP', 'OPERATOR_TOPICS', 'is_operator_topic',
-           'ALL_TOPICS',
+           'ALL_TOPICS', 'MAX_MESSAGE_BYTES',
            'LIMITS',
            'TRACE_COLUMNS', 'DIAGNOSTIC_NAMES', 'ENCLAVES', 'OPERATOR_ENCLAVE',
            'OPERATOR_ARGUMENTS']
@@ -108,6 +108,11 @@ ESTOP = TopicSpec(
     'data true: emergency stop, latched (the controller and the bridge command zero and stay '
     'disarmed until false is published and they are activated again); false: cleared. '
     'Transient-local: a node started later still gets the last one')
+#: Largest serialized message of any contract topic [B]: the largest valid one is a
+#: reference of 10 000 preview points (trajectory preview_points' maximum), about 0.6 MB.
+#: Readers of outside bytes (bags) refuse a larger one.
+MAX_MESSAGE_BYTES = 2 ** 20
+
 #: Topics an operator publishes (the loop's nodes only read them): in bags, not in the loop.
 OPERATOR_TOPICS: Dict[str, TopicSpec] = {ESTOP.name: ESTOP}
 
