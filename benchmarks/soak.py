@@ -24,6 +24,10 @@ import threading
 import time
 from typing import Dict, List, Optional
 
+import venv_guard  # noqa: F401 - before the rest: without uwr, one line, not a traceback
+
+# isort: split
+
 from uwr_msgs_json.ros.executables import find_executable
 
 DOCS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'docs',
@@ -31,7 +35,7 @@ DOCS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
 START, END = '<!-- soak:start -->', '<!-- soak:end -->'
 NODES = ('uwr_sim_node', 'uwr_trajectory_node', 'uwr_controller_node', 'uwr_recorder')
 GROWTH_LIMIT = 0.05
-#: The launcher's progress line: `closed_loop: lockstep rnpc: 200/2000 steps`.
+#: The launcher's progress line: `uwr_closed_loop: lockstep rnpc: 200/2000 steps`.
 PROGRESS = re.compile(r': (\d+)/(\d+) steps$')
 
 

@@ -307,7 +307,7 @@ def live_loop(tmp_path_factory):
         _, errors = process.communicate(timeout=60)
         assert process.returncode == 0 and 'interrupted; nodes stopped' in errors, errors
         # the URL to open, printed (not only in the server's log), the port it chose
-        assert f'closed_loop: Foxglove: ws://127.0.0.1:{port} ' in errors, errors
+        assert f'uwr_closed_loop: Foxglove: ws://127.0.0.1:{port} ' in errors, errors
         assert 'Traceback' not in log.read_text()
     finally:
         if process.poll() is None:
@@ -482,7 +482,7 @@ def test_a_port_taken_or_a_bad_address_is_one_line_and_exit_2(tmp_path):
                            '--out', str(out)], capture_output=True, text=True, timeout=60)
     assert done.returncode == 2
     assert done.stderr.strip().splitlines() == [
-        'closed_loop: error: --foxglove-port must be within [0, 65535], got 70000']
+        'uwr_closed_loop: error: --foxglove-port must be within [0, 65535], got 70000']
     assert not out.exists()
 
 

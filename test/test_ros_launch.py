@@ -32,7 +32,7 @@ def lockstep_metrics(tmp_path_factory):
     assert done.returncode == 0, done.stderr
     assert 'Traceback' not in done.stderr
     plot = out / 'closed_loop.png'
-    assert f'closed_loop: plot: {plot}' in done.stderr.splitlines()
+    assert f'uwr_closed_loop: plot: {plot}' in done.stderr.splitlines()
     assert plot.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n' and plot.stat().st_size > 10_000
     assert json.loads((out / 'metrics.json').read_text()) == metrics
     run = json.loads((out / 'run.json').read_text())
@@ -71,7 +71,7 @@ def test_bad_params_file_is_one_line_and_exit_2(tmp_path):
     done, _, out = closed_loop(tmp_path, '--params', str(tmp_path / 'missing.yaml'))
     assert done.returncode == 2
     assert done.stderr.strip().splitlines() == [
-        f'closed_loop: error: --params {tmp_path / "missing.yaml"}: no such file']
+        f'uwr_closed_loop: error: --params {tmp_path / "missing.yaml"}: no such file']
     assert not out.exists()
 
 
@@ -83,7 +83,7 @@ def test_a_duration_uwr_experiment_refuses_is_refused_alike(tmp_path, duration, 
     """One rule (uwr_msgs_json.time_base.whole_steps) for both programs."""
     done, _, out = closed_loop(tmp_path, '--duration', duration)
     assert done.returncode == 2
-    assert done.stderr.strip().splitlines() == [f'closed_loop: error: {message}']
+    assert done.stderr.strip().splitlines() == [f'uwr_closed_loop: error: {message}']
     assert not out.exists()
 
 
@@ -107,7 +107,7 @@ def test_a_node_that_ends_early_is_named_with_the_reason_its_log_gives(tmp_path)
     assert done.returncode == 2
     lines = done.stderr.strip().splitlines()
     # exited early, or (when the launcher asked just as it ended) no answer: with its reason
-    assert lines[-1].startswith('closed_loop: error: uwr_controller_node'), lines
+    assert lines[-1].startswith('uwr_closed_loop: error: uwr_controller_node'), lines
     assert ': error: ' in lines[-1].split('uwr_controller_node', 1)[1] and 's_lim' in lines[-1]
 
 
@@ -190,7 +190,7 @@ def test_an_unknown_parameter_or_node_in_a_params_file_is_one_line_and_exit_2(tm
                                '--params', str(bad))
     assert done.returncode == 2
     lines = done.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith('closed_loop: error: ') and hint in lines[0]
+    assert len(lines) == 1 and lines[0].startswith('uwr_closed_loop: error: ') and hint in lines[0]
     assert not out.exists()
 
 

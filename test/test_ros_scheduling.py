@@ -76,5 +76,5 @@ def test_the_launcher_refuses_a_priority_out_of_range(tmp_path, value):
     done, _, out = closed_loop(tmp_path, '--realtime-priority', value)
     assert done.returncode == 2
     assert done.stderr.strip().splitlines() == [
-        f'closed_loop: error: --realtime-priority must be within [0, 99], got {value}']
+        f'uwr_closed_loop: error: --realtime-priority must be within [0, 99], got {value}']
     assert not out.exists()

@@ -73,7 +73,7 @@ from uwr_sim.node_set import (
 
 __all__ = ['NODES', 'default_params_file', 'Monitor', 'main']
 
-PROGRAM = 'closed_loop'
+PROGRAM = 'uwr_closed_loop'
 #: The monitor's node name: in lockstep, the sim's start_gate.
 MONITOR = 'uwr_closed_loop_monitor'
 NODES = (SIM, TRAJECTORY, CONTROLLER)
