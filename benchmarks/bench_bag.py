@@ -23,6 +23,10 @@ import sys
 import tempfile
 import time
 
+import venv_guard  # noqa: F401 - before the rest: without uwr, one line, not a traceback
+
+# isort: split
+
 from uwr_msgs_json.ros.executables import find_executable
 
 TOPIC = '/uwr/state'

@@ -13,6 +13,10 @@ import platform
 import time
 import timeit
 
+import venv_guard  # noqa: F401 - before the rest: without uwr, one line, not a traceback
+
+# isort: split
+
 from uwr_control.controllers import CONTROLLERS, ControllerSettings, make_controller
 from uwr_control.trajectory import CosinePath, Reference
 from uwr_sim.batch import run_batch

@@ -26,6 +26,10 @@ import time
 import traceback
 from typing import List, Optional
 
+import venv_guard  # noqa: F401 - before the rest: without uwr, one line, not a traceback
+
+# isort: split
+
 from uwr_msgs_json.ros.executables import find_executable
 
 PING, PONG = '/uwr_bench/ping', '/uwr_bench/pong'

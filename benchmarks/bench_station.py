@@ -16,6 +16,10 @@ import subprocess
 import sys
 import tempfile
 
+import venv_guard  # noqa: F401 - before the rest: without uwr, one line, not a traceback
+
+# isort: split
+
 from uwr_msgs_json.ros.executables import find_executable
 
 

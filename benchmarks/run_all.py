@@ -21,6 +21,7 @@ from typing import List
 from bench_foxglove import rows as foxglove_rows
 from bench_ros import both_realtime_sets, estop_rows, watchdog_rows
 from bench_ros import markdown_row as _row
+import venv_guard  # noqa: F401 - before the rest: without uwr, one line, not a traceback
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 TABLE_FILE = os.path.join(os.path.dirname(HERE), 'docs', 'performance.md')

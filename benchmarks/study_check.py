@@ -12,6 +12,8 @@ import argparse
 import os
 import sys
 
+import venv_guard  # noqa: F401 - before the rest: without uwr, one line, not a traceback
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 README = os.path.join(os.path.dirname(HERE), 'README.md')
 

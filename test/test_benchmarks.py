@@ -94,3 +94,17 @@ def test_a_benchmark_that_hangs_is_stopped_and_shows_where_it_was(tmp_path, monk
     with pytest.raises(RuntimeError, match='stuck.py did not end within 2 s') as raised:
         run_all._run('stuck.py', True)
     assert 'in wait_for_ever' in str(raised.value)  # the stack of the stuck process
+
+
+@pytest.mark.parametrize('script', sorted(
+    name for name in os.listdir(os.path.join(REPO, 'benchmarks'))
+    if name.endswith('.py') and name != 'venv_guard.py'))
+def test_a_benchmark_under_a_python_without_uwr_says_so_in_one_line(tmp_path, script):
+    """Run by a Python that lacks uwr (here: without its site-packages), one line naming the
+    interpreter to use and exit 2, not a ModuleNotFoundError traceback."""
+    done = subprocess.run([sys.executable, '-S', '-E', os.path.join(REPO, 'benchmarks', script),
+                           '--help'], cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.strip().splitlines() == [
+        f'{script}: error: uwr is not installed for {sys.executable}; run it with '
+        '.venv/bin/python (./scripts/setup_venv makes .venv)'], done.stderr
