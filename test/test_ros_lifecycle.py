@@ -9,6 +9,7 @@ from lifecycle_msgs.msg import TransitionEvent
 from lifecycle_msgs.srv import GetAvailableTransitions
 import pytest
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from ros_helpers import SpinningExecutor, serve_emulator, spinning
 from sensor_msgs.msg import JointState
@@ -230,7 +231,8 @@ def test_a_restarted_controller_finds_the_latched_estop_and_stays_disarmed(ros):
         executor.add_node(control)
         assert spinner.wait_for(lambda: control.estop, 10)
         operator.lifecycle.change(CONTROLLER, 'configure')
-        with pytest.raises(LifecycleError, match='refused activate'):
+        with pytest.raises(LifecycleError, match=r'refused activate \(in state inactive\): '
+                           'activate refused: the e-stop is latched'):  # its own reason
             operator.lifecycle.change(CONTROLLER, 'activate')
         assert _only_disarmed_zeros(_commands_after(spinner, operator, time.monotonic(), 6))
     finally:
@@ -245,8 +247,9 @@ def test_a_bad_parameter_fails_configure_with_the_reason_and_stays_unconfigured(
         Parameter('mass_min', value=500.0)])  # in range, above mass_max: inconsistent
     operator = Operator(ros.context)
     with spinning(ros.context, control, operator) as spinner:
-        with pytest.raises(LifecycleError, match='refused configure'):
-            operator.lifecycle.change(CONTROLLER, 'configure')
+        with pytest.raises(LifecycleError, match=r'refused configure \(in state '
+                           r'unconfigured\): configure failed: mass_min must be < mass_max'):
+            operator.lifecycle.change(CONTROLLER, 'configure')  # the reason it logged
         assert operator.lifecycle.state(CONTROLLER) == 'unconfigured'
         assert 'mass_min must be < mass_max' in control.configure_error
         assert spinner.wait_for(lambda: any(  # and its diagnostics say why
@@ -257,6 +260,25 @@ def test_a_bad_parameter_fails_configure_with_the_reason_and_stays_unconfigured(
         control.set_parameters([Parameter('mass_min', value=50.0)])
         operator.lifecycle.change(CONTROLLER, 'configure')
         assert operator.lifecycle.state(CONTROLLER) == 'inactive'
+
+
+def test_a_refusal_by_another_loops_node_of_the_same_name_says_so(ros):
+    """Two loops on one domain: the configure a launcher asks of its controller is answered
+    by the other loop's, active already. The refusal says another loop runs there and how
+    to keep them apart, not "its log says why" (that log is the other loop's)."""
+    theirs = [ControllerNode(context=ros.context) for _ in range(2)]
+    for node in theirs:  # (in-process: two services of one name answer a call both)
+        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+    operator = Operator(ros.context, feed=False)
+    with spinning(ros.context, *theirs, operator) as spinner:
+        assert spinner.wait_for(lambda: sum(
+            name == CONTROLLER for name, _ in operator.get_node_names_and_namespaces()) == 2, 10)
+        with pytest.raises(LifecycleError, match=(
+                rf'refused configure \(in state active\): 2 nodes named /{CONTROLLER} are on '
+                rf'ROS_DOMAIN_ID {ros.domain_id}: another loop runs there; give each loop its '
+                r'own --domain-id \(or --namespace\)')):
+            operator.lifecycle.change(CONTROLLER, 'configure')
 
 
 def test_the_bridge_streams_commands_to_the_station_only_while_active(ros, tmp_path):

@@ -73,7 +73,8 @@ GRANTS: Dict[str, Dict[str, Grant]] = {
                               call=('uwr_controller_node/get_parameters',
                                     'uwr_controller_node/set_parameters'))},
     contract.OPERATOR_ENCLAVE: {  # (ros2 param set from an operator's shell too)
-        name: Grant(publish=(ESTOP,), subscribe=EVERY_TOPIC,
+        name: Grant(publish=(ESTOP,), subscribe=(*EVERY_TOPIC, '/rosout'),  # (/rosout: the
+                    # reason a node gives for a refused transition)
                     call=tuple(call for node in MANAGED for call in (
                         *_lifecycle_calls(node),
                         *(f'{node}/{service}' for service in PARAMETER_SERVICES))))

@@ -251,6 +251,7 @@
             <topic>/diagnostics</topic>
             <topic>/clock</topic>
             <topic>uwr/estop</topic>
+            <topic>/rosout</topic>
           </topics>
           <services reply="ALLOW">
             <service>~/describe_parameters</service>
@@ -306,6 +307,7 @@
             <topic>/diagnostics</topic>
             <topic>/clock</topic>
             <topic>uwr/estop</topic>
+            <topic>/rosout</topic>
           </topics>
           <services reply="ALLOW">
             <service>~/describe_parameters</service>
@@ -361,6 +363,7 @@
             <topic>/diagnostics</topic>
             <topic>/clock</topic>
             <topic>uwr/estop</topic>
+            <topic>/rosout</topic>
           </topics>
           <services reply="ALLOW">
             <service>~/describe_parameters</service>

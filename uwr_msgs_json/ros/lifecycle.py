@@ -2,6 +2,7 @@
 `ros2 lifecycle set`) does; and uwr_lifecycle, that command for a machine without ros2cli."""
 
 import argparse
+import collections
 import sys
 import threading
 import time
@@ -9,11 +10,13 @@ from typing import Callable, Dict, Iterable, Optional, Sequence
 
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
+from rcl_interfaces.msg import Log
 from rcl_interfaces.srv import SetParameters
 import rclpy
 from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 from uwr_msgs_json import contract
@@ -34,6 +37,13 @@ GOALS = {'configure': 'inactive', 'activate': 'active', 'deactivate': 'inactive'
 #: response can be lost to a server that was just (re)started, whose endpoints the client's
 #: participant has not fully matched yet, and a service call is never resent by DDS.
 ATTEMPT_S = 2.0
+#: How long a refusal waits for the node's own reason on /rosout [s] (it is logged before the
+#: answer is sent, but comes on a topic of its own).
+REASON_WAIT_S = 1.0
+#: As rcl publishes /rosout (reliable, transient-local): a line logged before this
+#: subscription matched still comes.
+ROSOUT_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 class LifecycleError(RuntimeError):
@@ -58,9 +68,47 @@ class LifecycleClient:
         self._set: Dict[str, object] = {}
         self._change: Dict[str, object] = {}
         self._get: Dict[str, object] = {}
+        self._logged: Dict[str, collections.deque] = {}  # logger -> its recent (time, line)
         for name in names:
             self._change[name] = node.create_client(ChangeState, f'{name}/change_state')
             self._get[name] = node.create_client(GetState, f'{name}/get_state')
+            self._logged[self._logger_name(name)] = collections.deque(maxlen=20)
+        node.create_subscription(Log, '/rosout', self._on_log, ROSOUT_QOS)
+
+    def _fully_qualified(self, name: str) -> str:
+        if name.startswith('/'):
+            return name
+        return f'{self._node.get_namespace().rstrip("/")}/{name}'
+
+    def _logger_name(self, name: str) -> str:
+        """The logger name of the node called name: rcl's, namespace dots and all."""
+        return self._fully_qualified(name).lstrip('/').replace('/', '.')
+
+    def _on_log(self, line: Log) -> None:
+        lines = self._logged.get(line.name)
+        if lines is not None and line.level >= Log.ERROR:
+            lines.append((line.stamp.sec * 1_000_000_000 + line.stamp.nanosec, line.msg))
+
+    def _refusal(self, name: str, transition: str, state: str, asked_ns: int) -> str:
+        """Why name refused: another node of its name on the domain, else the error it
+        logged since asked_ns (its wall clock), else where to look."""
+        fully_qualified = self._fully_qualified(name)
+        twins = sum(1 for node, namespace in self._node.get_node_names_and_namespaces()
+                    if f'{namespace.rstrip("/")}/{node}' == fully_qualified)
+        head = f'{name} refused {transition} (in state {state})'
+        if twins > 1:
+            return (f'{head}: {twins} nodes named {fully_qualified} are on ROS_DOMAIN_ID '
+                    f'{self._node.context.get_domain_id()}: another loop runs there; give '
+                    'each loop its own --domain-id (or --namespace)')
+        lines = self._logged[self._logger_name(name)]
+        deadline = time.monotonic() + REASON_WAIT_S
+        while True:
+            said = [text for stamp, text in list(lines) if stamp >= asked_ns]
+            if said:
+                return f'{head}: {said[-1]}'
+            if time.monotonic() >= deadline or self._interrupted():
+                return f'{head}; its log says why'
+            time.sleep(0.05)
 
     def wait_for_services(self, name: str, timeout: float) -> bool:
         """True once name's lifecycle services are up (False after timeout [s])."""
@@ -78,6 +126,7 @@ class LifecycleClient:
         else:
             request.transition.id = TRANSITIONS[transition]
         deadline = time.monotonic() + timeout
+        asked_ns = time.time_ns() - 50_000_000  # (another machine's clock may be a bit behind)
         while True:
             response = self._call(self._change[name], request, name, deadline, once=True)
             if response is not None and response.success:
@@ -87,8 +136,7 @@ class LifecycleClient:
             if state == GOALS[transition]:
                 return  # it took the transition; the answer was what got lost
             if response is not None:
-                raise LifecycleError(f'{name} refused {transition} (in state {state}; its '
-                                     'log says why)')
+                raise LifecycleError(self._refusal(name, transition, state, asked_ns))
             if time.monotonic() >= deadline:
                 raise LifecycleError(f'{name}: no answer to {transition} within '
                                      f'{timeout:g} s (in state {state})')
