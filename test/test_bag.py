@@ -397,3 +397,15 @@ def test_info_says_which_clock_its_times_are_and_the_start_as_a_date(tmp_path):
     assert lines['Start'].strip().endswith('s since the epoch)') and ' UTC (' in lines['Start']
     assert _utc(1_798_000_000_123_456_789) == '2026-12-23 04:26:40.123456789 UTC'
     assert _utc(10 ** 30) == '?'  # past the calendar: no traceback
+
+
+def test_a_loops_plot_breaks_at_the_gaps_of_its_samples():
+    """Samples 2 s apart in a 100 Hz loop (disarmed): a gap, a NaN row inside it (so the
+    line breaks), and nothing else moved."""
+    from uwr_bag.analysis import broken_at_gaps, sample_gaps
+    t = np.r_[np.arange(100) * 0.01, 3.0 + np.arange(100) * 0.01]
+    assert sample_gaps(t) == [(t[99], 3.0)] and sample_gaps(t[:100]) == []
+    broken, columns = broken_at_gaps(t, {'x': 2.0 * t})
+    assert len(broken) == 201 and t[99] < broken[100] < 3.0 and np.isnan(columns['x'][100])
+    assert np.array_equal(np.delete(broken, 100), t)
+    assert np.array_equal(np.delete(columns['x'], 100), 2.0 * t)

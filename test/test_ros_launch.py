@@ -2,15 +2,24 @@
 
 import json
 import os
+import re
+import signal
+import subprocess
+import threading
 
-from conftest import REPO
+from conftest import REPO, console_script, wait_for
 import pytest
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from ros_helpers import SpinningExecutor, interrupt, next_domain_id
 from ros_helpers import run_closed_loop as closed_loop
+from std_msgs.msg import Bool
 
 from uwr_control.controllers import ControllerSettings
 from uwr_msgs_json import contract
 from uwr_msgs_json.errors import ParameterError
-from uwr_msgs_json.ros.lifecycle import LifecycleError
+from uwr_msgs_json.ros.lifecycle import LifecycleClient, LifecycleError
+from uwr_msgs_json.ros.support import qos_profile
 from uwr_msgs_json.time_base import check_origin_move
 from uwr_sim.closed_loop import ExperimentConfig, run_experiment
 from uwr_sim.launch.launcher import (
@@ -33,6 +42,9 @@ def lockstep_metrics(tmp_path_factory):
     assert 'Traceback' not in done.stderr
     plot = out / 'closed_loop.png'
     assert f'uwr_closed_loop: plot: {plot}' in done.stderr.splitlines()
+    # as the README shows it: every planned step answered, nothing disarmed or tripped
+    assert ('uwr_closed_loop: summary: 2000 of 2000 steps answered; disarmed 0.0 s; '
+            'e-stops 0; watchdog trips 0') in done.stderr.splitlines(), done.stderr
     assert plot.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n' and plot.stat().st_size > 10_000
     assert json.loads((out / 'metrics.json').read_text()) == metrics
     run = json.loads((out / 'run.json').read_text())
@@ -345,3 +357,105 @@ def test_a_path_origin_refused_for_another_reason_or_too_often_stops_the_start()
     with pytest.raises(LifecycleError, match='has passed already'):
         set_path_origin([always_late], 1000.0, clock=lambda: clock[0])
     assert len(late.asked) == 1 + PATH_START_ATTEMPTS
+
+
+def test_a_run_stopped_midway_is_flagged_and_keeps_what_changed(ros, tmp_path):
+    """A realtime run e-stopped once it runs, right after its controller's h was changed:
+    it ends at its planned time with exit 0 and one warning line of what ran (steps
+    answered of those planned, time disarmed, the e-stop); run.json keeps that summary and
+    the change, and the plot (lines broken, the disarmed span shaded) is drawn."""
+    operator = Node('uwr_test_operator', context=ros.context)
+    estop = operator.create_publisher(Bool, contract.ESTOP.name, qos_profile(contract.ESTOP))
+    tuner = LifecycleClient(operator, ())
+    executor = SingleThreadedExecutor(context=ros.context)
+    executor.add_node(operator)
+    spinner = SpinningExecutor(executor)
+    out = tmp_path / 'run'
+    launcher = subprocess.Popen(
+        [console_script('uwr_closed_loop'), '--out', str(out), '--domain-id',
+         str(ros.domain_id), '--mode', 'realtime', '--duration', '6'],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines = []
+    reader = threading.Thread(target=lambda: lines.extend(launcher.stderr), daemon=True)
+    reader.start()
+    try:
+        assert wait_for(lambda: any(re.search(r'realtime rnpc: [1-9]\d+/600 steps', line)
+                                    for line in list(lines)), 60), lines
+        tuner.set_parameters('/uwr_controller_node', {'h': 0.25})
+        estop.publish(Bool(data=True))
+        stdout = launcher.stdout.read()
+        assert launcher.wait(timeout=60) == 0, lines
+    finally:
+        interrupt(launcher)
+        spinner.stop()
+        operator.destroy_node()
+    reader.join(10)
+    run = json.loads((out / 'run.json').read_text())
+    steps = json.loads(stdout)['steps']
+    assert 0 < steps < 600 and run['steps_planned'] == 600 and run['ended'] == 'complete'
+    disarmed = float(run['diagnostics']['uwr_controller_node: control']['disarmed_s'])
+    # disarmed for the run's unanswered part, and up to its report at the controller's end
+    unanswered_s = (600 - steps) * 0.01
+    assert unanswered_s - 0.3 < disarmed < unanswered_s + 3.0, (steps, disarmed)
+    assert run['summary'].startswith(f'{steps} of 600 steps answered; disarmed '
+                                     f'{disarmed:.1f} s; e-stops 1; watchdog trips 0; '
+                                     'state -> command p99 '), run['summary']
+    assert f'uwr_closed_loop: warning: incomplete run: {run["summary"]}\n' in lines, lines
+    changed = [change for change in run['parameter_changes']
+               if change['node'] == '/uwr_controller_node']
+    assert [(change['name'], change['value']) for change in changed] == [('h', 0.25)], changed
+    assert os.path.getsize(run['plot']) > 0
+
+
+def test_an_interrupted_run_still_gives_its_bag_and_the_metrics_of_what_ran(tmp_path):
+    """SIGINT mid-run: exit 0, and before "interrupted" the bag's path, the metrics of the
+    steps answered, a warning of how much ran, and run.json saying it was interrupted."""
+    out = tmp_path / 'run'
+    launcher = subprocess.Popen(
+        [console_script('uwr_closed_loop'), '--out', str(out), '--no-plot', '--domain-id',
+         str(next_domain_id()), '--duration', '60'], stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True,
+        env={**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
+    lines = []
+    reader = threading.Thread(target=lambda: lines.extend(launcher.stderr), daemon=True)
+    reader.start()
+    try:
+        assert wait_for(lambda: any(re.search(r'lockstep rnpc: [1-9]\d+/6000 steps', line)
+                                    for line in list(lines)), 60), lines
+        launcher.send_signal(signal.SIGINT)
+        stdout = launcher.stdout.read()
+        assert launcher.wait(timeout=60) == 0, lines
+    finally:
+        interrupt(launcher)
+    reader.join(10)
+    steps = json.loads(stdout)['steps']
+    run = json.loads((out / 'run.json').read_text())
+    assert 0 < steps < 6000 and run['ended'] == 'interrupted' and run['steps_planned'] == 6000
+    tail = [line for line in lines if not re.search(r': lockstep rnpc: \d+/6000 steps', line)]
+    assert tail[-3:] == [f'uwr_closed_loop: bag: {run["bag"]}\n',
+                         f'uwr_closed_loop: warning: incomplete run: {run["summary"]}\n',
+                         'uwr_closed_loop: interrupted; nodes stopped\n'], lines
+    assert run['bag_metrics']['steps'] >= steps  # the bag was closed with what ran
+
+
+def test_a_timed_out_run_prints_what_ran_then_the_error_and_exits_2(tmp_path, monkeypatch,
+                                                                    capsys):
+    """The ending of a run that timed out (or lost a node), given its partial report: the
+    bag, the metrics, the warning, then the error; exit 2. (The interrupted run above
+    makes such a report for real.)"""
+    from uwr_sim.launch import launcher
+    result = {'bag': str(tmp_path / 'bag'), 'metrics': {'steps': 59841}, 'ended': 'timed out',
+              'steps_planned': 70000, 'summary': '59841 of 70000 steps answered; ...'}
+
+    def timed_out(args):
+        raise launcher.RunEnded(RuntimeError('timed out after 600.0 s at 59841/70000 steps'),
+                                result)
+    monkeypatch.setattr(launcher, 'run', timed_out)
+    monkeypatch.setattr(launcher.early_signals, 'install', lambda: None)  # (pytest's own)
+    assert launcher.main(['--out', str(tmp_path)]) == 2
+    printed = capsys.readouterr()
+    assert json.loads(printed.out) == {'steps': 59841}
+    assert printed.err.splitlines() == [
+        f'uwr_closed_loop: bag: {tmp_path / "bag"}',
+        'uwr_closed_loop: warning: incomplete run: 59841 of 70000 steps answered; ...',
+        'uwr_closed_loop: error: timed out after 600.0 s at 59841/70000 steps']

@@ -509,7 +509,9 @@ def test_signals_at_random_moments_stop_the_launcher_cleanly(tmp_path, signum):
         stdout, stderr = process.communicate(timeout=60)
         assert process.returncode == 0, stderr
         assert 'Traceback' not in stderr and 'interrupted' in stderr, stderr
-        assert stdout == ''  # no metrics
+        if stdout:  # steps were answered: their metrics, and a run flagged as cut short
+            assert json.loads(stdout)['steps'] > 0, stdout
+            assert 'uwr_closed_loop: warning: incomplete run: ' in stderr, stderr
         logs = out / 'logs'
         for log in (logs.iterdir() if logs.exists() else ()):  # none if no node had started
             assert 'Traceback' not in log.read_text(), log

@@ -268,12 +268,45 @@ def write_csv(record: LoopRecord, path: str) -> str:
     return path
 
 
+#: Answered samples further apart than this many typical steps leave a gap in the plots.
+GAP_STEPS = 3.0
+
+
+def _gap_ends(t: np.ndarray) -> np.ndarray:
+    """The index of the first sample after each gap of t."""
+    if len(t) < 3:
+        return np.array([], dtype=int)
+    steps = np.diff(t)
+    return np.nonzero(steps > GAP_STEPS * np.median(steps))[0] + 1
+
+
+def sample_gaps(t: np.ndarray) -> List[Tuple[float, float]]:
+    """(last sample before, first after) [s] of each span with no answered sample: a loop
+    disarmed, stopped or starved for more than GAP_STEPS of its typical step."""
+    return [(float(t[end - 1]), float(t[end])) for end in _gap_ends(t)]
+
+
+def broken_at_gaps(t: np.ndarray, columns: Dict[str, np.ndarray]):
+    """t and columns with a NaN row inside each gap (sample_gaps): a plotted line breaks
+    there instead of drawing straight across it."""
+    ends = _gap_ends(t)
+    return (np.insert(t, ends, (t[ends - 1] + t[ends]) / 2),
+            {name: np.insert(np.asarray(values, dtype=float), ends, np.nan)
+             for name, values in columns.items()})
+
+
 def plot_loop(record: LoopRecord, path: str, title: str = '') -> str:
-    """A 4-panel PNG: tracking, error, command and thruster speed, controller internals."""
+    """A 4-panel PNG: tracking, error, command and thruster speed, controller internals;
+    lines break at spans without answered samples, which are shaded (disarmed, stopped)."""
     plt = pyplot()
-    c = record.columns
-    t = c['t'] - c['t'][0]
+    since_first = record.columns['t'] - record.columns['t'][0]
+    t, c = broken_at_gaps(since_first, {name: record.columns[name] for name in (
+        'x', 'x_d', 'omega_ref', 'omega', 'u_c', 'u_s')})
     figure, axes = plt.subplots(4, 1, figsize=(8, 11), sharex=True)
+    for number, (start, end) in enumerate(sample_gaps(since_first)):
+        for index, item in enumerate(axes):
+            item.axvspan(start, end, color='0.88', zorder=0,
+                         label='no answered sample' if number == index == 0 else None)
     axes[0].plot(t, c['x_d'], 'k--', linewidth=1.2, label='reference $x_d$')
     axes[0].plot(t, c['x'], linewidth=1.0, label='position $x$')
     axes[0].set_ylabel('position [m]')

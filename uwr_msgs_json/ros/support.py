@@ -187,6 +187,13 @@ class ManagedNode(LifecycleNodeMixin, SerializedNode):
         self.estop = False  # latched by true on /uwr/estop, cleared by false
         # disarmed by a stop while active: leave active even if a release comes first
         self._stopped_while_armed = False
+        self._disarmed_s = 0.0  # [s] since first armed, up to the last re-arm
+        self._disarmed_at: Optional[float] = None  # [monotonic s] disarmed after being armed
+
+    def disarmed_seconds(self) -> float:
+        """Time [s] disarmed since the node was first armed (deactivated, e-stopped)."""
+        now = time.monotonic()
+        return self._disarmed_s + (now - self._disarmed_at if self._disarmed_at else 0.0)
 
     @property
     def estops(self) -> int:
@@ -222,6 +229,9 @@ class ManagedNode(LifecycleNodeMixin, SerializedNode):
                 return False
             self.armed = True
             self._stopped_while_armed = False
+            if self._disarmed_at is not None:
+                self._disarmed_s += time.monotonic() - self._disarmed_at
+                self._disarmed_at = None
             return True
 
     def disarm(self) -> None:
@@ -229,6 +239,7 @@ class ManagedNode(LifecycleNodeMixin, SerializedNode):
         with self.command_gate:
             was_armed, self.armed = self.armed, False
             if was_armed:
+                self._disarmed_at = time.monotonic()
                 self.on_disarmed()
 
     def on_disarmed(self) -> None:
@@ -266,7 +277,8 @@ class ManagedNode(LifecycleNodeMixin, SerializedNode):
     def arming_values(self) -> Dict[str, object]:
         """The diagnostics values of the lifecycle and the e-stop."""
         return {'lifecycle': self.lifecycle_state, 'armed': str(self.armed).lower(),
-                'estop': str(self.estop).lower(), 'estops': self.estops}
+                'estop': str(self.estop).lower(), 'estops': self.estops,
+                'disarmed_s': round(self.disarmed_seconds(), 3)}
 
     def _refusing_invalid(self, change_state, request, response):
         """rclpy's change_state raises on a transition the current state has not (cleanup

@@ -22,8 +22,11 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterEvent
 import rclpy
 from rclpy.context import Context
+from rclpy.parameter import parameter_value_to_python
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
@@ -133,6 +136,20 @@ class Monitor(SerializedNode):
             self._subscribe(topic)
         self._gate = None
         self._arm_timer = self.every(0.01, self._arm)
+        #: Parameters set during the run (`ros2 param set`, a Foxglove client's tuning):
+        #: {stamp_ns, node, name, value} each, in order.
+        self.parameter_changes: List[dict] = []
+        self.create_subscription(ParameterEvent, '/parameter_events', self._on_parameters,
+                                 QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+
+    def _on_parameters(self, event: ParameterEvent) -> None:
+        if event.node.rsplit('/', 1)[-1] not in contract.NODE_NAMES:
+            return
+        for parameter in event.changed_parameters:
+            self.parameter_changes.append({
+                'stamp_ns': event.stamp.sec * 1_000_000_000 + event.stamp.nanosec,
+                'node': event.node, 'name': parameter.name,
+                'value': parameter_value_to_python(parameter.value)})
 
     def _subscribe(self, topic) -> None:
         keep = self._raw[topic.name].append
@@ -505,7 +522,7 @@ def run(args: argparse.Namespace) -> dict:
     executor.add_node(monitor)
     spinner = BackgroundSpinner(executor)
     processes: Dict[str, subprocess.Popen] = {}
-    interrupted = False
+    ended: Optional[BaseException] = None  # what ended the run before its end
     # Lockstep: the plant starts once the controller is up, as it starts the run (on its
     # first step the trajectory publishes a reference once: a controller not configured yet
     # would drop it). Realtime: all at once, the path waits for the loop to close.
@@ -523,8 +540,8 @@ def run(args: argparse.Namespace) -> dict:
             _start_path(plan, monitor, processes)
             log.origin_ns, log.end_ns = plan.origin_ns, plan.end_ns
         _supervise(plan, monitor, processes)
-    except KeyboardInterrupt:
-        interrupted = True
+    except (KeyboardInterrupt, RuntimeError) as error:
+        ended = error
     finally:
         executables = {name: process.args[0] for name, process in processes.items()}
         codes = _stop_all(processes)
@@ -537,9 +554,42 @@ def run(args: argparse.Namespace) -> dict:
             PARTICIPANT_KEPT.set()
         else:
             rclpy.try_shutdown(context=context)
-    if interrupted:
-        raise KeyboardInterrupt
-    return _report(plan, monitor, log, codes, executables)
+    if ended is None:
+        return _report(plan, monitor, log, codes, executables)
+    try:  # what ran until then, if anything did
+        result = _report(plan, monitor, log, codes, executables,
+                         ended='interrupted' if isinstance(ended, KeyboardInterrupt)
+                         else str(ended))
+    except RuntimeError:
+        result = None
+    raise RunEnded(ended, result)
+
+
+class RunEnded(Exception):
+    """The run ended before its end (a signal, a timeout, a node that exited): what ended
+    it, and the report of what ran (None when no step was answered)."""
+
+    def __init__(self, cause: BaseException, result: Optional[dict]) -> None:
+        """cause: KeyboardInterrupt (a signal) or the RuntimeError that ended the run."""
+        super().__init__(str(cause))
+        self.cause = cause
+        self.result = result
+
+
+def run_summary(plan: 'RunPlan', result: dict) -> str:
+    """The run in one line: steps answered of those planned, time disarmed, e-stops,
+    watchdog trips and, in realtime, the plant's state -> command p99 and missed commands."""
+    control = result['diagnostics'].get(contract.DIAGNOSTIC_NAMES['uwr_controller_node'], {})
+    parts = [f'{result["metrics"]["steps"]} of {plan.steps} steps answered',
+             f'disarmed {float(control.get("disarmed_s", 0.0)):.1f} s',
+             f'e-stops {control.get("estops", 0)}',
+             f'watchdog trips {control.get("trips", 0)}']
+    plant = result['diagnostics'].get(DONE_DIAGNOSTIC[plan.args.plant], {})
+    if not plan.lockstep and 'latency_p99_s' in plant:
+        parts.append(f'state -> command p99 {float(plant["latency_p99_s"]) * 1e3:.2f} ms')
+    if not plan.lockstep and plant:
+        parts.append(f'missed commands {plant.get("missed_commands", 0)}')  # (counted once)
+    return '; '.join(parts)
 
 
 def _start(plan: RunPlan, processes: Dict[str, subprocess.Popen], nodes: tuple) -> None:
@@ -766,8 +816,9 @@ def _stop_all(processes: Dict[str, subprocess.Popen]) -> Dict[str, int]:
 
 
 def _report(plan: RunPlan, monitor: 'Monitor', log: LoopLog, codes: Dict[str, int],
-            executables: Dict[str, str]) -> dict:
-    """The run's metrics and record, written to metrics.json and run.json in --out."""
+            executables: Dict[str, str], ended: str = 'complete') -> dict:
+    """The run's metrics and record, written to metrics.json and run.json in --out; ended
+    says what ended it ('complete': its planned end)."""
     args = plan.args
     monitor.drain()
     if not log.answered(plan.origin_ns, plan.end_ns):
@@ -778,7 +829,9 @@ def _report(plan: RunPlan, monitor: 'Monitor', log: LoopLog, codes: Dict[str, in
               'control_period_s': plan.period_ns * 1e-9,
               'exit_codes': codes, 'executables': executables, 'parameters': plan.overrides,
               'diagnostics': monitor.diagnostics, 'params_files': list(plan.params_files),
-              'duplicates': log.duplicates, 'plant': args.plant}
+              'duplicates': log.duplicates, 'plant': args.plant, 'ended': ended,
+              'steps_planned': plan.steps, 'parameter_changes': monitor.parameter_changes}
+    result['summary'] = run_summary(plan, result)
     if not plan.lockstep:  # the path started once the loop was closed, not before
         result.update(path_origin_ns=plan.origin_ns, loop_closed_ns=plan.loop_closed_ns)
     stats = os.path.join(args.out, 'station_stats.json')
@@ -854,23 +907,23 @@ def _run_and_report(argv: Optional[Sequence[str]]) -> int:
         if STOP.is_set():
             raise KeyboardInterrupt  # a signal while the launcher was starting
         result = run(args)
-    except KeyboardInterrupt:  # SIGINT or SIGTERM: the nodes were stopped, the bag closed
+    except KeyboardInterrupt:  # SIGINT or SIGTERM before any node started
         print(f'{PROGRAM}: interrupted; nodes stopped', file=sys.stderr)
         return 0
+    except RunEnded as ended:  # the nodes were stopped, the bag closed: what ran, and why
+        if ended.result is not None:
+            _print_result(ended.result)
+        if isinstance(ended.cause, KeyboardInterrupt):
+            print(f'{PROGRAM}: interrupted; nodes stopped', file=sys.stderr)
+            return 0
+        print(f'{PROGRAM}: error: {ended.cause}', file=sys.stderr)
+        return 2
     except (ValueError, OSError, RuntimeError) as error:
         print(f'{PROGRAM}: error: {error}', file=sys.stderr)
         return 2
     finally:
         STOP.clear()  # for a next in-process run
-    if 'bag' in result:
-        print(f'{PROGRAM}: bag: {result["bag"]}', file=sys.stderr)
-    print(json.dumps(result['metrics'], sort_keys=True))
-    sys.stdout.flush()
-    if 'plot' in result:
-        print(f'{PROGRAM}: plot: {result["plot"]}', file=sys.stderr)
-    elif 'bag_error' in result:
-        print(f'{PROGRAM}: error: the bag could not be analysed: {result["bag_error"]}',
-              file=sys.stderr)
+    if not _print_result(result):
         return 1
     failed: List[str] = [f'{name} exited {code}' for name, code in result['exit_codes'].items()
                          if code != 0]
@@ -878,6 +931,26 @@ def _run_and_report(argv: Optional[Sequence[str]]) -> int:
         print(f'{PROGRAM}: error: {"; ".join(failed)}', file=sys.stderr)
         return 1
     return 0
+
+
+def _print_result(result: dict) -> bool:
+    """Print the bag's path, the metrics (stdout), the summary and the plot's path; False
+    when the bag could not be analysed (said on stderr)."""
+    if 'bag' in result:
+        print(f'{PROGRAM}: bag: {result["bag"]}', file=sys.stderr)
+    print(json.dumps(result['metrics'], sort_keys=True))
+    sys.stdout.flush()
+    complete = result['ended'] == 'complete' and \
+        result['metrics']['steps'] >= result['steps_planned']
+    print(f'{PROGRAM}: {"summary" if complete else "warning: incomplete run"}: '
+          f'{result["summary"]}', file=sys.stderr)
+    if 'plot' in result:
+        print(f'{PROGRAM}: plot: {result["plot"]}', file=sys.stderr)
+    elif 'bag_error' in result:
+        print(f'{PROGRAM}: error: the bag could not be analysed: {result["bag_error"]}',
+              file=sys.stderr)
+        return False
+    return True
 
 
 if __name__ == '__main__':
