@@ -48,8 +48,15 @@ def test_shrinking_s_lim_keeps_the_error_and_raises_the_control_variation(bound)
 
 @pytest.mark.slow
 def test_study_writes_plots_tables_and_json(tmp_path):
+    stages = []
     results = run_study(str(tmp_path), duration=2.0, plots=True, monte_carlo_runs=60,
-                        nmpc_runs=1, sweep_runs=3, identification_runs=2)
+                        nmpc_runs=1, sweep_runs=3, identification_runs=2,
+                        progress=stages.append)
+    assert stages == [  # each long step is announced as it starts
+        "the paper's 9 cases and the s_lim sweep", 'plots',
+        'Monte Carlo: 5 laws on 60 drawn plants', 'NMPC on 1 of them (its solves are slow)',
+        'the h x s_lim map: 20 cells of 3 plants',
+        'uwr_identify against sensor noise (2 plants per level)']
     # the layout; the README's figures: above
     names = sorted(os.listdir(tmp_path))
     for stem in ('fig3_pi_nominal', 'fig4_pi_paper', 'fig5_smc_paper', 'fig6_npc_paper',

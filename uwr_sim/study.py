@@ -5,7 +5,8 @@ import dataclasses
 import json
 import os
 import sys
-from typing import List, Optional, Sequence
+import time
+from typing import Callable, List, Optional, Sequence
 
 from uwr_control.controllers import ControllerSettings
 from uwr_msgs_json.cli import run_cli
@@ -66,15 +67,18 @@ def markdown_table(rows: List[dict]) -> str:
 
 def run_study(out: str, duration: float = 20.0, plots: bool = True,
               monte_carlo_runs: int = 1000, nmpc_runs: int = 20,
-              sweep_runs: int = 200, identification_runs: int = IDENTIFICATION_RUNS) -> dict:
+              sweep_runs: int = 200, identification_runs: int = IDENTIFICATION_RUNS,
+              progress: Callable[[str], None] = lambda stage: None) -> dict:
     """Run every case, write plots, results.md and results.json under out; return results.
 
     Beyond the paper: NMPC and the C_T-covering RNPC on eq. (29); a Monte Carlo of
     monte_carlo_runs drawn time-varying plants (NMPC on the first nmpc_runs of them, its
     solves being slow); an h x s_lim robustness map over sweep_runs plants; uwr_identify's
     error against the sensor noise over identification_runs drawn plants per level.
+    progress(stage) is called as each stage starts.
     """
     os.makedirs(out, exist_ok=True)
+    progress(f'the paper\'s {len(CASES)} cases and the s_lim sweep')
     cases = {}
 
     def case(controller: str, scenario: str, **settings) -> ExperimentResult:
@@ -96,6 +100,7 @@ def run_study(out: str, duration: float = 20.0, plots: bool = True,
                         for s_lim in S_LIM_SWEEP]
     files = []
     if plots:
+        progress('plots')
         from uwr_sim.plots import plot_runs, plot_sweep
         for stem, title, members in FIGURES:
             runs = [(controller, case(controller, scenario).trace)
@@ -106,8 +111,10 @@ def run_study(out: str, duration: float = 20.0, plots: bool = True,
                   for bound in sweep}
         files.append(plot_sweep(S_LIM_SWEEP, series, os.path.join(out, 'slim_sweep.png')))
     robustness = _robustness(out, monte_carlo_runs, nmpc_runs, sweep_runs, plots,
-                             round(duration / 0.01))
+                             round(duration / 0.01), progress)
     files += robustness.pop('files')
+    if identification_runs:
+        progress(f'uwr_identify against sensor noise ({identification_runs} plants per level)')
     identification = noise_monte_carlo(runs=identification_runs) if identification_runs else []
     if plots and identification:
         files.append(plot_noise(identification, os.path.join(out, 'identification_noise.png')))
@@ -127,12 +134,17 @@ SWEEP_GRID = {'h': [0.1, 0.2, 0.5, 1.0, 2.0], 's_lim': [1e-6, 1e-5, 1e-4, 1e-3]}
 
 
 def _robustness(out: str, runs: int, nmpc_runs: int, sweep_runs: int, plots: bool,
-                steps: int) -> dict:
+                steps: int, progress: Callable[[str], None]) -> dict:
     from uwr_sim import montecarlo
     uncertainty = montecarlo.UncertaintyModel(time_varying=1)
+    progress(f'Monte Carlo: {len(MC_CONTROLLERS)} laws on {runs} drawn plants')
     report = montecarlo.monte_carlo(MC_CONTROLLERS, runs, 0, uncertainty, steps=steps)
+    if nmpc_runs:
+        progress(f'NMPC on {nmpc_runs} of them (its solves are slow)')
     nmpc = montecarlo.monte_carlo(('rnpc', 'nmpc'), nmpc_runs, 0, uncertainty,
                                   steps=steps) if nmpc_runs else None
+    cells = len(SWEEP_GRID['h']) * len(SWEEP_GRID['s_lim'])
+    progress(f'the h x s_lim map: {cells} cells of {sweep_runs} plants')
     rows = montecarlo.sweep(SWEEP_GRID, 'rnpc', sweep_runs, 0, uncertainty, steps=steps)
     files = (montecarlo.write_sweep(rows, SWEEP_GRID, out, f'RNPC: median RMS over '
                                     f'{sweep_runs} drawn time-varying plants')
@@ -237,9 +249,16 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                         help="plants per noise level of uwr_identify's Monte Carlo; 0: none")
     args = parser.parse_args(argv)
 
+    started = time.monotonic()
+
+    def progress(stage: str) -> None:
+        print(f'{PROGRAM}: {time.monotonic() - started:5.0f} s: {stage}', file=sys.stderr,
+              flush=True)
+
     def body() -> int:
         results = run_study(args.out, args.duration, not args.no_plots, args.monte_carlo,
-                            args.nmpc_runs, args.sweep_runs, args.identification_runs)
+                            args.nmpc_runs, args.sweep_runs, args.identification_runs,
+                            progress)
         print(render_markdown(results))
         print('\n' + written_line(args.out, results))
         return 0
