@@ -78,7 +78,7 @@ def run_study(out: str, duration: float = 20.0, plots: bool = True,
     progress(stage) is called as each stage starts.
     """
     os.makedirs(out, exist_ok=True)
-    progress(f'the paper\'s {len(CASES)} cases and the s_lim sweep')
+    progress(f"the paper's {len(CASES)} cases and the s_lim sweep")
     cases = {}
 
     def case(controller: str, scenario: str, **settings) -> ExperimentResult:
