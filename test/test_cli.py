@@ -134,3 +134,23 @@ def test_a_closed_pipe_ends_a_program_quietly():
                            f'{sys.executable} -c "{program}" | head -c 10 > /dev/null'],
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 0 and done.stderr == '', done.stderr
+
+
+def test_the_excitation_path_runs_offline_as_the_trajectory_node_publishes_it(tmp_path,
+                                                                              capsys):
+    """`uwr_experiment --path excitation` (the identification run, rehearsed offline)
+    follows the path the node's SweepSettings make, and its options are refused as the
+    node refuses them."""
+    from uwr_control.trajectory import CosinePath, ExcitationPath
+    trace = tmp_path / 'excitation.csv'
+    assert main(['--path', 'excitation', '--fastest-period', '5', '--sweep-cycles', '2',
+                 '--duration', '20', '--trace', str(trace)]) == 0
+    path = ExcitationPath(CosinePath(), 5.0, 2)
+    with open(trace) as stream:
+        rows = list(csv.DictReader(stream))
+    assert len(rows) == 2000
+    assert [float(row['x_d']) for row in rows] == [path.sample(float(row['t'])).x_d
+                                                   for row in rows]
+    assert [float(row['t']) for row in rows[:3]] == [0.0, 0.01, 0.02]
+    assert main(['--path', 'excitation', '--fastest-period', '50']) == 2
+    assert 'fastest_period must be within (0, period = 10.0]' in capsys.readouterr().err

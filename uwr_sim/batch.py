@@ -15,7 +15,7 @@ import numpy as np
 
 from uwr_control.controllers import BATCH_CONTROLLERS, ControllerSettings, make_controller
 from uwr_control.model import NominalModel
-from uwr_control.trajectory import CosinePath
+from uwr_control.trajectory import CosinePath, Path
 from uwr_msgs_json.parameters import MOTOR_SPEED_LIMIT
 from uwr_msgs_json.time_base import sample_time
 from uwr_sim.plant import VaryingScenario
@@ -175,7 +175,7 @@ class _Plant:
 
 
 def run_batch(batch: PlantBatch, settings: ControllerSettings,
-              model: NominalModel = NominalModel(), path: Optional[CosinePath] = None,
+              model: NominalModel = NominalModel(), path: Optional[Path] = None,
               steps: int = 2000, period_ns: int = 10_000_000,
               noise_std: Sequence[float] = (0.0, 0.0),
               rng: Optional[np.random.Generator] = None) -> BatchResult:
@@ -185,7 +185,7 @@ def run_batch(batch: PlantBatch, settings: ControllerSettings,
 
 
 def run_batches(batch: PlantBatch, settings: Sequence[ControllerSettings],
-                model: NominalModel = NominalModel(), path: Optional[CosinePath] = None,
+                model: NominalModel = NominalModel(), path: Optional[Path] = None,
                 steps: int = 2000, period_ns: int = 10_000_000,
                 noise_std: Sequence[float] = (0.0, 0.0),
                 rngs: Optional[Sequence[np.random.Generator]] = None) -> List[BatchResult]:

@@ -11,7 +11,7 @@ from typing import Dict, List, Optional
 from uwr_control.controllers import ControllerSettings, make_controller
 from uwr_control.metrics import tracking_metrics
 from uwr_control.model import NominalModel
-from uwr_control.trajectory import CosinePath
+from uwr_control.trajectory import CosinePath, Path
 from uwr_msgs_json.contract import TRACE_COLUMNS
 from uwr_msgs_json.errors import ParameterError
 from uwr_msgs_json.parameters import (
@@ -100,10 +100,11 @@ def make_sensor(config: PlantConfig) -> SensorNoise:
 
 @dataclass(frozen=True)
 class ExperimentConfig:
-    """A complete offline run: plant, path, controller, duration and control period."""
+    """A complete offline run: plant, path (cosine or excitation), controller, duration and
+    control period."""
 
     plant: PlantConfig = PlantConfig()
-    path: CosinePath = CosinePath()
+    path: Path = CosinePath()
     controller: ControllerSettings = ControllerSettings()
     model: NominalModel = NominalModel()
     duration: float = 20.0  # s
@@ -140,7 +141,7 @@ def run_experiment(config: ExperimentConfig) -> ExperimentResult:
     return result
 
 
-def run_closed_loop(plant: UWRPlant, sensor: SensorNoise, controller, path: CosinePath,
+def run_closed_loop(plant: UWRPlant, sensor: SensorNoise, controller, path: Path,
                     steps: int, period_ns: int) -> ExperimentResult:
     """The closed loop on given plant, sensor and controller objects (result.config None)."""
     period = period_ns * 1e-9

@@ -9,7 +9,7 @@ from typing import Optional, Sequence
 
 from uwr_control.controllers import BATCH_CONTROLLERS, CONTROLLERS, ControllerSettings
 from uwr_control.rnpc import BOUND_VARIANTS
-from uwr_control.trajectory import CosinePath
+from uwr_control.trajectory import PATHS, CosinePath, SweepSettings, make_path
 from uwr_msgs_json.cli import HelpFormatter, add_settings_options, run_cli, settings_from_args
 from uwr_msgs_json.contract import TRACE_COLUMNS
 from uwr_msgs_json.time_base import period_nanoseconds
@@ -41,6 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_settings_options(parser, PlantConfig, choices={
         'scenario': SCENARIOS, 'thruster_model': THRUSTER_MODELS})
     add_settings_options(parser, CosinePath, prefix='path_')
+    add_settings_options(parser, SweepSettings, choices={'path': PATHS})  # as the node's
     robustness = parser.add_argument_group('Monte Carlo and sweeps (the batch path)')
     robustness.add_argument('--monte-carlo', type=int, metavar='N',
                             help='run N plants drawn from the uncertainty model (mc_ options) '
@@ -61,7 +62,8 @@ def build_parser() -> argparse.ArgumentParser:
 def config_from_args(args: argparse.Namespace) -> ExperimentConfig:
     """Build the ExperimentConfig the parsed options describe."""
     return ExperimentConfig(plant=settings_from_args(args, PlantConfig),
-                            path=settings_from_args(args, CosinePath, 'path_'),
+                            path=make_path(settings_from_args(args, CosinePath, 'path_'),
+                                           settings_from_args(args, SweepSettings)),
                             controller=settings_from_args(args, ControllerSettings),
                             duration=args.duration, control_period=args.control_period)
 

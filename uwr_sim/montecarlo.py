@@ -15,7 +15,7 @@ import numpy as np
 
 from uwr_control.controllers import BATCH_CONTROLLERS, ControllerSettings
 from uwr_control.model import NominalModel
-from uwr_control.trajectory import CosinePath
+from uwr_control.trajectory import CosinePath, Path
 from uwr_msgs_json.parameters import check_ranges, setting
 from uwr_sim.batch import BatchResult, PlantBatch, run_batches, summary
 from uwr_sim.closed_loop import PlantConfig, run_closed_loop
@@ -78,7 +78,7 @@ def draw(model: UncertaintyModel, runs: int, seed: int,
 
 
 def _scalar(batch: PlantBatch, settings: ControllerSettings, model: NominalModel,
-            path: CosinePath, steps: int, period_ns: int) -> BatchResult:
+            path: Path, steps: int, period_ns: int) -> BatchResult:
     """Controllers without a batch form (nmpc): the scalar loop run by run."""
     import time
 
@@ -109,7 +109,7 @@ def monte_carlo(controllers: Sequence[str], runs: int, seed: int,
                 uncertainty: UncertaintyModel = UncertaintyModel(),
                 settings: ControllerSettings = ControllerSettings(),
                 plant: PlantConfig = PlantConfig(), model: NominalModel = NominalModel(),
-                path: CosinePath = CosinePath(), steps: int = 2000,
+                path: Path = CosinePath(), steps: int = 2000,
                 period_ns: int = 10_000_000) -> dict:
     """Every controller on the same runs drawn plants; summary rows, regions, raw results."""
     batch = draw(uncertainty, runs, seed, plant)
@@ -122,7 +122,7 @@ def monte_carlo(controllers: Sequence[str], runs: int, seed: int,
 
 
 def _run_all(batch: PlantBatch, settings: Sequence[ControllerSettings],
-             uncertainty: UncertaintyModel, seed: int, model: NominalModel, path: CosinePath,
+             uncertainty: UncertaintyModel, seed: int, model: NominalModel, path: Path,
              steps: int, period_ns: int) -> List[BatchResult]:
     """Each settings on the batch, in order: the batch controllers in one pass (each with the
     noise of a generator seeded seed + 1), the others (nmpc) run by run."""
@@ -181,7 +181,7 @@ def sweep(grid: Dict[str, List[float]], controller: str, runs: int, seed: int,
           uncertainty: UncertaintyModel = UncertaintyModel(),
           settings: ControllerSettings = ControllerSettings(),
           plant: PlantConfig = PlantConfig(), model: NominalModel = NominalModel(),
-          path: CosinePath = CosinePath(), steps: int = 2000,
+          path: Path = CosinePath(), steps: int = 2000,
           period_ns: int = 10_000_000) -> List[dict]:
     """Median / p95 RMS and failures of controller for every grid point, same draws."""
     batch = draw(uncertainty, runs, seed, plant)
