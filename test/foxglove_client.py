@@ -41,13 +41,15 @@ def served_port(log_path, process=None, timeout: float = 30.0) -> int:
 class FoxgloveClient:
     """One connection; a thread reads it unless paused (a client that stops reading)."""
 
-    def __init__(self, port: int, receive_buffer: Optional[int] = None, **handshake) -> None:
-        """Connect to ws://127.0.0.1:port; receive_buffer: the socket's SO_RCVBUF [bytes];
-        handshake: websocket-client's header options (origin, host), as a browser sets them."""
+    def __init__(self, port: int, receive_buffer: Optional[int] = None,
+                 subprotocols=(SUBPROTOCOL,), **handshake) -> None:
+        """Connect to ws://127.0.0.1:port offering subprotocols; receive_buffer: the socket's
+        SO_RCVBUF [bytes]; handshake: websocket-client's header options (origin, host), as a
+        browser sets them."""
         options = ([(socket.SOL_SOCKET, socket.SO_RCVBUF, receive_buffer)] if receive_buffer
                    else [])
         self.ws = websocket.create_connection(f'ws://127.0.0.1:{port}',
-                                              subprotocols=[SUBPROTOCOL], timeout=10,
+                                              subprotocols=list(subprotocols), timeout=10,
                                               sockopt=options, **handshake)
         self.server_info: dict = {}
         self.channels: Dict[int, dict] = {}  # channel id -> its advertisement

@@ -11,6 +11,7 @@ from uwr_bag.foxglove import (
     CONTROLLER_PARAMETERS,
     FoxgloveSettings,
     channel_specs,
+    layout_in_namespace,
     node_parameter,
     panel_name,
 )
@@ -128,3 +129,28 @@ def test_the_foxglove_layout_plots_what_the_contract_and_the_status_carry():
         contract.DIAGNOSTICS.name
     leaves = re.findall(r'"(\w+![\w]+)"', json.dumps(layout['layout']))
     assert sorted(leaves) == sorted(layout['configById'])
+    # synced plots line up: every one on the header stamp (the state's, in the status too)
+    assert {path['timestampMethod'] for config in layout['configById'].values()
+            for path in config.get('paths', [])} == {'headerStamp'}
+    assert 'header: { stamp: stampOf(status.stamp_ns), frame_id: "" },' in script
+    assert 'header: { stamp: Time; frame_id: string };' in script
+
+
+def test_the_layout_of_a_namespaced_loop_names_its_topics():
+    """A loop in robot1 has /robot1/uwr/state, /robot1/diagnostics, ...: the layout written
+    for it names those, in its plots, its panels and its script's inputs."""
+    layout = json.loads(open(LAYOUT).read())
+    assert layout_in_namespace(layout, '') == layout == layout_in_namespace(layout, '/')
+    moved = layout_in_namespace(layout, 'robot1')
+    plotted = [path['value'] for config in moved['configById'].values()
+               for path in config.get('paths', [])]
+    assert all(value.startswith(('/robot1/uwr/', SCRIPT_TOPIC)) for value in plotted), plotted
+    assert moved['configById']['DiagnosticSummary!nodes']['topicToRender'] == \
+        '/robot1/diagnostics'
+    script = moved['userNodes']['uwr-status']['sourceCode']
+    assert 'export const inputs = ["/robot1/uwr/controller/status"];' in script
+    assert 'Input<"/robot1/uwr/controller/status">' in script
+    assert f'export const output = "{SCRIPT_TOPIC}";' in script
+    unchanged = json.dumps(layout).replace('/uwr/', '/robot1/uwr/').replace(
+        '"/diagnostics"', '"/robot1/diagnostics"')
+    assert json.dumps(moved) == unchanged  # nothing else moved

@@ -11,7 +11,7 @@ import sys
 import time
 from typing import NamedTuple
 
-from conftest import console_script, wait_for
+from conftest import REPO, console_script, wait_for
 from foxglove_client import SUBPROTOCOL, FoxgloveClient, served_port
 import pytest
 from ros_helpers import next_domain_id, run_closed_loop, stop_processes
@@ -19,11 +19,14 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 import websocket
 
 from uwr_bag.foxglove import CONTROLLER_PARAMETERS
+from uwr_bag.foxglove_gate import LEGACY_SUBPROTOCOL as LEGACY
 from uwr_bag.msgdefs import message_definition
 from uwr_bag.reader import BagReader
 from uwr_msgs_json import contract
 from uwr_msgs_json.status import decode_status
 from uwr_sim.closed_loop import ExperimentConfig, run_experiment
+
+LAYOUT = os.path.join(REPO, 'config', 'foxglove', 'uwr_loop.json')
 
 # one worker runs the module: the live loop below is started once
 pytestmark = [pytest.mark.ros, pytest.mark.xdist_group('ros_foxglove')]
@@ -306,8 +309,12 @@ def live_loop(tmp_path_factory):
         process.send_signal(signal.SIGINT)
         _, errors = process.communicate(timeout=60)
         assert process.returncode == 0 and 'interrupted; nodes stopped' in errors, errors
-        # the URL to open, printed (not only in the server's log), the port it chose
-        assert f'uwr_closed_loop: Foxglove: ws://127.0.0.1:{port} ' in errors, errors
+        # the URL to open, printed (not only in the server's log), the port it chose, and
+        # the layout of this run's topics
+        assert (f'uwr_closed_loop: Foxglove: ws://127.0.0.1:{port} (Open connection -> '
+                f'Foxglove WebSocket; layout: {out / "foxglove_layout.json"})') in errors, errors
+        assert json.loads((out / 'foxglove_layout.json').read_text()) == \
+            json.loads(open(LAYOUT).read())  # the root namespace: the shipped layout
         assert 'Traceback' not in log.read_text()
     finally:
         if process.poll() is None:
@@ -510,6 +517,17 @@ def test_another_origin_or_host_is_refused_and_tuning_is_off_unless_asked(tmp_pa
             client = FoxgloveClient(server.port, **handshake)  # let in, served
             clients.append(client)
             assert client.wait(lambda c=client: c.server_info, 10.0), handshake
+        # what Foxglove apps offer: current ones both names (the SDK's is taken), older ones
+        # and Lichtblick only the legacy one (served under it: the same protocol)
+        for offered, taken in (([SUBPROTOCOL, LEGACY], SUBPROTOCOL), ([LEGACY, SUBPROTOCOL],
+                                                                    SUBPROTOCOL),
+                               ([LEGACY], LEGACY)):
+            client = FoxgloveClient(server.port, subprotocols=offered)
+            clients.append(client)
+            assert client.ws.subprotocol == taken, offered
+            assert client.wait(lambda c=client: c.server_info and c.channels, 10.0), offered
+        with pytest.raises(websocket.WebSocketBadStatusException, match='400'):
+            FoxgloveClient(server.port, subprotocols=['foxglove.websocket.v2'])
         errors = len(client.statuses)
         assert client.set_parameters({'uwr_controller_node.h': 0.001}) == []
         assert client.wait(_more_statuses(client, errors))

@@ -3,19 +3,18 @@ Foxglove's parameter panel shows the controller's parameters. No rclpy, no foxgl
 
 from dataclasses import dataclass
 import ipaddress
+import re
 from typing import List, NamedTuple, Tuple
 
-from uwr_bag.foxglove_gate import DEFAULT_ORIGINS
+from uwr_bag.foxglove_gate import DEFAULT_ORIGINS, SUBPROTOCOL
 from uwr_bag.msgdefs import message_definition
 from uwr_control.controllers import ControllerSettings
 from uwr_msgs_json import contract
 from uwr_msgs_json.parameters import ParameterError, check_ranges, setting
 
 __all__ = ['FoxgloveSettings', 'ChannelSpec', 'channel_specs', 'panel_name', 'node_parameter',
-           'CONTROLLER_PARAMETERS', 'SUBPROTOCOL']
+           'CONTROLLER_PARAMETERS', 'SUBPROTOCOL', 'layout_in_namespace']
 
-#: The WebSocket subprotocol foxglove-sdk speaks (a client must ask for it).
-SUBPROTOCOL = 'foxglove.sdk.v1'
 #: The controller's parameters shown in the parameter panel: its control law's, every one.
 CONTROLLER_PARAMETERS: Tuple[str, ...] = ControllerSettings.names()
 
@@ -99,3 +98,28 @@ def node_parameter(name: str, node: str) -> str:
         raise ParameterError(f'{name!r}: not a parameter of {node} (names are '
                              f'{node}.<parameter>)')
     return name[len(prefix):]
+
+
+def layout_in_namespace(layout: dict, namespace: str) -> dict:
+    """A Foxglove layout (config/foxglove/uwr_loop.json) with every contract topic it names
+    as a loop in namespace has it: /robot1/uwr/state, /robot1/diagnostics ('': as it is).
+    Its user scripts' topics too; their own outputs (/studio_script/...) stay."""
+    space = namespace.strip('/')
+    names = sorted(contract.ALL_TOPICS, key=len, reverse=True)
+
+    def moved(text: str) -> str:
+        if space:
+            for name in names:
+                if text == name or text.startswith((name + '.', name + '[')):
+                    return f'/{space}{text}'
+        return text
+
+    def walk(value):
+        if isinstance(value, dict):
+            return {key: (re.sub(r'"(/[^"]*)"', lambda found: f'"{moved(found.group(1))}"',
+                                 item) if key == 'sourceCode' else walk(item))
+                    for key, item in value.items()}
+        if isinstance(value, list):
+            return [walk(item) for item in value]
+        return moved(value) if isinstance(value, str) else value
+    return walk(layout)

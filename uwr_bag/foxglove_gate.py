@@ -15,8 +15,17 @@ import time
 from typing import Callable, Dict, List, Optional, Sequence, Tuple
 from urllib.parse import urlsplit
 
-__all__ = ['DEFAULT_ORIGINS', 'MAX_HEAD_BYTES', 'HEAD_TIMEOUT_S', 'request_headers',
-           'refusal', 'Gate']
+__all__ = ['DEFAULT_ORIGINS', 'MAX_HEAD_BYTES', 'HEAD_TIMEOUT_S', 'SUBPROTOCOL',
+           'LEGACY_SUBPROTOCOL', 'request_headers', 'refusal', 'offered_subprotocols',
+           'renamed_subprotocol', 'Gate']
+
+#: The WebSocket subprotocol the Foxglove SDK's server speaks (and current Foxglove apps
+#: offer, with the legacy one).
+SUBPROTOCOL = 'foxglove.sdk.v1'
+#: Its name before the SDK (ws-protocol, foxglove_bridge 0.8, Foxglove Studio, Lichtblick up to
+#: 1.21): the same protocol under another name (foxglove/community discussion 1131), so a
+#: client offering only it is let in under the new name, and told the name it offered.
+LEGACY_SUBPROTOCOL = 'foxglove.websocket.v1'
 
 #: Origins let in by default: the Foxglove web app, and pages served from this machine.
 DEFAULT_ORIGINS = ('https://app.foxglove.dev', 'http://localhost', 'http://127.0.0.1',
@@ -99,6 +108,25 @@ def refusal(headers: Dict[str, str], origins: Sequence[str],
     return f'Origin {origin!r} is not allowed'
 
 
+def offered_subprotocols(headers: Dict[str, str]) -> List[str]:
+    """The subprotocols a WebSocket upgrade request offers, in its order."""
+    return [name.strip() for name in headers.get('sec-websocket-protocol', '').split(',')
+            if name.strip()]
+
+
+def renamed_subprotocol(head: bytes, old: str, new: str) -> bytes:
+    """An HTTP head (no final blank line) whose Sec-WebSocket-Protocol header says new
+    where it said old."""
+    lines = head.split(b'\r\n')
+    for index, line in enumerate(lines[1:], start=1):
+        name, colon, value = line.partition(b':')
+        if colon and name.strip().lower() == b'sec-websocket-protocol':
+            names = [item.strip() for item in value.decode('latin-1').split(',')]
+            lines[index] = (name + b': ' + ', '.join(
+                new if item == old else item for item in names).encode('latin-1'))
+    return b'\r\n'.join(lines)
+
+
 class Gate:
     """Listens on address:port and splices each allowed connection to upstream_port.
 
@@ -128,6 +156,8 @@ class Gate:
         self._pending: Dict[socket.socket, Tuple[bytearray, float, str]] = {}
         self._peer: Dict[socket.socket, socket.socket] = {}  # spliced pairs, both ways
         self._outbox: Dict[socket.socket, bytearray] = {}
+        # upstream sockets whose answer head is still to be renamed back (legacy clients)
+        self._answers: Dict[socket.socket, bytearray] = {}
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True, name='foxglove gate')
         self._thread.start()
@@ -181,12 +211,18 @@ class Gate:
                 self._refuse(sock, address, f'request head over {MAX_HEAD_BYTES} bytes')
             return
         try:
-            reason = refusal(request_headers(bytes(buffer[:end])), self.origins, self.hosts)
+            headers = request_headers(bytes(buffer[:end]))
+            reason = refusal(headers, self.origins, self.hosts)
         except ValueError as error:
             reason = str(error)
         if reason is not None:
             self._refuse(sock, address, reason)
             return
+        offered = offered_subprotocols(headers)
+        legacy = LEGACY_SUBPROTOCOL in offered and SUBPROTOCOL not in offered
+        if legacy:  # the same protocol: the server hears the name it speaks
+            buffer = bytearray(renamed_subprotocol(bytes(buffer[:end]), LEGACY_SUBPROTOCOL,
+                                                   SUBPROTOCOL)) + buffer[end:]
         upstream = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         upstream.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, _SOCKET_BUFFER)
         upstream.settimeout(5.0)
@@ -199,6 +235,8 @@ class Gate:
         self._selector.unregister(sock)
         self._peer[sock], self._peer[upstream] = upstream, sock
         self._outbox[sock], self._outbox[upstream] = bytearray(), bytearray(buffer)
+        if legacy:  # and the client hears the name it offered, in the server's answer
+            self._answers[upstream] = bytearray()
         self._watch(sock)
         self._watch(upstream)
         self.counts['let_in'] += 1
@@ -226,11 +264,27 @@ class Gate:
             if not data:
                 self._close(sock)
                 return
+            if sock in self._answers:
+                data = self._renamed_answer(sock, data)
             self._outbox[peer] += data
             self._flush(peer)
         if events & selectors.EVENT_WRITE:
             self._flush(sock)
         self._watch(sock)
+
+    def _renamed_answer(self, upstream: socket.socket, data: bytes) -> bytes:
+        """What of the server's answer may go to a legacy client now: nothing until its
+        head is whole, then the head with the legacy name, and what followed it."""
+        head = self._answers[upstream]
+        head += data
+        end = head.find(b'\r\n\r\n')
+        if end < 0:
+            if len(head) > MAX_HEAD_BYTES:
+                raise OSError('the server answered with a head over MAX_HEAD_BYTES')
+            return b''
+        del self._answers[upstream]
+        return renamed_subprotocol(bytes(head[:end]), SUBPROTOCOL, LEGACY_SUBPROTOCOL) + \
+            bytes(head[end:])
 
     def _flush(self, sock: socket.socket) -> None:
         box = self._outbox.get(sock)
@@ -267,6 +321,7 @@ class Gate:
                 continue
             self._peer.pop(each, None)
             self._outbox.pop(each, None)
+            self._answers.pop(each, None)
             self._pending.pop(each, None)
             if each in self._selector.get_map():
                 self._selector.unregister(each)

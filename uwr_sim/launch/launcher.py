@@ -776,7 +776,8 @@ def _supervise(plan: RunPlan, monitor: 'Monitor',
             if 'ws://' in served:
                 viewer = False
                 print(f'{PROGRAM}: Foxglove: {served.split("serving ", 1)[-1]} (Open '
-                      'connection -> Foxglove WebSocket)', file=sys.stderr)
+                      'connection -> Foxglove WebSocket; layout: '
+                      f'{write_foxglove_layout(args.out, plan.namespace)})', file=sys.stderr)
         if not args.quiet and done * 10 // steps > shown:
             shown = done * 10 // steps
             print(f'{PROGRAM}: {args.mode} {plan.controller}: {done}/{steps} steps',
@@ -790,6 +791,19 @@ def _supervise(plan: RunPlan, monitor: 'Monitor',
         _check_waiting(plan, processes, deadline, f'timed out after {args.timeout} s at '
                        f'{done}/{steps} steps (received {dict(monitor.received)})')
         time.sleep(0.02)
+
+
+def write_foxglove_layout(out: str, namespace: str) -> str:
+    """DIR/foxglove_layout.json: config/foxglove/uwr_loop.json with the loop's topic names
+    (its namespace applied); its path."""
+    from uwr_bag.foxglove import layout_in_namespace
+    with open(config_file(os.path.join('foxglove', 'uwr_loop.json'))) as stream:
+        layout = json.load(stream)
+    path = os.path.abspath(os.path.join(out, 'foxglove_layout.json'))
+    with open(path, 'w') as stream:
+        json.dump(layout_in_namespace(layout, namespace), stream, indent=2)
+        stream.write('\n')
+    return path
 
 
 def _check_waiting(plan: RunPlan, processes: Dict[str, subprocess.Popen], deadline: float,
