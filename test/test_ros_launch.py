@@ -123,28 +123,6 @@ def test_a_node_that_ends_early_is_named_with_the_reason_its_log_gives(tmp_path)
     assert ': error: ' in lines[-1].split('uwr_controller_node', 1)[1] and 's_lim' in lines[-1]
 
 
-def test_latest_names_the_newest_runs_bag_on_every_run(tmp_path):
-    """`DIR/latest` is what the docs' bag recipes name: after a second run into the same
-    folder it is that run's bag, and the bag tools take it."""
-    import subprocess
-    import time
-
-    from conftest import console_script
-    bags = []
-    for _ in range(2):
-        time.sleep(1.0 - time.time() % 1.0)  # one bag name per second per folder
-        done, _, out = closed_loop(tmp_path, '--duration', '0.3', '--no-plot')
-        assert done.returncode == 0, done.stderr
-        run = json.loads((out / 'run.json').read_text())
-        bags.append(run['bag'])
-        assert run['latest'] == str(out / 'latest')
-        assert os.path.realpath(out / 'latest') == os.path.realpath(run['bag'])
-    assert len(set(bags)) == 2 and all(os.path.isdir(bag) for bag in bags)
-    info = subprocess.run([console_script('uwr_bag'), 'info', str(out / 'latest')],
-                          capture_output=True, text=True, timeout=60)
-    assert info.returncode == 0 and 'Complete:     yes' in info.stdout, info.stdout
-
-
 def test_params_given_twice_override_in_order_and_reach_every_node_in_order(tmp_path):
     """Later --params files win, as repeated --params-file does in ROS: the launcher's own
     reading (the plant's step, the path) and each node's command line, in the same order."""

@@ -275,6 +275,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         if report.stuck_at_ns is not None:
             where += (f'; the replay waited from t = {report.stuck_at_ns * 1e-9:.6f} s on for '
                       'a reference spanning it')
+        if (not args.params and not args.param and report.compared
+                and len(report.mismatches) == report.compared):
+            where += ('; replayed with the node defaults: if the run took --params files, '
+                      'give uwr_regress the same ones, in the same order')
         print(f'{PROGRAM}: {len(report.mismatches)} of {report.compared} commands differ, '
               f'max |difference| {report.max_abs_difference:.6g} rad/s, '
               f'{report.not_replayed} not replayed{where}', file=sys.stderr)
