@@ -33,7 +33,7 @@ TOPIC = '/uwr/state'
 
 
 def _env(domain_id: int) -> dict:
-    from uwr_msgs_json.ros.support import discovery_environment
+    from uwr_msgs_json.ros.environment import discovery_environment
     return discovery_environment(dict(os.environ, ROS_DOMAIN_ID=str(domain_id)))
 
 
@@ -49,7 +49,8 @@ def publisher(domain_id: int, rate: float, duration: float) -> None:
     from rclpy.duration import Duration
 
     from uwr_msgs_json import contract
-    from uwr_msgs_json.ros.support import end_process_keeping_participant, qos_profile
+    from uwr_msgs_json.ros.middleware import end_process_keeping_participant
+    from uwr_msgs_json.ros.qos import qos_profile
     rclpy.init(domain_id=domain_id)
     node = rclpy.create_node('uwr_bench_publisher')
     pub = node.create_publisher(Odometry, TOPIC, qos_profile(contract.STATE))
@@ -81,7 +82,8 @@ def counter(domain_id: int) -> None:
     from rclpy.executors import ExternalShutdownException
 
     from uwr_msgs_json import contract
-    from uwr_msgs_json.ros.support import end_process_keeping_participant, qos_profile
+    from uwr_msgs_json.ros.middleware import end_process_keeping_participant
+    from uwr_msgs_json.ros.qos import qos_profile
     rclpy.init(domain_id=domain_id)
     node = rclpy.create_node('uwr_bench_counter')
     count = [0]

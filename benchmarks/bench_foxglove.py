@@ -111,7 +111,7 @@ def main() -> None:
     parser.add_argument('--json', action='store_true', help='print JSON')
     parser.add_argument('--domain-id', type=int, default=70, help='first of 2 domain ids')
     args = parser.parse_args()
-    from uwr_msgs_json.ros.support import discovery_environment
+    from uwr_msgs_json.ros.environment import discovery_environment
     os.environ.update(discovery_environment(os.environ))
     figures = measure(args.quick, args.domain_id)
     if args.json:

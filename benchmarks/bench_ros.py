@@ -71,7 +71,7 @@ def pong(domain_id: int) -> None:
         executor.spin_once(timeout_sec=0.1)
     # Deleting the participant while the ping's goes away can deadlock in Fast DDS 2.14 (the
     # nodes leave it to the OS for the same reason)
-    from uwr_msgs_json.ros.support import end_process_keeping_participant
+    from uwr_msgs_json.ros.middleware import end_process_keeping_participant
     end_process_keeping_participant(0)
 
 
@@ -242,7 +242,7 @@ def _estop_qos(publisher: str):
     from rclpy.qos import QoSPresetProfiles, QoSProfile, ReliabilityPolicy
 
     from uwr_msgs_json import contract
-    from uwr_msgs_json.ros.support import qos_profile
+    from uwr_msgs_json.ros.qos import qos_profile
     if publisher == 'uwr_estop':
         return qos_profile(contract.ESTOP)
     preset = QoSPresetProfiles.get_from_short_key('default')  # ros2 topic pub's (shared)
@@ -269,9 +269,10 @@ class FedController:
         from trajectory_msgs.msg import JointTrajectory
 
         from uwr_msgs_json import contract
+        from uwr_msgs_json.ros.executors import BackgroundSpinner
         from uwr_msgs_json.ros.lifecycle import LifecycleClient
         from uwr_msgs_json.ros.messages import encode_reference, encode_state
-        from uwr_msgs_json.ros.support import BackgroundSpinner, qos_profile
+        from uwr_msgs_json.ros.qos import qos_profile
         self.period_s = period_s
         env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
         parameters = [argument for value in (f'watchdog_period:={period_s}',
@@ -482,7 +483,7 @@ def scheduling(priority: int):
     if not priority:
         yield
         return
-    from uwr_msgs_json.ros.support import use_fifo_scheduling
+    from uwr_msgs_json.ros.scheduling import use_fifo_scheduling
     try:
         use_fifo_scheduling(priority)
         yield
@@ -630,7 +631,7 @@ def main() -> None:
                         metavar='1-99', help='SCHED_FIFO priority of the second realtime set')
     parser.add_argument('--pong', action='store_true', help=argparse.SUPPRESS)
     args = parser.parse_args()
-    from uwr_msgs_json.ros.support import discovery_environment
+    from uwr_msgs_json.ros.environment import discovery_environment
     os.environ.update(discovery_environment(os.environ))
     if args.pong:
         pong(args.domain_id)
@@ -645,7 +646,7 @@ def main() -> None:
         code = 1
     # The ping's participant is left to the process's end, as the nodes leave theirs
     # (deleting one as a peer's goes away is the Fast DDS 2.14 deadlock).
-    from uwr_msgs_json.ros.support import end_process_keeping_participant
+    from uwr_msgs_json.ros.middleware import end_process_keeping_participant
     end_process_keeping_participant(code)
 
 if __name__ == '__main__':

@@ -36,7 +36,7 @@ from launch_ros.event_handlers import OnStateTransition
 from launch_ros.events.lifecycle import ChangeState
 from lifecycle_msgs.msg import Transition
 
-from uwr_msgs_json.ros.support import config_file
+from uwr_msgs_json.ros.environment import config_file
 from uwr_sim.node_set import (
     BRIDGE,
     LAUNCH_ARGUMENTS,

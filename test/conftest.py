@@ -10,7 +10,7 @@ import slots
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BIN = os.path.dirname(sys.executable)
-# What the launcher gives its nodes (uwr_msgs_json.ros.support.discovery_environment), for
+# What the launcher gives its nodes (uwr_msgs_json.ros.environment.discovery_environment), for
 # every process a test starts: Fast DDS announcing every 0.5 s (config/fastdds.xml says why)
 os.environ.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', os.path.join(REPO, 'config',
                                                                       'fastdds.xml'))
@@ -24,7 +24,7 @@ def pytest_sessionstart(session) -> None:
     earlier runs left behind go, as `fastdds shm clean` removes them (a day of runs on one
     machine left 8204 files, and participants created among them hung at creation)."""
     if not hasattr(session.config, 'workerinput'):
-        from uwr_msgs_json.ros.shm import remove_zombie_segments
+        from uwr_msgs_json.ros.middleware import remove_zombie_segments
         remove_zombie_segments()
 
 

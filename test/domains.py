@@ -16,7 +16,7 @@ import random
 import tempfile
 from typing import Dict, Set
 
-from uwr_msgs_json.ros.shm import remove_unfinished_segments
+from uwr_msgs_json.ros.middleware import remove_unfinished_segments
 
 __all__ = ['DOMAIN_IDS', 'in_use', 'lock_file', 'reserve', 'release_all']
 

@@ -19,8 +19,9 @@ from sensor_msgs.msg import JointState
 from uwr_msgs_json import contract
 from uwr_msgs_json.errors import ContractError
 from uwr_msgs_json.processes import stop_processes as stop_all
+from uwr_msgs_json.ros.executors import BackgroundSpinner
 from uwr_msgs_json.ros.messages import decode_command, decode_state
-from uwr_msgs_json.ros.support import BackgroundSpinner, qos_profile
+from uwr_msgs_json.ros.qos import qos_profile
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 

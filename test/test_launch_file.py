@@ -27,7 +27,7 @@ from uwr_control.nodes.trajectory_node import TrajectoryNode
 from uwr_msgs_json.contract import ENCLAVES
 from uwr_msgs_json.security import GRANTS
 from uwr_sim.closed_loop import ExperimentConfig, run_experiment
-from uwr_sim.launch.launcher import MONITOR
+from uwr_sim.launch.plan import MONITOR
 from uwr_sim.node_set import LAUNCH_ARGUMENTS
 from uwr_sim.nodes.sim_node import SimNode
 from uwr_sim.nodes.station_bridge_node import StationBridge

@@ -23,7 +23,7 @@ from uwr_bag.msgdefs import typestore
 from uwr_bag.reader import BagReader
 from uwr_msgs_json import cdr, contract
 from uwr_msgs_json.ros.messages import encode_state
-from uwr_msgs_json.ros.support import qos_profile
+from uwr_msgs_json.ros.qos import qos_profile
 from uwr_sim.closed_loop import ExperimentConfig, run_experiment
 
 # one pytest-xdist worker runs the module: its fixtures are made once
@@ -321,7 +321,7 @@ def test_a_spun_recorder_writes_every_message_as_it_comes(ros, tmp_path, executo
     from ros_helpers import SpinningExecutor
 
     from uwr_bag.nodes.recorder_node import RecorderNode
-    from uwr_msgs_json.ros.support import make_executor
+    from uwr_msgs_json.ros.executors import make_executor
     recorder = RecorderNode(context=ros.context, parameter_overrides=[
         Parameter('output', value=str(tmp_path / 'bag'))])
     source = Node('two_topic_source', context=ros.context)
@@ -363,7 +363,7 @@ def test_a_publisher_of_incompatible_qos_is_reported_not_silently_unheard(ros, t
     from ros_helpers import SpinningExecutor
 
     from uwr_bag.nodes.recorder_node import DIAGNOSTIC_NAME, RecorderNode
-    from uwr_msgs_json.ros.support import make_executor
+    from uwr_msgs_json.ros.executors import make_executor
     recorder = RecorderNode(context=ros.context, parameter_overrides=[
         Parameter('output', value=str(tmp_path / 'bag'))])
     source = Node('volatile_source', context=ros.context)

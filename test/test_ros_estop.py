@@ -21,7 +21,7 @@ from uwr_control.nodes.controller_node import ControllerNode
 from uwr_msgs_json import contract
 from uwr_msgs_json.ros.estop_guard import EstopGuard
 from uwr_msgs_json.ros.messages import encode_command
-from uwr_msgs_json.ros.support import qos_profile
+from uwr_msgs_json.ros.qos import qos_profile
 from uwr_sim.nodes.sim_node import SimNode
 from uwr_sim.nodes.station_bridge_node import StationBridge
 

@@ -92,7 +92,7 @@ def _publish_estop_cleared(domain: int) -> None:
     """Publish /uwr/estop false (latched: transient-local) from a process of its own."""
     script = ('import rclpy, time\nfrom std_msgs.msg import Bool\n'
               'from uwr_msgs_json import contract\n'
-              'from uwr_msgs_json.ros.support import qos_profile\n'
+              'from uwr_msgs_json.ros.qos import qos_profile\n'
               'rclpy.init()\nnode = rclpy.create_node("estop_clear")\n'
               'publisher = node.create_publisher(Bool, contract.ESTOP.endpoint_name, '
               'qos_profile(contract.ESTOP))\n'
@@ -141,7 +141,7 @@ def _fill(domain: int, readers, chunk: int = 1_048_576) -> None:
     import rclpy
     from rclpy.context import Context
 
-    from uwr_msgs_json.ros.support import qos_profile
+    from uwr_msgs_json.ros.qos import qos_profile
     context = Context()
     rclpy.init(context=context, domain_id=domain)
     try:

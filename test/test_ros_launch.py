@@ -19,10 +19,10 @@ from uwr_control.controllers import ControllerSettings
 from uwr_msgs_json import contract
 from uwr_msgs_json.errors import ParameterError
 from uwr_msgs_json.ros.lifecycle import LifecycleClient, LifecycleError
-from uwr_msgs_json.ros.support import qos_profile
+from uwr_msgs_json.ros.qos import qos_profile
 from uwr_msgs_json.time_base import check_origin_move
 from uwr_sim.closed_loop import ExperimentConfig, run_experiment
-from uwr_sim.launch.launcher import (
+from uwr_sim.launch.bring_up import (
     PATH_START_ATTEMPTS,
     PATH_START_LEAD_ANSWERS,
     PATH_START_LEAD_S,
@@ -102,7 +102,7 @@ def test_a_duration_uwr_experiment_refuses_is_refused_alike(tmp_path, duration, 
 def test_the_default_timeout_covers_start_up_and_the_run(tmp_path):
     """The README's Foxglove command (realtime, 600 s) timed out at its end with the old
     fixed 600 s: the default follows from the duration; a given one stands."""
-    from uwr_sim.launch.launcher import build_parser, plan_run
+    from uwr_sim.launch.plan import build_parser, plan_run
     for extra, timeout in (([], 1800.0), (['--timeout', '30'], 30.0)):
         plan = plan_run(build_parser().parse_args(['--mode', 'realtime', '--duration', '600',
                                                    '--out', str(tmp_path / 'o'), *extra]))
@@ -126,7 +126,8 @@ def test_a_node_that_ends_early_is_named_with_the_reason_its_log_gives(tmp_path)
 def test_params_given_twice_override_in_order_and_reach_every_node_in_order(tmp_path):
     """Later --params files win, as repeated --params-file does in ROS: the launcher's own
     reading (the plant's step, the path) and each node's command line, in the same order."""
-    from uwr_sim.launch.launcher import build_parser, node_arguments, plan_run
+    from uwr_sim.launch.plan import build_parser, plan_run
+    from uwr_sim.launch.processes import node_arguments
     first, second = tmp_path / 'first.yaml', tmp_path / 'second.yaml'
     first.write_text('/**/uwr_sim_node:\n  ros__parameters:\n    control_period: 0.02\n'
                      '/**/uwr_trajectory_node:\n  ros__parameters:\n    period: 8.0\n')
@@ -147,7 +148,7 @@ def test_params_given_twice_override_in_order_and_reach_every_node_in_order(tmp_
 def test_a_params_files_controller_wins_unless_the_flag_is_given(tmp_path):
     """controller (and every key) of a file applies: the launcher passes --controller to the
     node only when given; the run reports the law the node ran, equal to the offline run."""
-    from uwr_sim.launch.launcher import build_parser, plan_run
+    from uwr_sim.launch.plan import build_parser, plan_run
     smc = tmp_path / 'smc.yaml'
     smc.write_text('/**/uwr_controller_node:\n  ros__parameters:\n    controller: smc\n')
     config = os.path.join(REPO, 'config', 'uwr.yaml')

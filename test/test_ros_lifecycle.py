@@ -21,7 +21,7 @@ from uwr_msgs_json import contract
 from uwr_msgs_json.parameters import MOTOR_SPEED_LIMIT
 from uwr_msgs_json.ros.lifecycle import LifecycleClient, LifecycleError
 from uwr_msgs_json.ros.messages import encode_command, encode_reference, encode_state
-from uwr_msgs_json.ros.support import qos_profile
+from uwr_msgs_json.ros.qos import qos_profile
 from uwr_sim.nodes.station_bridge_node import StationBridge
 
 pytestmark = pytest.mark.ros
@@ -240,6 +240,26 @@ def test_a_restarted_controller_finds_the_latched_estop_and_stays_disarmed(ros):
         for node in (control, operator):
             if node is not None:
                 node.destroy_node()
+
+
+def test_a_destroyed_managed_node_lets_a_later_one_of_its_name_log_to_rosout(ros):
+    """rclpy 7.1.6 kept a destroyed lifecycle node's rcl node (its state machine holds it)
+    until garbage collection: the next node of that name in the process logged over the old
+    one's /rosout publisher, and a refusal's reason never came (a suite run's flake)."""
+    from ros_helpers import RosContext
+    earlier = RosContext()
+    try:
+        destroyed = ControllerNode(context=earlier.context)
+        destroyed.destroy_node()  # and still referenced: not collected
+        control = ControllerNode(context=ros.context, parameter_overrides=[
+            Parameter('mass_min', value=500.0)])
+        operator = Operator(ros.context, feed=False)
+        with spinning(ros.context, control, operator):
+            with pytest.raises(LifecycleError, match='configure failed: mass_min must be <'):
+                operator.lifecycle.change(CONTROLLER, 'configure')
+        assert destroyed.lifecycle_state == 'destroyed'  # (the state machine's gone: not read)
+    finally:
+        earlier.close()
 
 
 def test_a_bad_parameter_fails_configure_with_the_reason_and_stays_unconfigured(ros):

@@ -76,7 +76,7 @@ def test_a_start_gate_is_waited_for_by_name_not_stood_in_for_by_any_subscriber()
 
     from uwr_msgs_json import contract
     from uwr_msgs_json.errors import ParameterError
-    from uwr_msgs_json.ros.support import qos_profile
+    from uwr_msgs_json.ros.qos import qos_profile
 
     def subscriber(name):
         node = Node(name, context=ros.context)

@@ -18,7 +18,7 @@ from uwr_bag.msgdefs import serialize
 from uwr_bag.writer import BagWriter
 from uwr_msgs_json import contract
 from uwr_msgs_json.ros.messages import encode_command, encode_state, time_to_ns
-from uwr_msgs_json.ros.support import qos_profile
+from uwr_msgs_json.ros.qos import qos_profile
 
 # one pytest-xdist worker runs the module: its fixtures are made once
 pytestmark = [pytest.mark.ros, pytest.mark.xdist_group('ros_player')]

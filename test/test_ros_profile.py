@@ -20,7 +20,7 @@ READER = """
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from uwr_msgs_json import contract
-from uwr_msgs_json.ros.support import qos_profile
+from uwr_msgs_json.ros.qos import qos_profile
 from uwr_msgs_json.ros.messages import encode_state
 rclpy.init()
 node = rclpy.create_node('profile_reader')
@@ -51,7 +51,7 @@ def test_a_stopping_writer_learns_its_reader_has_everything_well_within_the_defa
     2.8-2.9 s in every node; with the profile's 0.1 s it must take well under half of 3 s."""
     from uwr_msgs_json import contract
     from uwr_msgs_json.ros.messages import encode_state
-    from uwr_msgs_json.ros.support import qos_profile
+    from uwr_msgs_json.ros.qos import qos_profile
     ros = RosContext()
     reader = subprocess.Popen([sys.executable, '-c', READER], stdout=subprocess.PIPE, text=True,
                               env={**os.environ, 'ROS_DOMAIN_ID': str(ros.domain_id),

@@ -41,7 +41,7 @@ from uwr_msgs_json import contract
 from uwr_msgs_json.parameters import INPUT_LIMIT
 from uwr_msgs_json.ros.lifecycle import LifecycleClient, LifecycleError
 from uwr_msgs_json.ros.messages import encode_clock, encode_reference, encode_state
-from uwr_msgs_json.ros.support import qos_profile
+from uwr_msgs_json.ros.qos import qos_profile
 from uwr_msgs_json.station import create_key_file
 from uwr_sim.nodes.fault_relay_node import PRE_FAULT_SUFFIX
 

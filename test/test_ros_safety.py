@@ -31,7 +31,7 @@ from trajectory_msgs.msg import JointTrajectory
 from uwr_control.nodes.controller_node import ControllerNode
 from uwr_msgs_json import contract
 from uwr_msgs_json.ros.messages import encode_command, encode_reference, encode_state
-from uwr_msgs_json.ros.support import qos_profile
+from uwr_msgs_json.ros.qos import qos_profile
 from uwr_sim.nodes.sim_node import SimNode
 
 pytestmark = pytest.mark.ros

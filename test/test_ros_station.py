@@ -27,7 +27,7 @@ from uwr_bag.analysis import load_loop
 from uwr_msgs_json import contract
 from uwr_msgs_json.ros.lifecycle import LifecycleClient
 from uwr_msgs_json.ros.messages import encode_command
-from uwr_msgs_json.ros.support import qos_profile
+from uwr_msgs_json.ros.qos import qos_profile
 from uwr_sim.closed_loop import ExperimentConfig, run_experiment
 from uwr_sim.node_set import MANAGED
 

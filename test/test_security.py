@@ -11,7 +11,8 @@ import pytest
 
 from uwr_msgs_json import contract
 from uwr_msgs_json.security import GRANTS, policy_xml
-from uwr_sim.launch.launcher import MONITOR, node_arguments
+from uwr_sim.launch.plan import MONITOR
+from uwr_sim.launch.processes import node_arguments
 from uwr_sim.node_set import loop_nodes
 
 POLICY = os.path.join(REPO, 'config', 'sros2', 'policy.xml')

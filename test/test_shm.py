@@ -4,7 +4,7 @@ next participant); a live owner's stay."""
 import os
 import time
 
-from uwr_msgs_json.ros.shm import remove_unfinished_segments, remove_zombie_segments
+from uwr_msgs_json.ros.middleware import remove_unfinished_segments, remove_zombie_segments
 
 
 def test_only_unfinished_segments_older_than_the_age_are_removed(tmp_path):

@@ -1,7 +1,7 @@
 """The uwr topic contract, once: names, message types, QoS, units, frames and value limits.
 
 Pure data: no rclpy. The nodes turn `QosSpec` into an rclpy QoSProfile
-(`uwr_msgs_json.ros.support`).
+(`uwr_msgs_json.ros.qos`).
 """
 
 from dataclasses import dataclass

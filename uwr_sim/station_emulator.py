@@ -13,7 +13,8 @@ parse is a refusal that may close that connection, never the emulator.
 
 With --control-stdin it also reads lines on its standard input: `time_origin SECONDS` moves
 eq. (29)'s time 0 while it has not come (uwr_closed_loop starts the path so once the loop is
-closed); it answers each on stdout, `time origin moved to ...` or `time origin refused: ...`.
+closed); it answers each on stdout, `time origin moved to ...` or `time origin refused: ...`
+(its control channel; the log on stderr has them too).
 
 The fail-safe lives here, on the robot side: when no command arrived for failsafe_timeout,
 the held thruster command becomes 0 (and stays 0 until a new command). Heartbeats keep the
@@ -217,7 +218,9 @@ class StationEmulator:
         if not data:
             return False
         for line in lines.feed(data):
-            print(f'{PROGRAM}: {self.control(line)}', flush=True)
+            answer = self.control(line)
+            _log(answer)
+            print(f'{PROGRAM}: {answer}', flush=True)  # the control channel's answer
         return True
 
     def _timeout(self) -> float:
@@ -525,15 +528,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             with open(partial, 'w') as stream:
                 stream.write(f'{emulator.port}\n')
             os.replace(partial, args.port_file)  # whole or absent for a reader
-        print(f'{PROGRAM}: listening on {args.host}:{emulator.port} ({emulator.config.mode})',
-              flush=True)
+        _log(f'listening on {args.host}:{emulator.port} ({emulator.config.mode})')
         emulator.serve(stop, sys.stdin.fileno() if args.control_stdin else None)
         stats = emulator.stats()
         if args.stats:
             with open(args.stats, 'w') as stream:
                 json.dump(stats, stream, indent=2, sort_keys=True)
-        print(f'{PROGRAM}: stopped after {emulator.step} steps; {json.dumps(stats)}',
-              flush=True)
+        _log(f'stopped after {emulator.step} steps; {json.dumps(stats)}')
         return 0
 
     return run_cli(PROGRAM, body)

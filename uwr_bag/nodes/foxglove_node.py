@@ -26,14 +26,11 @@ from uwr_bag.foxglove_gate import Gate
 from uwr_bag.nodes.recorder_node import message_class
 from uwr_msgs_json import contract
 from uwr_msgs_json.errors import ParameterError
-from uwr_msgs_json.ros.support import (
-    SerializedNode,
-    declare_settings,
-    diagnostic_array,
-    qos_profile,
-    run_node,
-    settings_from_node,
-)
+from uwr_msgs_json.ros.diagnostics import diagnostic_array
+from uwr_msgs_json.ros.parameters import declare_settings, settings_from_node
+from uwr_msgs_json.ros.qos import qos_profile
+from uwr_msgs_json.ros.run import run_node
+from uwr_msgs_json.ros.serialized_node import SerializedNode
 
 __all__ = ['FoxgloveNode', 'to_parameter_value', 'main']
 

@@ -23,7 +23,8 @@ from uwr_bag.reader import BagReader, check_intact
 from uwr_bag.ros.qos import to_rclpy
 from uwr_msgs_json import contract, early_signals
 from uwr_msgs_json.ros.messages import ns_to_time
-from uwr_msgs_json.ros.support import ACK_TIMEOUT_S, end_process_keeping_participant
+from uwr_msgs_json.ros.middleware import end_process_keeping_participant
+from uwr_msgs_json.ros.serialized_node import ACK_TIMEOUT_S
 
 __all__ = ['build_parser', 'main']
 

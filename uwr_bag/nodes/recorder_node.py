@@ -29,15 +29,12 @@ from uwr_bag.recording import RecorderSettings
 from uwr_bag.ros.qos import recording_profile, to_record
 from uwr_bag.writer import BagWriter, WriterOptions
 from uwr_msgs_json import contract
-from uwr_msgs_json.ros.support import (
-    SerializedNode,
-    declare_settings,
-    diagnostic_array,
-    qos_profile,
-    run_node,
-    serialized,
-    settings_from_node,
-)
+from uwr_msgs_json.ros.diagnostics import diagnostic_array
+from uwr_msgs_json.ros.middleware import EXECUTOR_WITH_MESSAGE_INFO
+from uwr_msgs_json.ros.parameters import declare_settings, settings_from_node
+from uwr_msgs_json.ros.qos import qos_profile
+from uwr_msgs_json.ros.run import run_node
+from uwr_msgs_json.ros.serialized_node import SerializedNode, serialized
 
 __all__ = ['RecorderNode', 'message_class', 'main']
 
@@ -299,5 +296,4 @@ def _drain(subscription):
 
 def main(args=None) -> int:
     """Run uwr_recorder."""
-    # rclpy's executor: the EventsExecutor would ignore the group its subscriptions are in
-    return run_node(RecorderNode, args, executor_choice='single')
+    return run_node(RecorderNode, args, executor_choice=EXECUTOR_WITH_MESSAGE_INFO)

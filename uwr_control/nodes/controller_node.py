@@ -12,8 +12,10 @@ from typing import Optional
 
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import JumpThreshold
 from rclpy.duration import Duration
+from rclpy.lifecycle import TransitionCallbackReturn
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
@@ -30,17 +32,12 @@ from uwr_control.controllers import ControllerSettings
 from uwr_control.reference_buffer import DUPLICATE, LATE, NEW
 from uwr_msgs_json import cdr, contract
 from uwr_msgs_json.errors import ContractError
-from uwr_msgs_json.ros.support import (
-    ManagedNode,
-    SetParametersResult,
-    TransitionCallbackReturn,
-    declare_realtime_priority,
-    declare_settings,
-    diagnostic_array,
-    parameter_values,
-    run_node,
-    serialized,
-)
+from uwr_msgs_json.ros.diagnostics import diagnostic_array
+from uwr_msgs_json.ros.managed_node import ManagedNode
+from uwr_msgs_json.ros.parameters import declare_settings, parameter_values
+from uwr_msgs_json.ros.run import run_node
+from uwr_msgs_json.ros.scheduling import declare_realtime_priority
+from uwr_msgs_json.ros.serialized_node import serialized
 from uwr_msgs_json.status import encode_status
 
 __all__ = ['ControllerNode', 'main']

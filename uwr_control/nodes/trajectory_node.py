@@ -9,15 +9,10 @@ from trajectory_msgs.msg import JointTrajectory
 from uwr_control.trajectory import CosinePath, PreviewSettings, SweepSettings, make_path
 from uwr_msgs_json import cdr, contract
 from uwr_msgs_json.errors import ContractError
-from uwr_msgs_json.ros.support import (
-    SerializedNode,
-    declare_settings,
-    diagnostic_array,
-    run_node,
-    serialized,
-    settings_from_node,
-    time_origin_callback,
-)
+from uwr_msgs_json.ros.diagnostics import diagnostic_array
+from uwr_msgs_json.ros.parameters import declare_settings, settings_from_node, time_origin_callback
+from uwr_msgs_json.ros.run import run_node
+from uwr_msgs_json.ros.serialized_node import SerializedNode, serialized
 from uwr_msgs_json.time_base import check_origin_move, period_nanoseconds
 
 __all__ = ['TrajectoryNode', 'main']

@@ -23,7 +23,8 @@ from std_msgs.msg import Bool
 
 from uwr_msgs_json import contract, early_signals
 from uwr_msgs_json.ros.estop_guard import GUARD_SUFFIX, estop_status_name
-from uwr_msgs_json.ros.support import end_process_keeping_participant, qos_profile
+from uwr_msgs_json.ros.middleware import end_process_keeping_participant
+from uwr_msgs_json.ros.qos import qos_profile
 
 __all__ = ['main', 'interrupted_at_start', 'ACTING_NODES', 'REQUIRED_NODES']
 

@@ -20,7 +20,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 from uwr_msgs_json import contract
-from uwr_msgs_json.ros.support import BackgroundSpinner, make_executor
+from uwr_msgs_json.ros.executors import BackgroundSpinner, make_executor
 
 __all__ = ['TRANSITIONS', 'LifecycleError', 'LifecycleInterrupted', 'LifecycleClient', 'main']
 

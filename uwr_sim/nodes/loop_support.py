@@ -13,12 +13,9 @@ from sensor_msgs.msg import JointState
 from uwr_msgs_json import cdr, contract
 from uwr_msgs_json.codec import CommandSample
 from uwr_msgs_json.errors import ContractError
-from uwr_msgs_json.ros.support import (
-    declare_realtime_priority,
-    declare_settings,
-    diagnostic_array,
-    settings_from_node,
-)
+from uwr_msgs_json.ros.diagnostics import diagnostic_array
+from uwr_msgs_json.ros.parameters import declare_settings, settings_from_node
+from uwr_msgs_json.ros.scheduling import declare_realtime_priority
 from uwr_sim.plant_side import LoopSettings, PlantSide
 
 __all__ = ['plant_side', 'decode_command', 'CommandSource', 'PlantTopics', 'source_values']

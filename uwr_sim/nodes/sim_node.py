@@ -5,14 +5,9 @@ import time
 from uwr_msgs_json import contract
 from uwr_msgs_json.errors import ParameterError
 from uwr_msgs_json.ros.estop_guard import EstopGuard
-from uwr_msgs_json.ros.support import (
-    SerializedNode,
-    declare_settings,
-    run_node,
-    serialized,
-    settings_from_node,
-    time_origin_callback,
-)
+from uwr_msgs_json.ros.parameters import declare_settings, settings_from_node, time_origin_callback
+from uwr_msgs_json.ros.run import run_node
+from uwr_msgs_json.ros.serialized_node import SerializedNode, serialized
 from uwr_sim.closed_loop import PlantConfig, make_plant, make_sensor
 from uwr_sim.nodes.loop_support import PlantTopics, decode_command, plant_side, source_values
 from uwr_sim.plant_side import advance_in_periods

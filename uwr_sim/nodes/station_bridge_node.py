@@ -17,15 +17,13 @@ import functools
 import time
 from typing import Dict, Optional
 
+from rclpy.lifecycle import TransitionCallbackReturn
+
 from uwr_msgs_json import contract
-from uwr_msgs_json.ros.support import (
-    ManagedNode,
-    TransitionCallbackReturn,
-    declare_settings,
-    run_node,
-    serialized,
-    settings_from_node,
-)
+from uwr_msgs_json.ros.managed_node import ManagedNode
+from uwr_msgs_json.ros.parameters import declare_settings, settings_from_node
+from uwr_msgs_json.ros.run import run_node
+from uwr_msgs_json.ros.serialized_node import serialized
 from uwr_msgs_json.station import is_loopback, load_key
 from uwr_msgs_json.station_link import LinkConfig, StationLink
 from uwr_sim.nodes.loop_support import PlantTopics, decode_command, plant_side, source_values
