@@ -12,7 +12,7 @@ import pytest
 from uwr_control.controllers import BATCH_CONTROLLERS, ControllerSettings, make_controller
 from uwr_control.model import NominalModel
 from uwr_control.trajectory import CosinePath
-from uwr_sim.batch import PlantBatch, run_batch, run_batches
+from uwr_sim.batch import PlantBatch, RunNoise, run_batch, run_batches
 from uwr_sim.closed_loop import ExperimentConfig, PlantConfig, run_closed_loop, run_experiment
 from uwr_sim.montecarlo import UncertaintyModel, draw, monte_carlo, parse_sweep, sweep
 from uwr_sim.plant import PaperVariation, UWRPlant, VaryingScenario, make_thruster
@@ -81,21 +81,20 @@ def test_below_h_about_t_v_rnpc_saturates_and_fails():
 
 def test_controllers_in_one_pass_equal_each_run_alone_to_the_last_bit():
     """run_batches integrates every controller's runs at once; each run is what run_batch
-    gives it alone, noise included (each controller with its own generator)."""
+    gives it alone, noise included (a stream per run, the same for every controller)."""
     batch = draw(UncertaintyModel(time_varying=1, current_max=3.0), 8, seed=5)
     settings = [ControllerSettings(controller=name) for name in BATCH_CONTROLLERS]
     settings.append(ControllerSettings(h=0.5))  # the same controller twice, other settings
-    noise = (5e-4, 2e-3)
-    together = run_batches(batch, settings, steps=300, noise_std=noise,
-                           rngs=[np.random.default_rng(11) for _ in settings])
+    together = run_batches(batch, settings, steps=300, noise=RunNoise(5e-4, 2e-3, 11, 0, 8))
     for chosen, result in zip(settings, together):
-        alone = run_batch(batch, chosen, steps=300, noise_std=noise,
-                          rng=np.random.default_rng(11))
+        alone = run_batch(batch, chosen, steps=300, noise=RunNoise(5e-4, 2e-3, 11, 0, 8))
         assert result.controller == chosen.controller
         for name in METRICS + ('failed',):
             assert getattr(result, name).tobytes() == getattr(alone, name).tobytes(), name
-    with pytest.raises(ValueError, match='2 settings need as many generators, got 1'):
-        run_batches(batch, settings[:2], rngs=[np.random.default_rng(0)])
+    quiet = run_batch(batch, settings[0], steps=300)
+    assert quiet.rms_error_m.tobytes() != together[0].rms_error_m.tobytes()  # noise acted
+    with pytest.raises(ValueError, match='8 runs need as many noise streams, got 2'):
+        run_batches(batch, settings[:2], noise=RunNoise(5e-4, 0.0, 0, 0, 2))
     with pytest.raises(ValueError, match="not 'nmpc'"):
         run_batches(batch, [ControllerSettings(controller='nmpc')])
 

@@ -24,7 +24,8 @@ ROSDEP_KEYS: Dict[str, str] = {
 ROS_MODULES = frozenset(ROSDEP_KEYS) - {'numpy', 'yaml', 'matplotlib', 'casadi'}
 #: Imported module -> its pip requirement, for modules rosdep has no key for.
 PIP_ONLY: Dict[str, str] = {'mcap': 'mcap', 'rosbags': 'rosbags', 'zstandard': 'zstandard',
-                            'lz4': 'lz4', 'foxglove': 'foxglove-sdk'}
+                            'lz4': 'lz4', 'foxglove': 'foxglove-sdk',
+                            'dask': 'dask', 'distributed': 'distributed'}
 
 
 def missing_module_message(name: Optional[str]) -> str:

@@ -20,12 +20,16 @@ from uwr_msgs_json.parameters import MOTOR_SPEED_LIMIT
 from uwr_msgs_json.time_base import sample_time
 from uwr_sim.plant import VaryingScenario
 
-__all__ = ['PlantBatch', 'BatchResult', 'run_batch', 'run_batches']
+__all__ = ['PlantBatch', 'BatchResult', 'RunNoise', 'run_batch', 'run_batches']
 
 
 #: PlantBatch's per-run arrays, in VaryingScenario's order.
 _DRAWN = ('mass', 'drag', 'thrust_forward', 'thrust_backward', 'mass_wave', 'drag_wave',
           'thrust_wave', 'current_force')
+
+#: BatchResult's per-run arrays, in its order.
+_METRICS = ('rms_error_m', 'max_abs_error_m', 'control_total_variation', 'saturated_fraction',
+            'failed')
 
 
 @dataclass(frozen=True)
@@ -57,6 +61,10 @@ class PlantBatch:
         return replace(self, **{name: np.tile(getattr(self, name), times)
                                 for name in _DRAWN})
 
+    def part(self, start: int, stop: int) -> 'PlantBatch':
+        """Runs start to stop - 1 of this batch."""
+        return replace(self, **{name: getattr(self, name)[start:stop] for name in _DRAWN})
+
     @classmethod
     def of(cls, scenarios: Sequence[VaryingScenario], **options) -> 'PlantBatch':
         """A batch from scalar scenarios."""
@@ -78,6 +86,14 @@ class BatchResult:
     wall_time_s: float = 0.0
     extra: Dict[str, float] = field(default_factory=dict)
 
+    @classmethod
+    def joined(cls, parts: Sequence['BatchResult']) -> 'BatchResult':
+        """One result of consecutive parts of a batch run by the same controller."""
+        first = parts[0]
+        return cls(first.controller, *(np.concatenate([getattr(p, name) for p in parts])
+                                       for name in _METRICS), first.steps,
+                   sum(p.wall_time_s for p in parts))
+
     def metrics(self, run: int) -> dict:
         """The metrics dict of one run (the keys of uwr_experiment --json)."""
         return {'rms_error_m': float(self.rms_error_m[run]),
@@ -85,6 +101,35 @@ class BatchResult:
                 'control_total_variation': float(self.control_total_variation[run]),
                 'saturated_fraction': float(self.saturated_fraction[run]),
                 'steps': self.steps}
+
+
+class RunNoise:
+    """Sensor noise with a stream of its own per run: run i's noise depends on (seed, i) only.
+
+    So a run's noise is the same whichever runs share its batch or its task (runs first_run to
+    first_run + runs - 1 here); every controller of a pass sees the same noise on the same
+    run. Drawn BLOCK steps at a time: memory stays O(runs).
+    """
+
+    BLOCK = 256
+
+    def __init__(self, std_x: float, std_xdot: float, seed: int, first_run: int = 0,
+                 runs: int = 0) -> None:
+        self.std = np.array([std_x, std_xdot])
+        self.generators = [np.random.default_rng([seed, first_run + run])
+                           for run in range(runs)]
+        self._block = np.empty((0, 2, runs))
+        self._first_step = 0
+
+    def at(self, step: int):
+        """(x noise, xdot noise) of every run at step (steps are asked for in order)."""
+        index = step - self._first_step
+        if index >= len(self._block):
+            draws = [g.standard_normal((self.BLOCK, 2)) for g in self.generators]
+            self._block = (np.stack(draws, axis=-1) if draws
+                           else np.empty((self.BLOCK, 2, 0))) * self.std[None, :, None]
+            self._first_step, index = step, 0
+        return self._block[index, 0], self._block[index, 1]
 
 
 class _Plant:
@@ -177,19 +222,16 @@ class _Plant:
 def run_batch(batch: PlantBatch, settings: ControllerSettings,
               model: NominalModel = NominalModel(), path: Optional[Path] = None,
               steps: int = 2000, period_ns: int = 10_000_000,
-              noise_std: Sequence[float] = (0.0, 0.0),
-              rng: Optional[np.random.Generator] = None) -> BatchResult:
+              noise: Optional[RunNoise] = None) -> BatchResult:
     """Run every plant of batch against the controller settings name; per-run metrics."""
-    return run_batches(batch, [settings], model, path, steps, period_ns, noise_std,
-                       [rng or np.random.default_rng(0)])[0]
+    return run_batches(batch, [settings], model, path, steps, period_ns, noise)[0]
 
 
 def run_batches(batch: PlantBatch, settings: Sequence[ControllerSettings],
                 model: NominalModel = NominalModel(), path: Optional[Path] = None,
                 steps: int = 2000, period_ns: int = 10_000_000,
-                noise_std: Sequence[float] = (0.0, 0.0),
-                rngs: Optional[Sequence[np.random.Generator]] = None) -> List[BatchResult]:
-    """run_batch of each settings on the same plants (rngs: each one's noise), in one pass.
+                noise: Optional[RunNoise] = None) -> List[BatchResult]:
+    """run_batch of each settings on the same plants (and the same noise), in one pass.
 
     The plant is integrated over the runs of every settings at once: numpy's cost per call
     is paid once a step, not once per controller (1.8x faster for 5 x 1000 runs, 4x for
@@ -203,9 +245,9 @@ def run_batches(batch: PlantBatch, settings: Sequence[ControllerSettings],
         if chosen.controller not in BATCH_CONTROLLERS:
             raise ValueError(f'the batch path runs {", ".join(BATCH_CONTROLLERS)}, not '
                              f'{chosen.controller!r}')
-    rngs = list(rngs) if rngs is not None else [np.random.default_rng(0) for _ in settings]
-    if len(rngs) != len(settings):
-        raise ValueError(f'{len(settings)} settings need as many generators, got {len(rngs)}')
+    if noise is not None and len(noise.generators) != batch.runs:
+        raise ValueError(f'{batch.runs} runs need as many noise streams, got '
+                         f'{len(noise.generators)}')
     path = path or CosinePath()
     runs = batch.runs
     plant = _Plant(batch.repeated(len(settings)))
@@ -214,8 +256,7 @@ def run_batches(batch: PlantBatch, settings: Sequence[ControllerSettings],
     totals = _Totals(runs * len(settings))
     started = time.perf_counter()
     with np.errstate(over='ignore', invalid='ignore'):  # divergence is caught below
-        _loop(plant, laws, rngs, parts, path, steps, period_ns, period_ns * 1e-9, noise_std,
-              totals)
+        _loop(plant, laws, noise, parts, path, steps, period_ns, period_ns * 1e-9, totals)
     share = (time.perf_counter() - started) / len(settings)
     return [totals.result(chosen.controller, part, steps, share)
             for chosen, part in zip(settings, parts)]
@@ -240,21 +281,19 @@ class _Totals:
                            self.saturated_count[runs] / steps * nan, failed, steps, wall)
 
 
-def _loop(plant, laws, rngs, parts, path, steps, period_ns, period, noise_std,
-          totals) -> None:
-    runs = parts[0].stop - parts[0].start
-    noisy = any(noise_std)
+def _loop(plant, laws, noise, parts, path, steps, period_ns, period, totals) -> None:
+    noisy = noise is not None and bool(noise.std.any())
     omega_ref = np.empty(len(totals.failed))
     saturated = np.empty(len(totals.failed))
     previous = None
     for step in range(steps):
         t = sample_time(step, period_ns)
         reference = path.sample(t)
-        for law, rng, part in zip(laws, rngs, parts):
+        x_noise, xdot_noise = noise.at(step) if noisy else (0.0, 0.0)
+        for law, part in zip(laws, parts):
             x, xdot = plant.x[part], plant.v[part]
             if noisy:
-                x = x + rng.normal(0.0, noise_std[0], runs) if noise_std[0] else x
-                xdot = xdot + rng.normal(0.0, noise_std[1], runs) if noise_std[1] else xdot
+                x, xdot = x + x_noise, xdot + xdot_noise
             _, omega_ref[part], saturated[part] = law.compute(t, x, xdot, reference)
         error = plant.x - reference[0]
         totals.square_sum += error * error

@@ -16,6 +16,7 @@ from uwr_msgs_json.time_base import period_nanoseconds
 from uwr_sim.closed_loop import ExperimentConfig, ExperimentResult, PlantConfig, run_experiment
 from uwr_sim.montecarlo import UncertaintyModel
 from uwr_sim.plant import SCENARIOS, THRUSTER_MODELS
+from uwr_sim.sweeps import add_runner_arguments, runner_from_args
 
 __all__ = ['build_parser', 'config_from_args', 'write_trace', 'main']
 
@@ -56,6 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
     robustness.add_argument('--sweep-out', default='results/sweep',
                             help='folder for sweep.csv and sweep.png')
     add_settings_options(parser, UncertaintyModel, prefix='mc_')
+    add_runner_arguments(parser)
     return parser
 
 
@@ -97,7 +99,9 @@ def _robustness(args: argparse.Namespace, config: ExperimentConfig) -> int:
                   period_ns=period_nanoseconds(config.control_period))
     if args.sweep:
         grid = montecarlo.parse_sweep(args.sweep)
-        rows = montecarlo.sweep(grid, config.controller.controller, runs, args.seed, **common)
+        with runner_from_args(args) as runner:
+            rows = montecarlo.sweep(grid, config.controller.controller, runs, args.seed,
+                                    runner=runner, **common)
         files = montecarlo.write_sweep(rows, grid, args.sweep_out,
                                        f'{config.controller.controller}: median RMS over '
                                        f'{runs} drawn plants')
@@ -108,7 +112,8 @@ def _robustness(args: argparse.Namespace, config: ExperimentConfig) -> int:
     unknown = sorted(set(controllers) - set(CONTROLLERS))
     if unknown:
         raise ValueError(f'--mc-controllers: unknown {", ".join(unknown)}')
-    report = montecarlo.monte_carlo(controllers, runs, args.seed, **common)
+    with runner_from_args(args) as runner:
+        report = montecarlo.monte_carlo(controllers, runs, args.seed, runner=runner, **common)
     if args.json:
         print(json.dumps({key: report[key] for key in ('runs', 'seed', 'summary', 'regions',
                                                        'steps_per_s')}, sort_keys=True))

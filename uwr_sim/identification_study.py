@@ -2,7 +2,7 @@
 identification error against the sensor-noise level (the README's table and plot)."""
 
 from dataclasses import dataclass, replace
-from typing import Dict, List, Sequence, Tuple
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -17,6 +17,7 @@ from uwr_msgs_json import cdr, contract
 from uwr_msgs_json.time_base import period_nanoseconds
 from uwr_sim.closed_loop import PlantConfig, make_plant, run_closed_loop
 from uwr_sim.sensors import SensorNoise
+from uwr_sim.sweeps import SerialRunner, SweepRunner
 
 __all__ = ['recorded_run', 'plant_ratios', 'simulated_samples', 'write_samples_bag',
            'NOISE_LEVELS', 'draw_plant', 'NoiseRow', 'noise_monte_carlo', 'noise_table',
@@ -129,30 +130,43 @@ class NoiseRow:
     coverage: Dict[str, float]
 
 
+def _identify_task(plant, std: Tuple[float, float, float], seed: int, index: int, path: Path,
+                   duration: float) -> Tuple[Dict[str, float], Dict[str, bool]]:
+    """One plant at one noise level: |relative error| [%] and whether the 95 % CI holds it."""
+    noisy = replace(plant, noise_std_x=std[0], noise_std_xdot=std[1], noise_std_omega=std[2],
+                    noise_seed=seed + index)
+    result = identify([simulated_samples(noisy, path, duration)], IdentifySettings(
+        window=0.0, seed=index))
+    estimates = {**result.ratios, 'thruster_tau': result.thruster_tau}
+    errors, covered = {}, {}
+    for name, truth in plant_ratios(plant).items():
+        estimate = estimates[name]
+        errors[name] = abs(estimate.value / truth - 1.0) * 100.0
+        low, high = estimate.ci95
+        covered[name] = bool(low <= truth <= high)
+    return errors, covered
+
+
 def noise_monte_carlo(levels: Sequence[Tuple[float, float, float]] = NOISE_LEVELS,
                       runs: int = 20,
                       seed: int = 0, path_name: str = 'excitation',
-                      duration: float = 20.0) -> List[NoiseRow]:
+                      duration: float = 20.0,
+                      runner: Optional[SweepRunner] = None) -> List[NoiseRow]:
     """Identify `runs` drawn plants per noise level (the same plants at every level), each
-    from a duration-long RNPC run on the path; the errors against the truth."""
+    from a duration-long RNPC run on the path; the errors against the truth. A plant at a
+    level is a task, run where runner says (serial by default)."""
     generator = np.random.default_rng(seed)
     plants = [draw_plant(generator) for _ in range(runs)]
     path = make_path(CosinePath(), SweepSettings(path_name))
+    tasks = [(plant, tuple(level), seed, index, path, duration)
+             for level in levels for index, plant in enumerate(plants)]
+    answers = iter((runner or SerialRunner()).map(_identify_task, tasks,
+                                                  'identification Monte Carlo'))
     rows = []
     for std_x, std_xdot, std_omega in levels:
-        errors: Dict[str, List[float]] = {name: [] for name in _TRUTH_NAMES}
-        covered: Dict[str, int] = {name: 0 for name in _TRUTH_NAMES}
-        for index, plant in enumerate(plants):
-            noisy = replace(plant, noise_std_x=std_x, noise_std_xdot=std_xdot,
-                            noise_std_omega=std_omega, noise_seed=seed + index)
-            result = identify([simulated_samples(noisy, path, duration)], IdentifySettings(
-                window=0.0, seed=index))
-            estimates = {**result.ratios, 'thruster_tau': result.thruster_tau}
-            for name, truth in plant_ratios(plant).items():
-                estimate = estimates[name]
-                errors[name].append(abs(estimate.value / truth - 1.0) * 100.0)
-                low, high = estimate.ci95
-                covered[name] += low <= truth <= high
+        level = [next(answers) for _ in plants]
+        errors = {name: [errors[name] for errors, _ in level] for name in _TRUTH_NAMES}
+        covered = {name: sum(held[name] for _, held in level) for name in _TRUTH_NAMES}
         rows.append(NoiseRow(std_x, std_xdot, std_omega, runs,
                              {n: float(np.median(e)) for n, e in errors.items()},
                              {n: float(np.percentile(e, 95)) for n, e in errors.items()},

@@ -9,7 +9,7 @@ constant current force uniform in [-current_max, current_max] N; optionally sens
 import csv
 from dataclasses import dataclass, replace
 import os
-from typing import Dict, List, Sequence
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -17,15 +17,23 @@ from uwr_control.controllers import BATCH_CONTROLLERS, ControllerSettings
 from uwr_control.model import NominalModel
 from uwr_control.trajectory import CosinePath, Path
 from uwr_msgs_json.parameters import check_ranges, setting
-from uwr_sim.batch import BatchResult, PlantBatch, run_batches, summary
+from uwr_sim.batch import BatchResult, PlantBatch, RunNoise, run_batches, summary
 from uwr_sim.closed_loop import PlantConfig, run_closed_loop
+from uwr_sim.sweeps import SerialRunner, SweepRunner
 
 __all__ = ['UncertaintyModel', 'draw', 'monte_carlo', 'regions', 'sweep', 'parse_sweep',
-           'write_sweep']
+           'write_sweep', 'batch_chunks']
 
 MASS_WAVE = 35.0 / 85.0  # eq. (29)'s relative amplitudes
 DRAG_WAVE = 15.0 / 25.0
 THRUST_WAVE = 0.0005
+#: The fewest steps a batch task is cut for: 20x the scheduler's overhead a task (~5 ms)
+#: over a batch step's fixed ~0.7 ms, so the overhead stays under 5 % (both measured by
+#: benchmarks/bench_sweeps.py).
+MIN_TASK_STEPS = 160
+#: The fewest lanes (laws x plants) a batch is cut for: about where the lanes' cost a step
+#: passes the step's fixed cost (0.6 ms / 0.66 us, benchmarks/bench_sweeps.py).
+MIN_SPLIT_LANES = 1000
 
 
 @dataclass(frozen=True)
@@ -77,9 +85,9 @@ def draw(model: UncertaintyModel, runs: int, seed: int,
                       current, thruster_tau=plant.thruster_tau, substeps=plant.substeps)
 
 
-def _scalar(batch: PlantBatch, settings: ControllerSettings, model: NominalModel,
-            path: Path, steps: int, period_ns: int) -> BatchResult:
-    """Controllers without a batch form (nmpc): the scalar loop run by run."""
+def _scalar_task(batch: PlantBatch, settings: ControllerSettings, model: NominalModel,
+                 path: Path, steps: int, period_ns: int) -> BatchResult:
+    """A task of controllers without a batch form (nmpc): the scalar loop run by run."""
     import time
 
     from uwr_control.controllers import make_controller
@@ -105,16 +113,44 @@ def _scalar(batch: PlantBatch, settings: ControllerSettings, model: NominalModel
                        steps, time.perf_counter() - started)
 
 
+def _batch_task(batch: PlantBatch, first_run: int, settings: Sequence[ControllerSettings],
+                model: NominalModel, path: Path, steps: int, period_ns: int,
+                noise: Sequence[float]) -> List[BatchResult]:
+    """A task of the batch path: every settings over runs first_run on of the draws."""
+    std_x, std_xdot, seed = noise
+    streams = (RunNoise(std_x, std_xdot, int(seed), first_run, batch.runs)
+               if std_x or std_xdot else None)
+    return run_batches(batch, settings, model, path, steps, period_ns, streams)
+
+
+def batch_chunks(runs: int, laws: int, steps: int, workers: int) -> List[Tuple[int, int]]:
+    """(start, stop) of each batch task: one per worker, unless there is too little to cut.
+
+    A batch step costs a fixed ~0.6 ms of numpy calls plus ~0.66 us a lane (a law on a
+    plant), and every task pays the fixed part: a chunk per worker is the widest batch each
+    can run, and below MIN_SPLIT_LANES the lanes a cut would share out cost less than the fixed
+    part. A task of fewer than MIN_TASK_STEPS steps is too short against the scheduler's ~5 ms
+    a task. The results do not depend on the chunks (RunNoise, and numpy's arithmetic per
+    element).
+    """
+    worth_cutting = steps >= MIN_TASK_STEPS and runs * laws >= MIN_SPLIT_LANES
+    tasks = max(1, min(workers, runs)) if worth_cutting else 1
+    size, longer = divmod(runs, tasks)  # the first `longer` tasks take one plant more
+    starts = [index * size + min(index, longer) for index in range(tasks + 1)]
+    return list(zip(starts, starts[1:]))
+
+
 def monte_carlo(controllers: Sequence[str], runs: int, seed: int,
                 uncertainty: UncertaintyModel = UncertaintyModel(),
                 settings: ControllerSettings = ControllerSettings(),
                 plant: PlantConfig = PlantConfig(), model: NominalModel = NominalModel(),
                 path: Path = CosinePath(), steps: int = 2000,
-                period_ns: int = 10_000_000) -> dict:
+                period_ns: int = 10_000_000, runner: Optional[SweepRunner] = None) -> dict:
     """Every controller on the same runs drawn plants; summary rows, regions, raw results."""
     batch = draw(uncertainty, runs, seed, plant)
     chosen = [replace(settings, controller=name) for name in controllers]
-    results = _run_all(batch, chosen, uncertainty, seed, model, path, steps, period_ns)
+    results = _run_all(batch, chosen, uncertainty, seed, model, path, steps, period_ns,
+                       runner)
     steps_per_s = {r.controller: runs * steps / r.wall_time_s for r in results}
     return {'runs': runs, 'seed': seed, 'summary': summary(results),
             'regions': regions(batch, results), 'steps_per_s': steps_per_s,
@@ -123,16 +159,28 @@ def monte_carlo(controllers: Sequence[str], runs: int, seed: int,
 
 def _run_all(batch: PlantBatch, settings: Sequence[ControllerSettings],
              uncertainty: UncertaintyModel, seed: int, model: NominalModel, path: Path,
-             steps: int, period_ns: int) -> List[BatchResult]:
-    """Each settings on the batch, in order: the batch controllers in one pass (each with the
-    noise of a generator seeded seed + 1), the others (nmpc) run by run."""
+             steps: int, period_ns: int, runner: Optional[SweepRunner]) -> List[BatchResult]:
+    """Each settings on the batch, in order: the batch controllers in one pass per chunk of
+    the draws (run i's noise from the stream (seed + 1, i)), the others (nmpc) a plant a
+    task; the tasks run where runner says."""
+    runner = runner or SerialRunner()
     batched = [chosen for chosen in settings if chosen.controller in BATCH_CONTROLLERS]
-    noise = (uncertainty.noise_std_x, uncertainty.noise_std_xdot)
-    passed = iter(run_batches(batch, batched, model, path, steps, period_ns, noise,
-                              [np.random.default_rng(seed + 1) for _ in batched])
-                  if batched else ())
-    return [next(passed) if chosen.controller in BATCH_CONTROLLERS
-            else _scalar(batch, chosen, model, path, steps, period_ns) for chosen in settings]
+    scalar = [chosen for chosen in settings if chosen.controller not in BATCH_CONTROLLERS]
+    noise = (uncertainty.noise_std_x, uncertainty.noise_std_xdot, seed + 1)
+    chunks = (batch_chunks(batch.runs, len(batched), steps, runner.workers) if batched
+              else [])
+    passes = runner.map(_batch_task, [(batch.part(start, stop), start, batched, model, path,
+                                       steps, period_ns, noise) for start, stop in chunks],
+                        'batch Monte Carlo')
+    joined = iter([BatchResult.joined([chunk[index] for chunk in passes])
+                   for index in range(len(batched))])
+    plants = runner.map(_scalar_task, [(batch.part(run, run + 1), chosen, model, path, steps,
+                                        period_ns) for chosen in scalar
+                                       for run in range(batch.runs)], 'scalar Monte Carlo')
+    by_law = iter([BatchResult.joined(plants[index * batch.runs:(index + 1) * batch.runs])
+                   for index in range(len(scalar))])
+    return [next(joined) if chosen.controller in BATCH_CONTROLLERS else next(by_law)
+            for chosen in settings]
 
 
 def regions(batch: PlantBatch, results: List[BatchResult]) -> List[dict]:
@@ -182,7 +230,7 @@ def sweep(grid: Dict[str, List[float]], controller: str, runs: int, seed: int,
           settings: ControllerSettings = ControllerSettings(),
           plant: PlantConfig = PlantConfig(), model: NominalModel = NominalModel(),
           path: Path = CosinePath(), steps: int = 2000,
-          period_ns: int = 10_000_000) -> List[dict]:
+          period_ns: int = 10_000_000, runner: Optional[SweepRunner] = None) -> List[dict]:
     """Median / p95 RMS and failures of controller for every grid point, same draws."""
     batch = draw(uncertainty, runs, seed, plant)
     names = list(grid)
@@ -195,7 +243,7 @@ def sweep(grid: Dict[str, List[float]], controller: str, runs: int, seed: int,
         for change in changes]
     rows = []
     for change, result in zip(changes, _run_all(batch, chosen, uncertainty, seed, model, path,
-                                                 steps, period_ns)):
+                                                 steps, period_ns, runner)):
         ok = result.rms_error_m[~result.failed]
         rows.append({**change, 'median_rms_m': float(np.median(ok)) if len(ok) else None,
                      'p95_rms_m': float(np.percentile(ok, 95)) if len(ok) else None,

@@ -12,6 +12,7 @@ from uwr_control.controllers import ControllerSettings
 from uwr_msgs_json.cli import run_cli
 from uwr_sim.closed_loop import ExperimentConfig, ExperimentResult, PlantConfig, run_experiment
 from uwr_sim.identification_study import NoiseRow, noise_monte_carlo, noise_table, plot_noise
+from uwr_sim.sweeps import SweepRunner, add_runner_arguments, runner_from_args
 
 __all__ = ['FIGURES', 'S_LIM_SWEEP', 'CASES', 'run_case', 'run_study', 'markdown_table',
            'sweep_table', 'monte_carlo_tables', 'identification_table', 'render_markdown',
@@ -68,14 +69,16 @@ def markdown_table(rows: List[dict]) -> str:
 def run_study(out: str, duration: float = 20.0, plots: bool = True,
               monte_carlo_runs: int = 1000, nmpc_runs: int = 20,
               sweep_runs: int = 200, identification_runs: int = IDENTIFICATION_RUNS,
-              progress: Callable[[str], None] = lambda stage: None) -> dict:
+              progress: Callable[[str], None] = lambda stage: None,
+              runner: Optional[SweepRunner] = None) -> dict:
     """Run every case, write plots, results.md and results.json under out; return results.
 
     Beyond the paper: NMPC and the C_T-covering RNPC on eq. (29); a Monte Carlo of
     monte_carlo_runs drawn time-varying plants (NMPC on the first nmpc_runs of them, its
     solves being slow); an h x s_lim robustness map over sweep_runs plants; uwr_identify's
     error against the sensor noise over identification_runs drawn plants per level.
-    progress(stage) is called as each stage starts.
+    progress(stage) is called as each stage starts; the Monte Carlo stages' tasks run where
+    runner says (serial by default).
     """
     os.makedirs(out, exist_ok=True)
     progress(f"the paper's {len(CASES)} cases and the s_lim sweep")
@@ -111,11 +114,12 @@ def run_study(out: str, duration: float = 20.0, plots: bool = True,
                   for bound in sweep}
         files.append(plot_sweep(S_LIM_SWEEP, series, os.path.join(out, 'slim_sweep.png')))
     robustness = _robustness(out, monte_carlo_runs, nmpc_runs, sweep_runs, plots,
-                             round(duration / 0.01), progress)
+                             round(duration / 0.01), progress, runner)
     files += robustness.pop('files')
     if identification_runs:
         progress(f'uwr_identify against sensor noise ({identification_runs} plants per level)')
-    identification = noise_monte_carlo(runs=identification_runs) if identification_runs else []
+    identification = (noise_monte_carlo(runs=identification_runs, runner=runner)
+                      if identification_runs else [])
     if plots and identification:
         files.append(plot_noise(identification, os.path.join(out, 'identification_noise.png')))
     results = {'duration_s': duration, 'control_period_s': 0.01, 'h_s': 1.0,
@@ -134,18 +138,21 @@ SWEEP_GRID = {'h': [0.1, 0.2, 0.5, 1.0, 2.0], 's_lim': [1e-6, 1e-5, 1e-4, 1e-3]}
 
 
 def _robustness(out: str, runs: int, nmpc_runs: int, sweep_runs: int, plots: bool,
-                steps: int, progress: Callable[[str], None]) -> dict:
+                steps: int, progress: Callable[[str], None],
+                runner: Optional[SweepRunner]) -> dict:
     from uwr_sim import montecarlo
     uncertainty = montecarlo.UncertaintyModel(time_varying=1)
     progress(f'Monte Carlo: {len(MC_CONTROLLERS)} laws on {runs} drawn plants')
-    report = montecarlo.monte_carlo(MC_CONTROLLERS, runs, 0, uncertainty, steps=steps)
+    report = montecarlo.monte_carlo(MC_CONTROLLERS, runs, 0, uncertainty, steps=steps,
+                                    runner=runner)
     if nmpc_runs:
         progress(f'NMPC on {nmpc_runs} of them (its solves are slow)')
     nmpc = montecarlo.monte_carlo(('rnpc', 'nmpc'), nmpc_runs, 0, uncertainty,
-                                  steps=steps) if nmpc_runs else None
+                                  steps=steps, runner=runner) if nmpc_runs else None
     cells = len(SWEEP_GRID['h']) * len(SWEEP_GRID['s_lim'])
     progress(f'the h x s_lim map: {cells} cells of {sweep_runs} plants')
-    rows = montecarlo.sweep(SWEEP_GRID, 'rnpc', sweep_runs, 0, uncertainty, steps=steps)
+    rows = montecarlo.sweep(SWEEP_GRID, 'rnpc', sweep_runs, 0, uncertainty, steps=steps,
+                            runner=runner)
     files = (montecarlo.write_sweep(rows, SWEEP_GRID, out, f'RNPC: median RMS over '
                                     f'{sweep_runs} drawn time-varying plants')
              if plots else [])
@@ -247,6 +254,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                         help='plants per point of the h x s_lim map')
     parser.add_argument('--identification-runs', type=int, default=IDENTIFICATION_RUNS,
                         help="plants per noise level of uwr_identify's Monte Carlo; 0: none")
+    add_runner_arguments(parser)
     args = parser.parse_args(argv)
 
     started = time.monotonic()
@@ -256,9 +264,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
               flush=True)
 
     def body() -> int:
-        results = run_study(args.out, args.duration, not args.no_plots, args.monte_carlo,
-                            args.nmpc_runs, args.sweep_runs, args.identification_runs,
-                            progress)
+        with runner_from_args(args) as runner:
+            results = run_study(args.out, args.duration, not args.no_plots, args.monte_carlo,
+                                args.nmpc_runs, args.sweep_runs, args.identification_runs,
+                                progress, runner)
         print(render_markdown(results))
         print('\n' + written_line(args.out, results))
         return 0
