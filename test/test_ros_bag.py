@@ -232,16 +232,28 @@ def test_sigkill_loses_at_most_the_open_chunk(tmp_path):
 
 
 def test_all_topics_sigterm_and_the_recorders_own_report(tmp_path):
+    """Every topic of the graph recorded; one whose type has no Python class on the
+    recorder's machine (a Marker, visualization_msgs hidden from it) is skipped with one
+    warning, the rest recorded on."""
     from std_msgs.msg import String
+    from visualization_msgs.msg import Marker
     ros = RosContext()
     bag = tmp_path / 'all'
+    hider = tmp_path / 'hide'
+    hider.mkdir()
+    (hider / 'sitecustomize.py').write_text("import sys\nsys.modules['visualization_msgs'] = "
+                                            "None\n")
+    env = _env(ros.domain_id)
+    env['PYTHONPATH'] = os.pathsep.join(filter(None, [str(hider), env.get('PYTHONPATH')]))
+    node = Node('chatter', context=ros.context)
+    marker = node.create_publisher(Marker, '/marker', 10)
     recorder = subprocess.Popen([console_script('uwr_recorder'), '--ros-args', '-p',
                                  f'output:={bag}', '-p', 'all_topics:=true', '-p',
                                  'discovery_period:=0.1', '-p', 'compression:=lz4'],
-                                env=_env(ros.domain_id), stdout=subprocess.PIPE,
+                                env=env, stdout=subprocess.PIPE,
                                 stderr=subprocess.STDOUT, text=True)
-    node = Node('chatter', context=ros.context)
     try:
+        marker.publish(Marker())  # in the graph before the recorder starts: found first
         publisher = node.create_publisher(String, '/chatter', 10)
         deadline = time.monotonic() + 20
         while publisher.get_subscription_count() < 1:
@@ -268,9 +280,12 @@ def test_all_topics_sigterm_and_the_recorders_own_report(tmp_path):
         output = recorder.communicate(timeout=30)[0]
         node.destroy_node()
         ros.close()
-    assert recorder.returncode == 0 and 'Traceback' not in output
+    assert recorder.returncode == 0 and 'Traceback' not in output, output
     assert 'closed: ' in output and '0 dropped' in output
+    assert output.count('/marker: not recorded: visualization_msgs/msg/Marker: no Python '
+                        'message class') == 1, output
     reader = BagReader(str(bag))
+    assert '/marker' not in reader.topics
     store = typestore()
     texts = [store.deserialize_cdr(m.data, m.type).data for m in reader.messages(['/chatter'])]
     assert texts == [f'hello {index}' for index in range(50)]

@@ -104,6 +104,7 @@ class RecorderNode(SerializedNode):
         self._recorded: Dict[str, _Recorded] = {}  # by name (the contract's, if one of it)
         self._taken_on_a_timer = _TakenOnATimer()
         self._bag_names: set = set()  # topics in the bag (resolved names)
+        self._skipped: set = set()  # graph topics of a type with no Python class here
         self._matched: Dict[str, int] = {}
         self._diagnostics_pub = self.publisher(DiagnosticArray, contract.DIAGNOSTICS)
         self._discover()
@@ -127,22 +128,28 @@ class RecorderNode(SerializedNode):
             if spec is not None:  # in the bag as resolved here (a namespace, a remap)
                 self._record(name, spec.type_name, qos_profile(spec, 'observer'),
                              [qos_profile(spec)], self.resolve_topic_name(spec.endpoint_name))
-            elif name in graph and len(graph[name]) == 1:
+            elif name in graph and len(graph[name]) == 1 and name not in self._skipped:
                 offered = [info.qos_profile for info in self.get_publishers_info_by_topic(name)]
-                if offered:
+                if not offered:
+                    continue
+                try:
                     self._record(name, graph[name][0], recording_profile(offered, self.depth),
                                  offered)
+                except BagError as error:  # another machine's type: the rest is recorded on
+                    self._skipped.add(name)
+                    self.get_logger().warning(f'{name}: not recorded: {error}')
 
     def _record(self, name: str, type_name: str, qos: QoSProfile, offered,
                 bag_name: Optional[str] = None) -> None:
         """Subscribe to name (a contract topic: its canonical name, counted under it) and
         write it as bag_name (default: name)."""
         bag_name = bag_name or name
+        message_type = message_class(type_name)  # before the bag names the topic
         self._bag_names.add(bag_name)
         qos.depth = max(qos.depth, self.depth)
         self.writer.add_topic(bag_name, type_name, [to_record(profile) for profile in offered])
         subscription = self.create_subscription(
-            message_class(type_name), bag_name, functools.partial(self._untimed, bag_name), qos,
+            message_type, bag_name, functools.partial(self._untimed, bag_name), qos,
             raw=True, callback_group=self._taken_on_a_timer,
             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
         # rclpy's EventHandler would put these in the wait set; rclpy has no public way to
