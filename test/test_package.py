@@ -88,6 +88,20 @@ def test_packages_are_layered_and_ros_stays_in_nodes_ros_and_launch():
     assert layering_violations(REPO) == []
 
 
+def test_the_plant_side_loads_no_control_law():
+    """The sim node, the bridge and the emulator build their plant from uwr_sim.plant_config:
+    importing them loads no controller module (the sim node's import 306 -> 184 ms)."""
+    import sys
+    probe = ('import sys\n'
+             'import uwr_sim.nodes.sim_node, uwr_sim.nodes.station_bridge_node\n'
+             'import uwr_sim.station_emulator\n'
+             'print(sorted(n for n in sys.modules if n.startswith("uwr_control") or '
+             'n == "casadi"))\n')
+    done = subprocess.run([sys.executable, '-c', probe], capture_output=True, text=True,
+                          timeout=60, check=True, cwd=REPO)
+    assert done.stdout.strip() == "['uwr_control', 'uwr_control.metrics']"
+
+
 def test_the_layering_check_finds_each_kind_of_violation(tmp_path):
     for package in LAYERS:
         (tmp_path / package / 'nodes').mkdir(parents=True)

@@ -7,7 +7,6 @@ import pytest
 
 from uwr_msgs_json.errors import ParameterError
 from uwr_msgs_json.parameters import MOTOR_SPEED_LIMIT, VehicleParameters
-from uwr_sim.closed_loop import PlantConfig, make_plant
 from uwr_sim.errors import PlantError, StateError
 from uwr_sim.plant import (
     ConstantScenario,
@@ -19,6 +18,7 @@ from uwr_sim.plant import (
     make_scenario,
     make_thruster,
 )
+from uwr_sim.plant_config import PlantConfig, make_plant
 
 DRAGLESS = VehicleParameters(mass_kg=50.0, drag_coefficient=0.0)
 

@@ -12,7 +12,7 @@ import pytest
 from uwr_msgs_json import station
 from uwr_msgs_json.station import Endpoint, FrameReader
 from uwr_msgs_json.station_link import LinkConfig, StationLink
-from uwr_sim.closed_loop import PlantConfig, make_plant
+from uwr_sim.plant_config import PlantConfig, make_plant
 from uwr_sim.station_emulator import (
     ControlLines,
     EmulatorConfig,

@@ -13,8 +13,8 @@ from uwr_bag.identify import params_text, report
 from uwr_control.control_loop import controller_from_values
 from uwr_control.identification import IdentifySettings, LoopSamples, identify
 from uwr_control.trajectory import CosinePath, Path, SweepSettings, make_path
-from uwr_sim.closed_loop import PlantConfig
 from uwr_sim.identification_study import plant_ratios, recorded_run
+from uwr_sim.plant_config import PlantConfig
 
 __all__ = ['IDENTIFICATION_NOISE', 'HEAVY_CONSTANT', 'HEAVY_PLANT', 'EXCITATION_DURATION',
            'RECIPE_MASS_KG', 'REALTIME_RUN', 'ratio_errors', 'identified_parameters',

@@ -50,7 +50,7 @@ from uwr_msgs_json.station import (
     load_key,
 )
 from uwr_msgs_json.time_base import period_nanoseconds
-from uwr_sim.closed_loop import PlantConfig, make_plant, make_sensor
+from uwr_sim.plant_config import PlantConfig, make_plant, make_sensor
 from uwr_sim.plant_side import CommandHold, RealtimeClock, advance_in_periods
 
 __all__ = ['EmulatorConfig', 'StationEmulator', 'ControlLines', 'parse_control_line',

@@ -15,7 +15,6 @@ from uwr_msgs_json.contract import MODES
 from uwr_msgs_json.ros.environment import config_file, discovery_environment
 from uwr_msgs_json.station import KeyFileError, create_key_file
 from uwr_msgs_json.time_base import period_nanoseconds, whole_steps
-from uwr_sim.closed_loop import PlantConfig
 from uwr_sim.node_set import (
     BRIDGE,
     CONTROLLER,
@@ -28,6 +27,7 @@ from uwr_sim.node_set import (
     loop_parameters,
     node_fqn,
 )
+from uwr_sim.plant_config import PlantConfig
 
 __all__ = ['PROGRAM', 'MONITOR', 'NODES', 'EMULATOR', 'DONE_DIAGNOSTIC', 'SIM_DIAGNOSTIC',
            'default_params_file', 'build_parser', 'RunPlan', 'plan_run']

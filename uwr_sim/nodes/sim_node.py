@@ -8,8 +8,8 @@ from uwr_msgs_json.ros.estop_guard import EstopGuard
 from uwr_msgs_json.ros.parameters import declare_settings, settings_from_node, time_origin_callback
 from uwr_msgs_json.ros.run import run_node
 from uwr_msgs_json.ros.serialized_node import SerializedNode, serialized
-from uwr_sim.closed_loop import PlantConfig, make_plant, make_sensor
 from uwr_sim.nodes.loop_support import PlantTopics, decode_command, plant_side, source_values
+from uwr_sim.plant_config import PlantConfig, make_plant, make_sensor
 from uwr_sim.plant_side import advance_in_periods
 
 __all__ = ['SimNode', 'main']
