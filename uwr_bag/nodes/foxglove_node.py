@@ -23,10 +23,10 @@ from rclpy.parameter import parameter_value_to_python
 
 from uwr_bag.foxglove import FoxgloveSettings, channel_specs, node_parameter, panel_name
 from uwr_bag.foxglove_gate import Gate
-from uwr_bag.nodes.recorder_node import message_class
 from uwr_msgs_json import contract
 from uwr_msgs_json.errors import ParameterError
 from uwr_msgs_json.ros.diagnostics import diagnostic_array
+from uwr_msgs_json.ros.messages import message_class
 from uwr_msgs_json.ros.parameters import declare_settings, settings_from_node
 from uwr_msgs_json.ros.qos import qos_profile
 from uwr_msgs_json.ros.run import run_node

@@ -18,11 +18,11 @@ from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
 
 from uwr_bag.errors import BagError
-from uwr_bag.nodes.recorder_node import message_class
 from uwr_bag.reader import BagReader, check_intact
 from uwr_bag.ros.qos import to_rclpy
 from uwr_msgs_json import contract, early_signals
-from uwr_msgs_json.ros.messages import ns_to_time
+from uwr_msgs_json.errors import ContractError
+from uwr_msgs_json.ros.messages import message_class, ns_to_time
 from uwr_msgs_json.ros.middleware import end_process_keeping_participant
 from uwr_msgs_json.ros.serialized_node import ACK_TIMEOUT_S
 
@@ -168,7 +168,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                 break
         player.finish()
         print(f'{PROGRAM}: played {player.played} messages', file=sys.stderr)
-    except BagError as error:
+    except (BagError, ContractError) as error:  # ContractError: a type not installed here
         print(f'{PROGRAM}: error: {error}', file=sys.stderr)
         code = 2
     finally:

@@ -11,7 +11,6 @@ waited on either: with rmw_fastrtps an event in a wait set wakes it on every mes
 
 import datetime
 import functools
-import importlib
 import os
 import time
 from typing import Dict, List, NamedTuple, Optional
@@ -29,14 +28,16 @@ from uwr_bag.recording import RecorderSettings
 from uwr_bag.ros.qos import recording_profile, to_record
 from uwr_bag.writer import BagWriter, WriterOptions
 from uwr_msgs_json import contract
+from uwr_msgs_json.errors import ContractError
 from uwr_msgs_json.ros.diagnostics import diagnostic_array
+from uwr_msgs_json.ros.messages import message_class
 from uwr_msgs_json.ros.middleware import EXECUTOR_WITH_MESSAGE_INFO
 from uwr_msgs_json.ros.parameters import declare_settings, settings_from_node
 from uwr_msgs_json.ros.qos import qos_profile
 from uwr_msgs_json.ros.run import run_node
 from uwr_msgs_json.ros.serialized_node import SerializedNode, serialized
 
-__all__ = ['RecorderNode', 'message_class', 'main']
+__all__ = ['RecorderNode', 'main']
 
 DIAGNOSTIC_NAME = contract.DIAGNOSTIC_NAMES['uwr_recorder']
 #: How often the recorder takes what its subscriptions hold [s]: the default history
@@ -67,16 +68,6 @@ class _Recorded(NamedTuple):
     subscription: Subscription
     lost: object  # rcl events, taken by the recorder (never in a wait set)
     incompatible: object
-
-
-def message_class(type_name: str) -> type:
-    """The Python message class of a package/msg/Type."""
-    package, _, name = type_name.partition('/msg/')
-    try:
-        return getattr(importlib.import_module(f'{package}.msg'), name)
-    except (ImportError, AttributeError, ValueError):
-        raise BagError(f'{type_name}: no Python message class (is {package} installed?)') \
-            from None
 
 
 class RecorderNode(SerializedNode):
@@ -135,7 +126,7 @@ class RecorderNode(SerializedNode):
                 try:
                     self._record(name, graph[name][0], recording_profile(offered, self.depth),
                                  offered)
-                except BagError as error:  # another machine's type: the rest is recorded on
+                except ContractError as error:  # another machine's type: the rest goes on
                     self._skipped.add(name)
                     self.get_logger().warning(f'{name}: not recorded: {error}')
 

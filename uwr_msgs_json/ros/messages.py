@@ -1,6 +1,8 @@
-"""The contract's messages as rclpy message objects (tests, the player's /clock), decoded
-through the same sample rules as the CDR decoders (`uwr_msgs_json.codec`)."""
+"""The message class of a package/msg/Type, and the contract's messages as rclpy message
+objects (tests, the player's /clock), decoded through the same sample rules as the CDR
+decoders (`uwr_msgs_json.codec`)."""
 
+import importlib
 from typing import List, Sequence, Tuple
 
 from builtin_interfaces.msg import Duration, Time
@@ -31,10 +33,20 @@ from uwr_msgs_json.contract import (
 from uwr_msgs_json.errors import ContractError
 
 __all__ = [
-    'time_to_ns', 'ns_to_time', 'encode_state', 'decode_state', 'encode_thruster_state',
-    'decode_thruster_state', 'encode_thrust', 'decode_thrust', 'encode_command',
-    'decode_command', 'encode_reference', 'decode_reference', 'encode_clock',
+    'message_class', 'time_to_ns', 'ns_to_time', 'encode_state', 'decode_state',
+    'encode_thruster_state', 'decode_thruster_state', 'encode_thrust', 'decode_thrust',
+    'encode_command', 'decode_command', 'encode_reference', 'decode_reference', 'encode_clock',
 ]
+
+
+def message_class(type_name: str) -> type:
+    """The Python message class of a package/msg/Type; ContractError when there is none."""
+    package, _, name = type_name.partition('/msg/')
+    try:
+        return getattr(importlib.import_module(f'{package}.msg'), name)
+    except (ImportError, AttributeError, ValueError):
+        raise ContractError(f'{type_name}: no Python message class (is {package} '
+                            'installed?)') from None
 
 
 def time_to_ns(stamp) -> int:

@@ -13,9 +13,9 @@ from typing import Optional
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 
-from uwr_bag.nodes.recorder_node import message_class
 from uwr_msgs_json import contract
 from uwr_msgs_json.ros.diagnostics import diagnostic_array
+from uwr_msgs_json.ros.messages import message_class
 from uwr_msgs_json.ros.parameters import declare_settings, settings_from_node
 from uwr_msgs_json.ros.qos import qos_profile
 from uwr_msgs_json.ros.run import run_node
