@@ -48,6 +48,13 @@ def raw(report):
             for result in report['results'] for name in _METRICS}
 
 
+def sigint_as_a_terminal_gives_it():
+    """Popen's preexec_fn: SIGINT at its default in the child, as a shell in the foreground
+    starts a command. A child inherits SIGINT ignored from a CI runner that started the suite
+    in the background (POSIX: `cmd &` ignores it), and then Ctrl-C could not reach it."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def experiment(*args, timeout=120):
     """uwr_experiment with args; the finished process."""
     return subprocess.run([console_script('uwr_experiment'), *args], capture_output=True,
@@ -214,7 +221,8 @@ def test_ctrl_c_cancels_the_sweep_stops_the_workers_and_writes_nothing(tmp_path)
     process = subprocess.Popen(
         [console_script('uwr_experiment'), '--controller', 'nmpc', '--monte-carlo', '4',
          '--sweep', 'h=0.5,1', '--sweep-out', str(out), '--workers', '2'],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+        preexec_fn=sigint_as_a_terminal_gives_it)
     try:
         assert 'sweeps run on' in process.stderr.readline()
         time.sleep(1.0)  # the tasks are on the workers
@@ -243,7 +251,8 @@ def test_ctrl_c_on_a_shared_cluster_cancels_every_task_of_the_sweep_there():
         process = subprocess.Popen(
             [console_script('uwr_experiment'), '--mc-controllers', 'nmpc', '--monte-carlo', '6',
              '--scheduler', cluster.scheduler_address], stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE, text=True, start_new_session=True)
+            stderr=subprocess.PIPE, text=True, start_new_session=True,
+            preexec_fn=sigint_as_a_terminal_gives_it)
         try:
             assert 'sweeps run on ' + cluster.scheduler_address in process.stderr.readline()
             deadline = time.monotonic() + 30.0
