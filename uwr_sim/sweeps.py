@@ -167,6 +167,7 @@ def open_runner(scheduler: Optional[str] = None, workers: Optional[int] = None,
     else:
         count = workers or len(os.sched_getaffinity(0))
         scratch = tempfile.TemporaryDirectory(prefix='uwr-dask-', ignore_cleanup_errors=True)
+        quiet = _dask_logs_at(logging.ERROR)  # the scheduler and nannies run in this process
         # On 127.0.0.1 only, and its HTTP server (Dask starts one, bokeh or not) on a free
         # port: two sweeps at once do not contend for 8787.
         with dask.config.set(LOCAL_WORKER_CONFIG):
@@ -185,6 +186,7 @@ def open_runner(scheduler: Optional[str] = None, workers: Optional[int] = None,
         yield runner
     except BaseException:
         if cluster is not None:  # Ctrl-C, an error: its tasks are of no use now
+            _dask_logs_at(logging.CRITICAL)  # it logs each worker it loses, with a traceback
             _stop_local_workers(cluster)
         raise
     finally:
@@ -192,6 +194,7 @@ def open_runner(scheduler: Optional[str] = None, workers: Optional[int] = None,
         if cluster is not None:
             cluster.close()
             scratch.cleanup()
+            quiet()
 
 
 def dask_setup(worker) -> None:
@@ -200,6 +203,20 @@ def dask_setup(worker) -> None:
     cluster), not a traceback of every worker's."""
     import signal
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _dask_logs_at(level: int) -> Callable[[], None]:
+    """Dask's loggers at level or above from now (LocalCluster's silence_logs holds only while
+    it starts); returns what puts them back."""
+    loggers = [logging.getLogger(name) for name in ('distributed', 'tornado')]
+    previous = [logger.level for logger in loggers]
+    for logger in loggers:
+        logger.setLevel(level)
+
+    def restore() -> None:
+        for logger, old in zip(loggers, previous):
+            logger.setLevel(old)
+    return restore
 
 
 def _stop_local_workers(cluster) -> None:
