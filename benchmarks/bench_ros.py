@@ -290,11 +290,14 @@ class FedController:
         self.estop = (self.node.create_publisher(Bool, contract.ESTOP.name,
                                                  _estop_qos(estop_publisher))
                       if estop_publisher else None)
-        self.arrivals = []  # (perf_counter, frame_id, omega_ref)
+        # (perf_counter when the callback ran, frame_id, omega_ref, the middleware's receive
+        # time [ns]: stamped as the sample reached this reader, before this process's
+        # executor got to it)
+        self.arrivals = []
         self.node.create_subscription(JointState, contract.COMMAND.name,
-                                      lambda m: self.arrivals.append(
+                                      lambda m, info: self.arrivals.append(
                                           (time.perf_counter(), m.header.frame_id,
-                                           m.velocity[0])),
+                                           m.velocity[0], info['received_timestamp'])),
                                       qos_profile(contract.COMMAND, 'observer'))
         self.lifecycle = LifecycleClient(self.node, ['uwr_controller_node'])
         executor = SingleThreadedExecutor(context=self.node.context)
@@ -330,7 +333,7 @@ class FedController:
         """The arrival time of the first command after t labelled one of frames."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
-            for arrived, frame, _ in list(self.arrivals):
+            for arrived, frame, _, _ in list(self.arrivals):
                 if arrived > t and frame in frames:
                     return arrived
             time.sleep(0.001)
@@ -388,7 +391,7 @@ def estop_latency(domain_id: int, stops: int, period_s: float = 0.01,
             zero = fed.first_after(stopped, (contract.DISARMED_FRAME_ID,))
             latencies.append(zero - stopped)
             time.sleep(5 * period_s)  # what comes after the zero, before the release
-            after_zero += sum(1 for arrived, frame, omega in list(fed.arrivals)
+            after_zero += sum(1 for arrived, frame, omega, _ in list(fed.arrivals)
                               if arrived > zero and (frame == '' or omega != 0.0))
             fed.estop.publish(Bool(data=False))
             del fed.arrivals[:]
@@ -402,7 +405,9 @@ def estop_latency(domain_id: int, stops: int, period_s: float = 0.01,
 def watchdog_latency(domain_id: int, trips: int, period_s: float = 0.01,
                      between=lambda: None) -> dict:
     """States stop coming -> the first watchdog zero at a subscriber, timed from the arrival
-    of the last answer (the controller's own last answer time, plus the way), for trips
+    of the last answer (the controller's own last answer time, plus the way), both on the
+    middleware's receive stamps (a stall of this process's executor is not the controller's
+    lateness), for trips
     pauses of the feeding of an active controller process; the controller's state_timeout
     and watchdog period, the latencies' percentiles and maximum [s], and the non-zero
     commands that arrived after a trip's first zero (there must be none). between() runs
@@ -423,18 +428,21 @@ def watchdog_latency(domain_id: int, trips: int, period_s: float = 0.01,
             fed.feeding.clear()
             paused = time.perf_counter()
             zero = fed.first_after(paused, (contract.WATCHDOG_FRAME_ID,))
-            last_answer = max(arrived for arrived, frame, _ in list(fed.arrivals)
-                              if frame == '' and arrived < zero)
-            latencies.append(zero - last_answer)
+            arrivals = list(fed.arrivals)
+            zero_ns = next(received for arrived, frame, _, received in arrivals
+                           if arrived == zero and frame == contract.WATCHDOG_FRAME_ID)
+            last_answer_ns = max(received for arrived, frame, _, received in arrivals
+                                 if frame == '' and arrived < zero)
+            latencies.append((zero_ns - last_answer_ns) * 1e-9)
             time.sleep(5 * period_s)
-            after_zero += sum(1 for arrived, frame, omega in list(fed.arrivals)
+            after_zero += sum(1 for arrived, frame, omega, _ in list(fed.arrivals)
                               if arrived > zero and (frame == '' or omega != 0.0))
             del fed.arrivals[:]
     finally:
         fed.stop()
     return {'trips': len(latencies), 'state_timeout_s': DEFAULT_STATE_TIMEOUT,
             'watchdog_period_s': period_s, **_percentiles(latencies),
-            'non_zero_after_trip': after_zero}
+            'latencies_s': latencies, 'non_zero_after_trip': after_zero}
 
 
 def estop_rows(figures: dict) -> List[str]:
