@@ -117,13 +117,11 @@ def measure(quick: bool = False, workers: int = 2, repeats: int = 0) -> dict:
         overhead_s = (time.perf_counter() - started) / count * runner.workers
         figures['worker_rss_mib'] = max(client.run(_rss_mib).values())
     figures['steal_fraction'] = (_steal_ticks() - steal) / max(1, _all_ticks() - ticks)
-    serial = {key: (value, None) for key, value in serial.items()}
-    spread = {key: (value, None) for key, value in spread.items()}
-    speedup = {key: serial[key][0] / spread[key][0] for key in serial}
-    figures['nmpc'] = {'plants': nmpc_plants, 'steps': nmpc_steps, 'serial_s': serial['nmpc'][0],
-                       'workers_s': spread['nmpc'][0], 'speedup': speedup['nmpc']}
+    speedup = {key: serial[key] / spread[key] for key in serial}
+    figures['nmpc'] = {'plants': nmpc_plants, 'steps': nmpc_steps, 'serial_s': serial['nmpc'],
+                       'workers_s': spread['nmpc'], 'speedup': speedup['nmpc']}
     lanes = [plants * len(MC_CONTROLLERS) for plants in BATCH_PLANTS]
-    per_step = [serial[plants][0] / batch_steps for plants in BATCH_PLANTS]
+    per_step = [serial[plants] / batch_steps for plants in BATCH_PLANTS]
     per_lane_s = (per_step[1] - per_step[0]) / (lanes[1] - lanes[0])
     figures['batch_step'] = {'fixed_ms': (per_step[0] - per_lane_s * lanes[0]) * 1e3,
                              'per_lane_us': per_lane_s * 1e6}
@@ -131,10 +129,10 @@ def measure(quick: bool = False, workers: int = 2, repeats: int = 0) -> dict:
     for plants in BATCH_PLANTS:
         tasks = len(batch_chunks(plants, len(MC_CONTROLLERS), batch_steps, runner.workers))
         figures['batch'][plants] = {
-            'steps': batch_steps, 'tasks': tasks, 'serial_s': serial[plants][0],
-            'workers_s': spread[plants][0], 'speedup': speedup[plants],
+            'steps': batch_steps, 'tasks': tasks, 'serial_s': serial[plants],
+            'workers_s': spread[plants], 'speedup': speedup[plants],
             'efficiency': speedup[plants] / runner.workers}
-    shortest_task_s = spread[BATCH_PLANTS[0]][0]
+    shortest_task_s = spread[BATCH_PLANTS[0]]
     figures['overhead'] = {'tasks': count, 'per_task_ms': overhead_s * 1e3,
                            'fraction_of_shortest_batch_task': overhead_s / shortest_task_s}
     figures['python'] = platform.python_version()

@@ -73,7 +73,6 @@ class Progress:
 class SweepRunner:
     """Runs a sweep's tasks and returns their results in order."""
 
-    name = 'serial'
     workers = 1
 
     def map(self, function: Callable, tasks: Sequence[Task], label: str) -> List[Any]:
@@ -96,8 +95,6 @@ class SerialRunner(SweepRunner):
 
 class DaskRunner(SweepRunner):
     """Tasks as Dask futures on a client's cluster; a lost worker's tasks run again elsewhere."""
-
-    name = 'dask'
 
     def __init__(self, client) -> None:
         self.client = client
